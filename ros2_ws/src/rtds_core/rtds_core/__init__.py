@@ -1,0 +1,1 @@
+"""rtds_core: ROS-free physics and stability core of rtds."""

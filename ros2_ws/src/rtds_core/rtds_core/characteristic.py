@@ -1,0 +1,212 @@
+"""Characteristic functions of the substructured loop: the one place where they are written.
+
+Every loop here has the form "MSD polynomial + delayed beam-tip dynamic stiffness":
+
+    h(s; tau) = P(s) + Z(s) exp(-s tau),     P(s) = s^2 + 2 zeta s + kappa^2,
+
+in the equation's own time unit (t~ = omega_0 t). ``Z(s)`` is the dynamic stiffness of the beam tip
+(force per unit prescribed tip displacement, in MSD units M omega_0^2):
+
+* single mode (eq. 2.6): ``Z(s) = mu* s^2 + v`` (v = mu* beta_1^4 for the physical beam);
+* n-mode beam with prescribed tip displacement (eq. 2.4 rewritten as a constrained, well-posed
+  system, see docs/theory.md): ``Z(s) = mu / G(s)``, ``G(s) = sum_k u_k(1)^2 / (s^2 + beta_k^4)``.
+  For n = 1 this is ``mu / u_1(1)^2 (s^2 + beta_1^4)``, i.e. eq. 2.6.
+
+Large |s|: ``Z(s) / s^2 -> mu*_eff`` (``mu*`` single mode, ``mu / sum u_k(1)^2`` n modes), so the
+equation is of neutral type and its roots accumulate along Re s = ln|mu*_eff| / tau.
+
+Each loop also gives the first-order neutral state-space form
+
+    d/dt [X(t) - D X(t - tau)] = A0 X(t) + A1 X(t - tau)
+
+used by the Chebyshev collocation of the infinitesimal generator (roots.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from rtds_core.beam_modes import clamped_free_eigenvalues, tip_values
+
+ComplexArray = npt.NDArray[np.complex128]
+FloatArray = npt.NDArray[np.float64]
+BETA_1_POW4: float = float(clamped_free_eigenvalues(1)[0] ** 4)
+
+
+def _require_finite(name: str, value: float) -> None:
+    if not np.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+
+
+class Loop(Protocol):
+    """What the stability code needs from a loop model (single- or multi-mode)."""
+
+    zeta: float
+    kappa: float
+
+    @property
+    def neutral_coefficient(self) -> float: ...
+
+    def delayed_stiffness(self, s: npt.ArrayLike) -> ComplexArray: ...
+
+    def delayed_stiffness_derivative(self, s: npt.ArrayLike) -> ComplexArray: ...
+
+    def characteristic(self, s: npt.ArrayLike, delay: float) -> ComplexArray: ...
+
+    def characteristic_derivative(self, s: npt.ArrayLike, delay: float) -> ComplexArray: ...
+
+    def state_space(self) -> tuple[FloatArray, FloatArray, FloatArray]: ...
+
+
+def msd_polynomial(s: npt.ArrayLike, zeta: float, kappa: float) -> ComplexArray:
+    """P(s) = s^2 + 2 zeta s + kappa^2 (the numerical MSD, in MSD units)."""
+    z = np.asarray(s, dtype=np.complex128)
+    return z * z + 2.0 * zeta * z + kappa * kappa
+
+
+@dataclass(frozen=True)
+class SingleModeLoop:
+    """Eq. (2.6): q'' + 2 zeta q' + kappa^2 q + mu* q''(t - tau) + v q(t - tau) = forcing.
+
+    Attributes are nondimensional (time unit 1 / omega_0). ``v`` defaults to ``mu* beta_1^4``.
+    """
+
+    zeta: float
+    kappa: float
+    mu_star: float
+    v: float = field(default=float("nan"))
+
+    def __post_init__(self) -> None:
+        for name in ("zeta", "kappa", "mu_star"):
+            _require_finite(name, getattr(self, name))
+        if np.isnan(self.v):
+            object.__setattr__(self, "v", self.mu_star * BETA_1_POW4)
+        _require_finite("v", self.v)
+        if self.kappa <= 0.0:
+            raise ValueError(f"kappa must be > 0, got {self.kappa}")
+
+    @property
+    def neutral_coefficient(self) -> float:
+        """lim Z(s)/s^2 = mu*."""
+        return self.mu_star
+
+    def delayed_stiffness(self, s: npt.ArrayLike) -> ComplexArray:
+        z = np.asarray(s, dtype=np.complex128)
+        return self.mu_star * z * z + self.v
+
+    def delayed_stiffness_derivative(self, s: npt.ArrayLike) -> ComplexArray:
+        return 2.0 * self.mu_star * np.asarray(s, dtype=np.complex128)
+
+    def characteristic(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """h(s) = s^2 + 2 zeta s + kappa^2 + (mu* s^2 + v) exp(-s tau)."""
+        z = np.asarray(s, dtype=np.complex128)
+        return msd_polynomial(z, self.zeta, self.kappa) + self.delayed_stiffness(z) * np.exp(-z * delay)
+
+    def characteristic_derivative(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """dh/ds = 2 s + 2 zeta + (2 mu* s - tau (mu* s^2 + v)) exp(-s tau)."""
+        z = np.asarray(s, dtype=np.complex128)
+        zs = self.delayed_stiffness(z)
+        return 2.0 * z + 2.0 * self.zeta + (self.delayed_stiffness_derivative(z) - delay * zs) * np.exp(-z * delay)
+
+    def state_space(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(D, A0, A1) for X = (q, q')."""
+        d = np.array([[0.0, 0.0], [0.0, -self.mu_star]])
+        a0 = np.array([[0.0, 1.0], [-self.kappa**2, -2.0 * self.zeta]])
+        a1 = np.array([[0.0, 0.0], [-self.v, 0.0]])
+        return d, a0, a1
+
+
+@dataclass(frozen=True)
+class MultiModeLoop:
+    """n-mode beam (clamped-free, undamped) whose tip displacement is prescribed, coupled to the MSD.
+
+    ``mu`` is the beam-to-MSD mass ratio m L / M (not mu*). The beam's modal coordinates obey
+    mu (q_k'' + beta_k^4 q_k) = u_k(1) P with the constraint sum_k u_k(1) q_k = x(t - tau); P is the tip
+    force the actuator applies, and the MSD sees -P. See docs/theory.md for the derivation.
+    """
+
+    zeta: float
+    kappa: float
+    mu: float
+    mode_count: int
+
+    def __post_init__(self) -> None:
+        for name in ("zeta", "kappa", "mu"):
+            _require_finite(name, getattr(self, name))
+        if self.mode_count < 1:
+            raise ValueError(f"mode_count must be >= 1, got {self.mode_count}")
+        if self.kappa <= 0.0:
+            raise ValueError(f"kappa must be > 0, got {self.kappa}")
+
+    @property
+    def betas(self) -> FloatArray:
+        return clamped_free_eigenvalues(self.mode_count)
+
+    @property
+    def tips(self) -> FloatArray:
+        return tip_values(self.mode_count)
+
+    @property
+    def neutral_coefficient(self) -> float:
+        """lim Z(s)/s^2 = mu / sum_k u_k(1)^2 (= mu / (4 n))."""
+        return float(self.mu / np.sum(self.tips**2))
+
+    def compliance(self, s: npt.ArrayLike) -> ComplexArray:
+        """G(s) = sum_k u_k(1)^2 / (s^2 + beta_k^4): tip displacement per unit tip force, times mu."""
+        z = np.asarray(s, dtype=np.complex128)[..., None]
+        return np.asarray(np.sum(self.tips**2 / (z * z + self.betas**4), axis=-1), dtype=np.complex128)
+
+    def _compliance_derivative(self, s: npt.ArrayLike) -> ComplexArray:
+        z = np.asarray(s, dtype=np.complex128)[..., None]
+        return np.asarray(np.sum(-2.0 * z * self.tips**2 / (z * z + self.betas**4) ** 2, axis=-1), dtype=np.complex128)
+
+    def delayed_stiffness(self, s: npt.ArrayLike) -> ComplexArray:
+        return self.mu / self.compliance(s)
+
+    def delayed_stiffness_derivative(self, s: npt.ArrayLike) -> ComplexArray:
+        g = self.compliance(s)
+        return -self.mu * self._compliance_derivative(s) / (g * g)
+
+    def characteristic(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """G(s) P(s) + mu exp(-s tau): zeros are the loop's roots; finite where Z(s) has poles."""
+        z = np.asarray(s, dtype=np.complex128)
+        return self.compliance(z) * msd_polynomial(z, self.zeta, self.kappa) + self.mu * np.exp(-z * delay)
+
+    def characteristic_derivative(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        z = np.asarray(s, dtype=np.complex128)
+        p = msd_polynomial(z, self.zeta, self.kappa)
+        return (
+            self._compliance_derivative(z) * p
+            + self.compliance(z) * (2.0 * z + 2.0 * self.zeta)
+            - delay * self.mu * np.exp(-z * delay)
+        )
+
+    def state_space(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(D, A0, A1) for X = (x, x', r, r'), r: beam coordinates orthogonal to the tip constraint."""
+        n = self.mode_count
+        b = self.tips
+        lam = np.diag(self.betas**4)
+        s_sum = float(b @ b)
+        # Orthonormal basis Q of the complement of b (n x (n-1)).
+        full_q, _ = np.linalg.qr(np.column_stack([b, np.eye(n)[:, : n - 1]]) if n > 1 else b[:, None])
+        q_basis = full_q[:, 1:n]
+        m = n - 1
+        dim = 2 + 2 * m
+        d = np.zeros((dim, dim))
+        a0 = np.zeros((dim, dim))
+        a1 = np.zeros((dim, dim))
+        d[1, 1] = -self.mu / s_sum
+        a0[0, 1] = 1.0
+        a0[1, 0] = -self.kappa**2
+        a0[1, 1] = -2.0 * self.zeta
+        a1[1, 0] = -self.mu * float(b @ lam @ b) / s_sum**2
+        if m:
+            a0[1, 2 : 2 + m] = -self.mu / s_sum * (b @ lam @ q_basis)
+            a0[2 : 2 + m, 2 + m :] = np.eye(m)
+            a0[2 + m :, 2 : 2 + m] = -(q_basis.T @ lam @ q_basis)
+            a1[2 + m :, 0] = -(q_basis.T @ lam @ b) / s_sum
+        return d, a0, a1
