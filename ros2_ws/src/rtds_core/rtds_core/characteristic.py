@@ -45,8 +45,11 @@ def _require_finite(name: str, value: float) -> None:
 class Loop(Protocol):
     """What the stability code needs from a loop model (single- or multi-mode)."""
 
-    zeta: float
-    kappa: float
+    @property
+    def zeta(self) -> float: ...
+
+    @property
+    def kappa(self) -> float: ...
 
     @property
     def neutral_coefficient(self) -> float: ...

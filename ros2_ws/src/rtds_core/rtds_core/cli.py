@@ -1,3 +1,346 @@
-def main() -> int:
-    print("ok")
+"""``rtds_theory``: stability and forced-response theory of the substructured loop from the command line.
+
+Subcommands: ``crossings``, ``roots``, ``chart``, ``response`` (and ``report``, the main job's stability
+report). Parameters come from options in the equation's own time unit (``--zeta --kappa --mu-star
+[--v]``) or from a ROS 2 parameter YAML file (``--params FILE.yaml``, the file the nodes load). With a
+physical experiment file the answers are in seconds and rad/s and carry ``frequency_hz``.
+Bad arguments print one line ``rtds_theory: error: ...`` and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from rtds_core.characteristic import BETA_1_POW4, Loop, MultiModeLoop, SingleModeLoop
+from rtds_core.parameters import EquationParameters, ExperimentParameters, ParameterError, load_parameters
+from rtds_core.response import exact_steady_response, multiple_scales_response
+from rtds_core.stability import crossings, rightmost_roots, stability_chart
+
+PROGRAM = "rtds_theory"
+
+
+class UsageError(Exception):
+    """A bad command line: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The loop to analyse and how to present its numbers.
+
+    ``time_unit_s`` is None for the equation's own unit, else seconds per equation time unit (1/omega_0).
+    """
+
+    equation: EquationParameters
+    loop: Loop
+    time_unit_s: float | None
+
+    def delay_out(self, delay: float) -> float:
+        return delay if self.time_unit_s is None else delay * self.time_unit_s
+
+    def delay_in(self, delay: float) -> float:
+        return delay if self.time_unit_s is None else delay / self.time_unit_s
+
+    def rate_out(self, rate: float) -> float:
+        """A real part (1/time) or angular frequency (rad/time) in output units."""
+        return rate if self.time_unit_s is None else rate / self.time_unit_s
+
+    def with_frequency(self, record: dict[str, Any], angular_frequency: float) -> dict[str, Any]:
+        if self.time_unit_s is not None:
+            record["frequency_hz"] = angular_frequency / (2.0 * math.pi)
+        return record
+
+
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
+    return value
+
+
+def _range(text: str) -> tuple[float, float, int]:
+    """'A:B:N' -> (A, B, N)."""
+    parts = text.split(":")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected START:STOP:COUNT, got {text!r}")
+    try:
+        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected START:STOP:COUNT, got {text!r}") from None
+    if not (math.isfinite(start) and math.isfinite(stop)) or count < 2 or stop <= start:
+        raise argparse.ArgumentTypeError(f"need finite START < STOP and COUNT >= 2, got {text!r}")
+    return start, stop, count
+
+
+def _add_loop_options(parser: argparse.ArgumentParser, need_mu: bool = True) -> None:
+    parser.add_argument("--params", type=Path, help="ROS 2 parameter YAML (preset); physical files answer in seconds")
+    parser.add_argument("--zeta", type=_finite, help="damping ratio of the MSD (equation units)")
+    parser.add_argument("--kappa", type=_finite, help="MSD stiffness parameter kappa (equation units)")
+    if need_mu:
+        parser.add_argument("--mu-star", type=_finite, help="rescaled mass ratio mu* (|mu*| < 1)")
+        parser.add_argument("--v", type=_finite, help="delayed stiffness v (default mu* beta_1^4)")
+        parser.add_argument("--modes", type=int, default=1, help="beam modes (1: eq. 2.6; >1: well-posed eq. 2.4)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _problem(args: argparse.Namespace) -> Problem:
+    if args.params is not None:
+        explicit = [name for name in ("zeta", "kappa", "mu_star", "v") if getattr(args, name, None) is not None]
+        if explicit:
+            raise UsageError(f"--params cannot be combined with --{explicit[0].replace('_', '-')}")
+        loaded = load_parameters(args.params)
+        if isinstance(loaded, ExperimentParameters):
+            equation, time_unit = loaded.to_equation(), loaded.time_unit_s
+        else:
+            equation, time_unit = loaded, None
+    else:
+        missing = [name for name in ("zeta", "kappa", "mu_star") if getattr(args, name, 0.0) is None]
+        if missing:
+            raise UsageError(f"--{missing[0].replace('_', '-')} is required (or give --params FILE.yaml)")
+        kwargs: dict[str, float] = {"zeta": args.zeta, "kappa": args.kappa, "mu_star": getattr(args, "mu_star", 0.0)}
+        if getattr(args, "v", None) is not None:
+            kwargs["v"] = args.v
+        equation, time_unit = EquationParameters(**kwargs), None
+    modes = getattr(args, "modes", 1)
+    if modes < 1:
+        raise UsageError(f"--modes must be >= 1, got {modes}")
+    loop: Loop
+    if modes == 1:
+        loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
+    else:
+        if not equation.has_physical_beam:
+            raise UsageError("--modes > 1 needs the physical beam (v = mu* beta_1^4); drop --v")
+        loop = MultiModeLoop(equation.zeta, equation.kappa, equation.mu, modes)
+    return Problem(equation, loop, time_unit)
+
+
+def _delay_argument(args: argparse.Namespace, problem: Problem) -> float:
+    if args.delay is not None:
+        return problem.delay_in(args.delay)
+    if args.params is not None:
+        return problem.equation.delay
+    raise UsageError("--delay is required")
+
+
+# --- subcommands -----------------------------------------------------------------------------
+
+
+def _cmd_crossings(args: argparse.Namespace) -> dict[str, Any]:
+    problem = _problem(args)
+    if args.max_delay is not None and args.max_delay <= 0:
+        raise UsageError("--max-delay must be > 0")
+    max_delay = problem.delay_in(args.max_delay) if args.max_delay is not None else 10.0
+    records = []
+    for c in crossings(problem.loop, max_delay):
+        record = {
+            "delay": problem.delay_out(c.delay),
+            "angular_frequency": problem.rate_out(c.angular_frequency),
+            "direction": c.direction,
+            "branch": c.branch,
+        }
+        records.append(problem.with_frequency(record, problem.rate_out(c.angular_frequency)))
+    return {"crossings": records, "units": _units(problem)}
+
+
+def _cmd_roots(args: argparse.Namespace) -> dict[str, Any]:
+    problem = _problem(args)
+    delay = _delay_argument(args, problem)
+    if not delay > 0:
+        raise UsageError("--delay must be > 0")
+    if args.count < 1:
+        raise UsageError("--count must be >= 1")
+    report = rightmost_roots(problem.loop, delay, args.count)
+    roots = []
+    for root in report.roots:
+        record = {"real": problem.rate_out(root.real), "imag": problem.rate_out(root.imag)}
+        roots.append(problem.with_frequency(record, problem.rate_out(root.imag)))
+    return {
+        "delay": problem.delay_out(delay),
+        "roots": roots,
+        "unstable_count": report.unstable_count,
+        "stable": report.unstable_count == 0,
+        "neutral_asymptote_real": problem.rate_out(report.neutral_asymptote) if math.isfinite(
+            report.neutral_asymptote) else None,
+        "units": _units(problem),
+    }
+
+
+def _units(problem: Problem) -> dict[str, str]:
+    if problem.time_unit_s is None:
+        return {"delay": "equation time unit", "real": "1/time unit", "imag": "rad/time unit"}
+    return {"delay": "s", "real": "1/s", "imag": "rad/s", "frequency_hz": "Hz"}
+
+
+def _cmd_chart(args: argparse.Namespace) -> dict[str, Any]:
+    from rtds_core.plots import plot_stability_chart
+
+    problem = _problem(args)
+    d0, d1, nd = args.delay_range
+    m0, m1, nm = args.mu_star_range
+    if d0 <= 0:
+        raise UsageError("--delay-range must start above 0")
+    delays_out = np.linspace(d0, d1, nd)
+    delays = np.array([problem.delay_in(d) for d in delays_out])
+    mus = np.linspace(m0, m1, nm)
+    v_ratio = problem.equation.v / problem.equation.mu_star if problem.equation.mu_star > 0 else BETA_1_POW4
+    chart = stability_chart(problem.equation.zeta, problem.equation.kappa, delays, mus, v_ratio)
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    unit = "s" if problem.time_unit_s is not None else "equation time unit"
+    png = plot_stability_chart(
+        delays_out, mus, chart.stable, out / "stability_chart.png",
+        f"Stability chart, zeta={problem.equation.zeta:g}, kappa={problem.equation.kappa:g} (shaded: stable)",
+        delay_label=f"delay ({unit})",
+        marker=(problem.delay_out(problem.equation.delay), problem.equation.mu_star) if args.params else None,
+    )
+    # Boundaries: for each mu*, the delay intervals where the loop is stable.
+    intervals = []
+    for i, mu in enumerate(mus):
+        row = chart.stable[i]
+        edges = np.flatnonzero(np.diff(row.astype(int)))
+        intervals.append({"mu_star": float(mu), "stable_fraction": float(row.mean()),
+                          "switch_delays": [float(delays_out[e + 1]) for e in edges]})
+    result = {"png": str(png), "grid": [nd, nm], "stable_fraction": float(chart.stable.mean()),
+              "delay_unit": unit, "rows": intervals if args.rows else None}
+    (out / "stability_chart.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
+    from rtds_core.plots import plot_amplitude_response
+
+    problem = _problem(args)
+    loop = problem.loop
+    if not isinstance(loop, SingleModeLoop):
+        raise UsageError("response supports the single-mode equation (--modes 1)")
+    if args.omega_range:
+        omega_out = np.linspace(*args.omega_range)
+    else:
+        omega_out = problem.rate_out(1.0) * np.linspace(0.5 * loop.kappa, 1.5 * loop.kappa, 400)
+    omega = omega_out / problem.rate_out(1.0)
+    delays_out = args.delays if args.delays else [problem.delay_out(problem.equation.delay)]
+    alpha = problem.equation.alpha_star if args.alpha_star is None else args.alpha_star
+    curves = []
+    series = []
+    for delay_out in delays_out:
+        delay = problem.delay_in(delay_out)
+        stable = rightmost_roots(loop, delay, 1).unstable_count == 0
+        exact = exact_steady_response(loop, alpha, omega, delay).amplitude
+        ms = multiple_scales_response(loop, alpha, omega, delay).amplitude
+        tag = f"tau={delay_out:g}" + ("" if stable else " (UNSTABLE: no steady state)")
+        curves.append((f"exact, {tag}", exact, "-"))
+        curves.append((f"multiple scales, {tag}", ms, "--"))
+        series.append({"delay": delay_out, "stable": stable, "exact_amplitude": exact.tolist(),
+                       "multiple_scales_amplitude": ms.tolist()})
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    x_label = "forcing frequency (rad/s)" if problem.time_unit_s else "forcing frequency omega"
+    png = plot_amplitude_response(omega_out, curves, out / "amplitude_response.png",
+                                  "Amplitude response of q (exact linear vs corrected multiple scales)", x_label,
+                                  "amplitude of q")
+    result = {"png": str(png), "angular_frequency": omega_out.tolist(), "series": series,
+              "amplitude_unit": "m (modal coordinate q; tip = u_1(1) q)" if problem.time_unit_s else "q units"}
+    (out / "amplitude_response.json").write_text(json.dumps(result))
+    return result
+
+
+def _cmd_report(args: argparse.Namespace) -> dict[str, Any]:
+    from rtds_core.report import write_stability_report
+
+    problem = _problem(args)
+    return write_stability_report(problem.equation, problem.time_unit_s, args.out, source=str(args.params))
+
+
+# --- entry point -----------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROGRAM, description=__doc__.splitlines()[0] if __doc__ else None)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("crossings", help="critical delays where roots cross the imaginary axis")
+    _add_loop_options(p)
+    p.add_argument("--max-delay", type=_finite, help="largest delay to list (default 10 equation time units)")
+    p.set_defaults(handler=_cmd_crossings)
+
+    p = sub.add_parser("roots", help="rightmost characteristic roots at one delay")
+    _add_loop_options(p)
+    p.add_argument("--delay", type=_finite, help="delay (equation units, or s with a physical --params)")
+    p.add_argument("--count", type=int, default=6, help="number of roots (Im >= 0) to print")
+    p.set_defaults(handler=_cmd_roots)
+
+    p = sub.add_parser("chart", help="stability chart over a (delay, mu*) grid, PNG + JSON")
+    _add_loop_options(p)
+    p.add_argument("--delay-range", type=_range, default=(0.01, 3.0, 500), help="START:STOP:COUNT")
+    p.add_argument("--mu-star-range", type=_range, default=(0.0, 0.99, 500), help="START:STOP:COUNT")
+    p.add_argument("--rows", action="store_true", help="include the switch delays of every mu* row in the JSON")
+    p.add_argument("--out", type=Path, default=Path("out/theory"), help="output folder")
+    p.set_defaults(handler=_cmd_chart)
+
+    p = sub.add_parser("response", help="amplitude response (exact and multiple scales), PNG + JSON")
+    _add_loop_options(p)
+    p.add_argument("--alpha-star", type=_finite, help="forcing amplitude alpha* (default from --params, else 1)")
+    p.add_argument("--omega-range", type=_range, help="START:STOP:COUNT of forcing angular frequency")
+    p.add_argument("--delays", type=_finite, nargs="+", help="delays to plot (default: the preset's)")
+    p.add_argument("--out", type=Path, default=Path("out/theory"), help="output folder")
+    p.set_defaults(handler=_cmd_response)
+
+    p = sub.add_parser("report", help="the full stability report for a preset: Markdown + PNG + JSON")
+    p.add_argument("--params", type=Path, required=True, help="ROS 2 parameter YAML (preset)")
+    p.add_argument("--out", type=Path, default=Path("out/report"), help="output folder")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(handler=_cmd_report)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command == "response" and args.alpha_star is None and args.params is None:
+            args.alpha_star = 1.0
+        result = args.handler(args)
+    except (UsageError, ParameterError, ValueError) as error:
+        message = str(error).splitlines()[0] if str(error) else type(error).__name__
+        print(f"{PROGRAM}: error: {message}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result))
+    else:
+        _print_human(args.command, result)
     return 0
+
+
+def _print_human(command: str, result: dict[str, Any]) -> None:
+    if command == "crossings":
+        for c in result["crossings"]:
+            extra = f"  ({c['frequency_hz']:.4f} Hz)" if "frequency_hz" in c else ""
+            print(f"delay {c['delay']:.6g}  psi {c['angular_frequency']:.6g}{extra}  {c['direction']}")
+    elif command == "roots":
+        print(f"delay {result['delay']:.6g}: {result['unstable_count']} roots in the right half-plane")
+        for r in result["roots"]:
+            print(f"  {r['real']:+.10f} {r['imag']:+.10f}i")
+    else:
+        for key in ("png", "report", "summary"):
+            if key in result:
+                print(f"{key}: {result[key]}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

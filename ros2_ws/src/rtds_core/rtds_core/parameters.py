@@ -177,9 +177,8 @@ class ExperimentParameters:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "msd_mass_kg", _check("msd.mass_kg", self.msd_mass_kg, positive=True))
-        object.__setattr__(
-            self, "msd_damping_n_s_per_m", _check("msd.damping_n_s_per_m", self.msd_damping_n_s_per_m, non_negative=True)
-        )
+        damping = _check("msd.damping_n_s_per_m", self.msd_damping_n_s_per_m, non_negative=True)
+        object.__setattr__(self, "msd_damping_n_s_per_m", damping)
         object.__setattr__(
             self, "msd_stiffness_n_per_m", _check("msd.stiffness_n_per_m", self.msd_stiffness_n_per_m, positive=True)
         )
@@ -274,7 +273,9 @@ def read_ros_parameter_file(path: str | Path) -> dict[str, Any]:
     return merged
 
 
-def parameters_from_mapping(flat: dict[str, Any], source: str = "parameters") -> ExperimentParameters | EquationParameters:
+def parameters_from_mapping(
+    flat: dict[str, Any], source: str = "parameters"
+) -> ExperimentParameters | EquationParameters:
     """Build the experiment (physical keys) or the equation set (``equation.*`` keys) from flat names."""
     has_equation = any(key in flat for key in EQUATION_KEYS)
     has_experiment = any(key in flat for key in EXPERIMENT_KEYS)

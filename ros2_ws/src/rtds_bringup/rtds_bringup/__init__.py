@@ -1,0 +1,1 @@
+"""rtds_bringup: presets, launch files and the experiment runner."""

@@ -1,0 +1,397 @@
+"""Stability of the neutral delay loop h(s; tau) = P(s) + Z(s) exp(-s tau) (see characteristic.py).
+
+Corrected formulas (derivation in docs/theory.md; the paper's (4.1) and its delay formula are wrong):
+
+* Crossing frequencies. s = i psi is a root iff |P(i psi)| = |Z(i psi)|. For the single mode,
+  with w = psi^2,
+      (1 - mu*^2) w^2 + (4 zeta^2 - 2 kappa^2 + 2 mu* v) w + (kappa^4 - v^2) = 0,
+      w_pm = [(kappa^2 - 2 zeta^2 - mu* v) pm sqrt((kappa^2 - 2 zeta^2 - mu* v)^2 - (1 - mu*^2)(kappa^4 - v^2))]
+             / (1 - mu*^2),
+  and psi_pm = sqrt(w_pm) for each real positive w_pm (the paper prints psi for psi^2, kappa for kappa^2,
+  and the opposite sign of (2 zeta^2 - kappa^2)).
+* Critical delays. exp(-i psi tau) = -P(i psi) / Z(i psi), i.e. for the single mode
+      cos(psi tau) = (psi^2 - kappa^2) / (v - mu* psi^2),   sin(psi tau) = 2 zeta psi / (v - mu* psi^2),
+  so psi tau = theta + 2 pi n, theta = atan2(sin, cos) in [0, 2 pi), n = 0, 1, 2, ... The sine condition
+  picks the branch (the paper's "arccos(...) pm 2 pi n, n >= 1" loses both the n = 0 branch and the sign).
+* Direction: sign Re(ds/dtau) = sign Re(-(dh/dtau)/(dh/ds)) at s = i psi.
+
+The rightmost roots at one delay come from a Chebyshev collocation of the infinitesimal generator of
+the neutral equation (generalised eigenproblem, sound for neutral type) refined by Newton on h.
+All roots with Re s >= 0 lie in the disk |s| <= R of ``right_half_plane_root_bound``; the collocation
+degree is chosen to resolve that disk, and an argument-principle count is available as a check.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import brentq
+
+from rtds_core.characteristic import BETA_1_POW4, Loop, MultiModeLoop, SingleModeLoop, msd_polynomial
+
+FloatArray = npt.NDArray[np.float64]
+ComplexArray = npt.NDArray[np.complex128]
+Direction = Literal["destabilising", "stabilising"]
+
+
+def _require_neutral_well_posed(loop: Loop) -> None:
+    if abs(loop.neutral_coefficient) >= 1.0:
+        raise ValueError(
+            f"mu_star must satisfy |mu_star| < 1 (got neutral coefficient {loop.neutral_coefficient:g}): the neutral "
+            "spectrum then reaches the right half-plane and the loop is unstable for every delay"
+        )
+
+
+# --- crossings -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Crossing:
+    """A pair of roots +-i psi crossing the imaginary axis at ``delay`` (equation time unit)."""
+
+    delay: float
+    angular_frequency: float
+    direction: Direction
+    branch: int  # n in psi tau = theta + 2 pi n
+
+
+def single_mode_crossing_frequencies(loop: SingleModeLoop) -> FloatArray:
+    """Positive crossing frequencies psi (sorted) of eq. (2.6) from the corrected closed form."""
+    _require_neutral_well_posed(loop)
+    a = 1.0 - loop.mu_star**2
+    half_b = loop.kappa**2 - 2.0 * loop.zeta**2 - loop.mu_star * loop.v  # -b/2
+    c = loop.kappa**4 - loop.v**2
+    discriminant = half_b**2 - a * c
+    if discriminant < 0.0:
+        return np.empty(0)
+    root = math.sqrt(discriminant)
+    ws = [(half_b + root) / a, (half_b - root) / a]
+    return np.array(sorted(math.sqrt(w) for w in ws if w > 0.0))
+
+
+def _squared_modulus_mismatch(loop: Loop, psi: float) -> float:
+    """|P(i psi)|^2 G(i psi)^2 - mu^2 (multi-mode) or |P|^2 - |Z|^2 (single mode): zero at crossings."""
+    s = 1j * psi
+    p = complex(msd_polynomial(s, loop.zeta, loop.kappa))
+    if isinstance(loop, MultiModeLoop):
+        g = float(np.real(loop.compliance(s)))
+        return abs(p) ** 2 * g * g - loop.mu**2
+    return abs(p) ** 2 - abs(complex(loop.delayed_stiffness(s))) ** 2
+
+
+def crossing_frequency_bound(loop: Loop) -> float:
+    """psi above which |P(i psi)| > |Z(i psi)| (no crossings): from |P| >= psi^2 - kappa^2 and the
+    asymptotic Z ~ mu*_eff psi^2 + O(1); evaluated generously and checked numerically by callers."""
+    mu_eff = abs(loop.neutral_coefficient)
+    z0 = abs(complex(loop.delayed_stiffness(0.0))) if not isinstance(loop, MultiModeLoop) else 0.0
+    base = math.sqrt((loop.kappa**2 + z0) / (1.0 - mu_eff)) + 1.0
+    if isinstance(loop, MultiModeLoop):
+        base = max(base, float(loop.betas[-1] ** 2) * 2.0 + 2.0)
+    return 4.0 * base
+
+
+def crossing_frequencies(loop: Loop, samples: int = 20000) -> FloatArray:
+    """Positive crossing frequencies psi of any loop, by bracketing |P| = |Z| on a fine grid (sorted).
+
+    For the single mode this reproduces ``single_mode_crossing_frequencies`` (tested); it is the
+    method used for the multi-mode loop, whose Z(i psi) = mu / G(i psi) has poles.
+    """
+    _require_neutral_well_posed(loop)
+    if isinstance(loop, SingleModeLoop):
+        return single_mode_crossing_frequencies(loop)
+    top = crossing_frequency_bound(loop)
+    grid = np.linspace(1e-9, top, samples)
+    values = np.array([_squared_modulus_mismatch(loop, float(p)) for p in grid])
+    found: list[float] = []
+    for left, right, f_left, f_right in zip(grid[:-1], grid[1:], values[:-1], values[1:], strict=True):
+        if np.isfinite(f_left) and np.isfinite(f_right) and f_left * f_right < 0.0:
+            root = float(brentq(lambda p: _squared_modulus_mismatch(loop, p), left, right, xtol=1e-15, rtol=1e-15))
+            # Reject sign changes across poles of G (there the mismatch jumps, it does not vanish).
+            if abs(_squared_modulus_mismatch(loop, root)) < 1e-6 * (1.0 + abs(f_left) + abs(f_right)):
+                found.append(root)
+    return np.array(found)
+
+
+def crossing_phase(loop: Loop, psi: float) -> float:
+    """theta in [0, 2 pi) with exp(-i theta) = -P(i psi) / Z(i psi): the n = 0 value of psi tau."""
+    s = 1j * psi
+    ratio = -complex(msd_polynomial(s, loop.zeta, loop.kappa)) / complex(loop.delayed_stiffness(s))
+    # exp(-i theta) = ratio  =>  theta = -arg(ratio)
+    return float(np.mod(-np.angle(ratio), 2.0 * np.pi))
+
+
+def root_velocity(loop: Loop, root: complex, delay: float) -> complex:
+    """ds/dtau along a root branch: -(dh/dtau) / (dh/ds), with dh/dtau = -s Z(s) exp(-s tau)."""
+    dh_dtau = -root * complex(loop.delayed_stiffness(root)) * complex(np.exp(-root * delay))
+    scale = 1.0
+    if isinstance(loop, MultiModeLoop):  # characteristic() is G(s) h(s): same zeros, scale dh/dtau by G
+        scale = complex(loop.compliance(root))  # type: ignore[assignment]
+    return complex(-(scale * dh_dtau) / complex(loop.characteristic_derivative(root, delay)))
+
+
+def crossings(loop: Loop, max_delay: float) -> list[Crossing]:
+    """All imaginary-axis crossings with 0 < delay <= max_delay, sorted by delay, with direction."""
+    if not (math.isfinite(max_delay) and max_delay > 0.0):
+        raise ValueError(f"max_delay must be a finite number > 0, got {max_delay!r}")
+    result: list[Crossing] = []
+    for psi in crossing_frequencies(loop):
+        theta = crossing_phase(loop, float(psi))
+        branch = 0
+        while True:
+            delay = (theta + 2.0 * math.pi * branch) / psi
+            if delay > max_delay:
+                break
+            if delay > 0.0:
+                velocity = root_velocity(loop, 1j * float(psi), delay)
+                direction: Direction = "destabilising" if velocity.real > 0.0 else "stabilising"
+                result.append(Crossing(float(delay), float(psi), direction, branch))
+            branch += 1
+    result.sort(key=lambda c: c.delay)
+    return result
+
+
+# --- roots ---------------------------------------------------------------------------------
+
+
+def right_half_plane_root_bound(loop: Loop) -> float:
+    """R such that every root with Re s >= 0 has |s| <= R.
+
+    Single mode: for Re s >= 0, |exp(-s tau)| <= 1, so |s^2 + 2 zeta s + kappa^2| <= mu*|s|^2 + |v|,
+    and |s|^2 - 2|zeta||s| - kappa^2 <= |mu*||s|^2 + |v| gives the bound. Multi mode: a generous
+    bound from the large-|s| behaviour of Z, checked in tests by an argument-principle count.
+    """
+    mu = abs(loop.neutral_coefficient)
+    if isinstance(loop, SingleModeLoop):
+        a = 1.0 - mu
+        b = 2.0 * abs(loop.zeta)
+        c = loop.kappa**2 + abs(loop.v)
+        return (b + math.sqrt(b * b + 4.0 * a * c)) / (2.0 * a)
+    return crossing_frequency_bound(loop)
+
+
+@functools.lru_cache(maxsize=64)
+def _collocation_rows(n: int, dim: int) -> FloatArray:
+    """kron(D_N[1:, :], I_dim) on the reference interval [-1, 1] (cached; scaled by 2 / tau by callers)."""
+    return np.asarray(np.kron(_chebyshev_differentiation(n)[1][1:, :], np.eye(dim)), dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=64)
+def _chebyshev_differentiation(n: int) -> tuple[FloatArray, FloatArray]:
+    """Nodes x_j = cos(pi j / n), j = 0..n, and the differentiation matrix (Trefethen, Spectral Methods)."""
+    j = np.arange(n + 1)
+    x = np.cos(np.pi * j / n)
+    c = np.ones(n + 1)
+    c[0] = c[-1] = 2.0
+    c *= (-1.0) ** j
+    dx = x[:, None] - x[None, :]
+    d = np.outer(c, 1.0 / c) / (dx + np.eye(n + 1))
+    d -= np.diag(d.sum(axis=1))
+    return x, d
+
+
+def collocation_degree(loop: Loop, delay: float) -> int:
+    """Chebyshev degree N that resolves all roots with |s| <= R (about R tau / 2 oscillations) and more."""
+    radius = right_half_plane_root_bound(loop)
+    return int(min(160, max(16, math.ceil(1.2 * radius * delay + 14))))
+
+
+def generator_eigenvalues(loop: Loop, delay: float, degree: int | None = None) -> ComplexArray:
+    """Eigenvalues of the Chebyshev collocation of the infinitesimal generator (unrefined).
+
+    State phi on [-tau, 0] at N+1 Chebyshev nodes; rows 1..N: lambda phi_j = (D_N phi)_j; row 0 is the
+    neutral splicing condition lambda (phi(0) - D phi(-tau)) = A0 phi(0) + A1 phi(-tau). Since the
+    block matrix B = I - E with E nilpotent (E^2 = 0), B^-1 = I + E and the problem is a standard one.
+    """
+    d_mat, a0, a1 = loop.state_space()
+    dim = a0.shape[0]
+    n = degree or collocation_degree(loop, delay)
+    # nodes theta_j = tau (x_j - 1) / 2 in [-tau, 0]: theta_0 = 0, theta_N = -tau; d/dtheta = (2 / tau) d/dx
+    size = dim * (n + 1)
+    big = np.empty((size, size))
+    np.multiply(_collocation_rows(n, dim), 2.0 / delay, out=big[dim:, :])
+    big[:dim, :] = 0.0
+    big[:dim, :dim] = a0
+    big[:dim, n * dim :] = a1
+    # B^-1 A: block row 0 += D * (block row N)
+    big[:dim, :] += d_mat @ big[n * dim :, :]
+    return np.asarray(np.linalg.eigvals(big), dtype=np.complex128)
+
+
+def newton_refine(
+    loop: Loop, delay: float, guesses: npt.ArrayLike, tolerance: float = 1e-13, max_iterations: int = 8
+) -> tuple[ComplexArray, npt.NDArray[np.bool_]]:
+    """Newton on h for an array of guesses; returns (roots, converged).
+
+    Converged: the last step was <= tolerance * (1 + |s|). Guesses from the collocation are already
+    close (quadratic convergence from the first step), so a guess that needs more than
+    ``max_iterations`` is a spurious discretisation eigenvalue and is reported as not converged.
+    """
+    s = np.array(guesses, dtype=np.complex128, copy=True)
+    converged = np.zeros(s.shape, dtype=bool)
+    for _ in range(max_iterations):
+        with np.errstate(all="ignore"):
+            step = loop.characteristic(s, delay) / loop.characteristic_derivative(s, delay)
+        step = np.where(np.isfinite(step) & ~converged, step, 0.0)
+        s -= step
+        converged |= np.abs(step) <= tolerance * (1.0 + np.abs(s))
+        if converged.all():
+            break
+    return s, converged
+
+
+@dataclass(frozen=True)
+class RootReport:
+    roots: ComplexArray  # rightmost first, Im >= 0
+    unstable_count: int  # roots with Re > 0, counted with conjugates (algebraic count)
+    neutral_asymptote: float  # ln|mu*_eff| / tau
+
+
+def neutral_spectrum_asymptote(loop: Loop, delay: float) -> float:
+    """Re s of the neutral root chain as |Im s| -> infinity: ln|mu*_eff| / tau (-inf for mu* = 0)."""
+    mu = abs(loop.neutral_coefficient)
+    return -math.inf if mu == 0.0 else math.log(mu) / delay
+
+
+def rightmost_roots(loop: Loop, delay: float, count: int = 6, degree: int | None = None) -> RootReport:
+    """The ``count`` rightmost characteristic roots with Im >= 0, refined by Newton to ~1e-13.
+
+    The unstable count is taken over all refined roots (each pair with Im > 0 counts twice).
+    ``degree`` overrides the collocation degree (default: enough to resolve every root with
+    |s| <= R, the right-half-plane bound; a larger one resolves higher-frequency roots too).
+    """
+    _require_neutral_well_posed(loop)
+    if not (math.isfinite(delay) and delay > 0.0):
+        raise ValueError(f"delay must be a finite number > 0, got {delay!r}")
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
+    eig = generator_eigenvalues(loop, delay, degree)
+    eig = eig[np.isfinite(eig) & (eig.imag >= -1e-9)]
+    radius = right_half_plane_root_bound(loop)
+    # Candidates: the rightmost collocation eigenvalues, and every one that may lie in the closed
+    # right half-plane (all true RHP roots are in |s| <= R, resolved by the chosen degree).
+    order = np.argsort(-eig.real)
+    rightmost = np.zeros(eig.size, dtype=bool)
+    rightmost[order[: count + 6]] = True
+    near_rhp = (np.abs(eig) <= 1.5 * radius) & (eig.real > -0.5)
+    refined, ok = newton_refine(loop, delay, eig[rightmost | near_rhp])
+    refined = refined[ok]
+    refined = np.where(np.abs(refined.imag) < 1e-10 * (1.0 + np.abs(refined)), refined.real + 0j, refined)
+    refined = refined[refined.imag >= 0.0]
+    refined = refined[np.argsort(-refined.real)]
+    # Several candidates may converge to one root: keep the first of each cluster.
+    distinct = np.ones(refined.size, dtype=bool)
+    if refined.size > 1:
+        gaps = np.abs(refined[:, None] - refined[None, :]) <= 1e-8 * (1.0 + np.abs(refined[None, :]))
+        distinct = ~np.any(np.tril(gaps, k=-1), axis=1)
+    roots = refined[distinct]
+    unstable = int(np.sum(np.where(roots.imag > 0.0, 2, 1)[roots.real > 0.0]))
+    return RootReport(roots[:count], unstable, neutral_spectrum_asymptote(loop, delay))
+
+
+def argument_principle_count(
+    loop: Loop, delay: float, radius: float | None = None, real_offset: float = 0.0, points: int = 20000
+) -> int:
+    """Number of zeros of h in {Re s > real_offset, |s - real_offset| < R} by the winding number.
+
+    An independent check of ``rightmost_roots(...).unstable_count`` (R defaults to the proven bound).
+    The contour must not pass through a root; with a fine polyline the winding is exact in practice.
+    """
+    big_r = radius if radius is not None else 1.05 * right_half_plane_root_bound(loop) + 1.0
+    half = points // 2
+    y = np.linspace(big_r, -big_r, half)
+    segment_axis = real_offset + 1j * y
+    phi = np.linspace(-np.pi / 2, np.pi / 2, half)
+    segment_arc = real_offset + big_r * np.exp(1j * phi)
+    contour = np.concatenate([segment_axis, segment_arc[1:], segment_axis[:1]])
+    values = loop.characteristic(contour, delay)
+    if isinstance(loop, MultiModeLoop):
+        # G(s) has poles at s = +-i beta_k^2 on the axis; multiplying by prod(s^2 + beta_k^4) gives an
+        # entire function with the same zeros, so the contour may run along the axis.
+        values = values * np.prod(contour[:, None] ** 2 + loop.betas[None, :] ** 4, axis=1)
+    phase = np.unwrap(np.angle(values))
+    return round(float(phase[-1] - phase[0]) / (2.0 * np.pi))
+
+
+# --- stability chart -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StabilityChart:
+    """Stability over a (delay, mu*) grid: ``stable[i, j]`` for mu_star[i], delay[j]."""
+
+    delay: FloatArray
+    mu_star: FloatArray
+    stable: npt.NDArray[np.bool_]
+    unstable_count: npt.NDArray[np.int64]
+
+
+def stability_chart(
+    zeta: float,
+    kappa: float,
+    delays: npt.ArrayLike,
+    mu_stars: npt.ArrayLike,
+    v_over_mu_star: float = BETA_1_POW4,
+    max_branches: int | None = None,
+) -> StabilityChart:
+    """Number of right-half-plane roots of eq. (2.6) on a (delay, mu*) grid, with v = mu* * v_over_mu_star.
+
+    Vectorised D-subdivision: for each mu*, the count at delay tau is the count of the delay-free
+    polynomial (1 + mu*) s^2 + 2 zeta s + kappa^2 + v plus 2 for each destabilising crossing below tau and
+    minus 2 for each stabilising one (crossings from the corrected closed form). |mu*| >= 1 is unstable
+    for every delay (neutral spectrum in the right half-plane) and is marked with count -1.
+    """
+    tau = np.asarray(delays, dtype=np.float64)
+    mus = np.asarray(mu_stars, dtype=np.float64)
+    if tau.ndim != 1 or mus.ndim != 1 or np.any(tau <= 0.0) or not np.all(np.isfinite(tau)):
+        raise ValueError("delays must be a 1-D array of finite values > 0")
+    if not np.all(np.isfinite(mus)):
+        raise ValueError("mu_stars must be finite")
+    v = mus * v_over_mu_star
+    well_posed = np.abs(mus) < 1.0
+    mu_ok = np.where(well_posed, mus, 0.0)
+    v_ok = np.where(well_posed, v, 0.0)
+    # delay-free polynomial (1 + mu*) s^2 + 2 zeta s + (kappa^2 + v): RHP roots by Routh-Hurwitz on a 2nd-order
+    lead, mid, last = 1.0 + mu_ok, 2.0 * zeta * np.ones_like(mu_ok), kappa**2 + v_ok
+    signs = np.sign(np.stack([lead, mid, last]))
+    base_count = (signs[0] != signs[1]).astype(np.int64) + (signs[1] != signs[2]).astype(np.int64)
+    # crossing frequencies w = psi^2 from the quadratic (both branches)
+    a = 1.0 - mu_ok**2
+    half_b = kappa**2 - 2.0 * zeta**2 - mu_ok * v_ok
+    c = kappa**4 - v_ok**2
+    disc = half_b**2 - a * c
+    sqrt_disc = np.sqrt(np.where(disc >= 0.0, disc, 0.0))
+    counts = np.repeat(base_count[:, None], tau.size, axis=1)
+    tau_max = float(tau.max())
+    for sign in (1.0, -1.0):
+        w = (half_b + sign * sqrt_disc) / a
+        valid = well_posed & (disc > 0.0) & (w > 0.0)
+        psi = np.sqrt(np.where(valid, w, 1.0))
+        z = v_ok - mu_ok * psi**2
+        z = np.where(np.abs(z) > 0.0, z, 1e-300)
+        cos_t = (psi**2 - kappa**2) / z
+        sin_t = 2.0 * zeta * psi / z
+        theta = np.mod(np.arctan2(sin_t, cos_t), 2.0 * np.pi)
+        # direction: sign of Re ds/dtau is the same on every branch n of one psi (standard result for a
+        # fixed psi: it depends only on the slope of |P|^2 - |Z|^2 in w); evaluated at n = 0 per mu*.
+        s0 = 1j * psi
+        tau0 = np.where(theta > 0.0, theta / psi, 2.0 * np.pi / psi)
+        e = np.exp(-s0 * tau0)
+        zs = mu_ok * s0**2 + v_ok
+        dh_ds = 2.0 * s0 + 2.0 * zeta + (2.0 * mu_ok * s0 - tau0 * zs) * e
+        velocity = (s0 * zs * e) / dh_ds
+        direction = np.where(velocity.real > 0.0, 2, -2).astype(np.int64)
+        n_max = int(np.ceil(np.max(np.where(valid, psi, 0.0)) * tau_max / (2.0 * np.pi))) + 1
+        if max_branches is not None:
+            n_max = min(n_max, max_branches)
+        for n in range(n_max + 1):
+            tau_n = (theta + 2.0 * np.pi * n) / psi
+            active = valid & (tau_n > 0.0)
+            crossed = active[:, None] & (tau[None, :] > tau_n[:, None])
+            counts += crossed * direction[:, None]
+    counts = np.where(well_posed[:, None], counts, -1)
+    return StabilityChart(tau, mus, (counts == 0), counts.astype(np.int64))
