@@ -264,7 +264,14 @@ def _cmd_report(args: argparse.Namespace) -> dict[str, Any]:
     from rtds_core.report import write_stability_report
 
     problem = _problem(args)
-    return write_stability_report(problem.equation, problem.time_unit_s, args.out, source=str(args.params))
+    if args.delays and min(args.delays) <= 0:
+        raise UsageError("--delays must be > 0")
+    if args.max_delay is not None and args.max_delay <= 0:
+        raise UsageError("--max-delay must be > 0")
+    summary: dict[str, Any] = write_stability_report(
+        problem.equation, problem.time_unit_s, args.out, source=str(args.params), delays=args.delays,
+        max_delay=args.max_delay)
+    return summary
 
 
 # --- entry point -----------------------------------------------------------------------------
@@ -303,6 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="the full stability report for a preset: Markdown + PNG + JSON")
     p.add_argument("--params", type=Path, required=True, help="ROS 2 parameter YAML (preset)")
+    p.add_argument("--delays", type=_finite, nargs="+", help="delays to analyse and simulate besides the preset's")
+    p.add_argument("--max-delay", type=_finite, help="delay range of crossings, sweep and chart")
     p.add_argument("--out", type=Path, default=Path("out/report"), help="output folder")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(handler=_cmd_report)

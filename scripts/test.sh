@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# All tests (README command 2), run after scripts/setup.sh by `make test` (and by .ci/run).
+# Fails when any test fails, and when lint or type checks fail.
+set -euo pipefail
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$repo"
+venv="$repo/.venv"
+echo "[test] ruff"
+"$venv/bin/ruff" check ros2_ws/src tests bench
+echo "[test] mypy --strict rtds_core"
+(cd ros2_ws/src/rtds_core && MYPYPATH=. "$venv/bin/mypy" --strict -p rtds_core)
+echo "[test] pytest"
+"$venv/bin/python" -m pytest tests "$@"

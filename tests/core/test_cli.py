@@ -1,0 +1,145 @@
+"""rtds_theory: the installed executable, its JSON contract, units and one-line errors."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rtds_core.characteristic import SingleModeLoop
+from rtds_core.cli import main
+from rtds_core.parameters import ExperimentParameters, load_parameters
+
+REPO = Path(__file__).resolve().parents[2]
+EXECUTABLE = REPO / "ros2_ws" / "install" / "rtds_core" / "lib" / "rtds_core" / "rtds_theory"
+PRESETS = REPO / "ros2_ws" / "src" / "rtds_bringup" / "config"
+SECTION5_ARGS = ["--zeta", "0.003", "--kappa", "5.4", "--mu-star", "0.6"]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(EXECUTABLE), *args], capture_output=True, text=True, timeout=120, check=False)
+
+
+@pytest.mark.skipif(not EXECUTABLE.exists(), reason="workspace not built: run scripts/setup.sh")
+def test_installed_executable_prints_crossings_json() -> None:
+    result = _run("crossings", *SECTION5_ARGS, "--max-delay", "3", "--json")
+    assert result.returncode == 0, result.stderr
+    payload = json.loads(result.stdout)
+    delays = [c["delay"] for c in payload["crossings"]]
+    assert delays == sorted(delays) and len(delays) == 6
+    loop = SingleModeLoop(0.003, 5.4, 0.6)
+    for c in payload["crossings"]:
+        assert c["direction"] in ("destabilising", "stabilising")
+        assert abs(complex(loop.characteristic(1j * c["angular_frequency"], c["delay"]))) < 1e-10
+
+
+@pytest.mark.skipif(not EXECUTABLE.exists(), reason="workspace not built: run scripts/setup.sh")
+def test_installed_executable_bad_argument_is_one_line_exit_2() -> None:
+    result = _run("roots", *SECTION5_ARGS, "--delay", "minus-one")
+    assert result.returncode == 2
+    assert result.stdout == ""
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in result.stderr
+
+
+def test_roots_json_contract(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["roots", *SECTION5_ARGS, "--delay", "0.9", "--count", "4", "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    roots = payload["roots"]
+    assert len(roots) == 4 and payload["unstable_count"] == 2
+    assert all(r["imag"] >= 0 for r in roots)
+    assert [r["real"] for r in roots] == sorted((r["real"] for r in roots), reverse=True)
+    loop = SingleModeLoop(0.003, 5.4, 0.6)
+    for r in roots:
+        assert abs(complex(loop.characteristic(complex(r["real"], r["imag"]), 0.9))) < 1e-10
+
+
+def test_v_option_changes_the_delayed_stiffness(capsys: pytest.CaptureFixture[str]) -> None:
+    main(["crossings", *SECTION5_ARGS, "--v", "3.0", "--max-delay", "3", "--json"])
+    payload = json.loads(capsys.readouterr().out)
+    loop = SingleModeLoop(0.003, 5.4, 0.6, 3.0)
+    for c in payload["crossings"]:
+        assert abs(complex(loop.characteristic(1j * c["angular_frequency"], c["delay"]))) < 1e-10
+
+
+def test_physical_params_answer_in_seconds_and_hz(capsys: pytest.CaptureFixture[str]) -> None:
+    preset = PRESETS / "paper_experiment.yaml"
+    assert main(["roots", "--params", str(preset), "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    rig = load_parameters(preset)
+    assert isinstance(rig, ExperimentParameters)
+    assert payload["delay"] == pytest.approx(0.017)
+    eq = rig.to_equation()
+    omega0 = rig.beam.reference_angular_frequency_rad_per_s
+    first = payload["roots"][0]
+    # the dimensional root divided by omega_0 is a root of the nondimensional equation
+    s = complex(first["real"], first["imag"]) / omega0
+    assert abs(complex(SingleModeLoop(eq.zeta, eq.kappa, eq.mu_star).characteristic(s, eq.delay))) < 1e-10
+    assert first["frequency_hz"] == pytest.approx(first["imag"] / (2 * math.pi))
+
+
+def test_param_file_delay_override_is_in_seconds(capsys: pytest.CaptureFixture[str]) -> None:
+    main(["roots", "--params", str(PRESETS / "paper_experiment.yaml"), "--delay", "0.05", "--json"])
+    assert json.loads(capsys.readouterr().out)["delay"] == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["roots", "--kappa", "5.4", "--delay", "1"],
+        ["roots", *SECTION5_ARGS],
+        ["roots", "--zeta", "0.003", "--kappa", "5.4", "--mu-star", "1.0", "--delay", "1"],
+        ["roots", *SECTION5_ARGS, "--delay", "nan"],
+        ["roots", *SECTION5_ARGS, "--delay", "-1"],
+        ["crossings", *SECTION5_ARGS, "--max-delay", "0"],
+        ["chart", *SECTION5_ARGS, "--delay-range", "3:1:10"],
+        ["roots", "--params", "/no/such/file.yaml", "--delay", "1"],
+        ["roots", "--params", str(PRESETS / "paper_section5.yaml"), "--zeta", "0.1"],
+        ["nonsense"],
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rtds_theory: error:")
+
+
+def test_chart_writes_png_and_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["chart", *SECTION5_ARGS, "--delay-range", "0.05:3:60", "--mu-star-range", "0:0.95:40",
+                 "--out", str(tmp_path), "--json", "--rows"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert Path(payload["png"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "stability_chart.json").exists()
+    row = next(r for r in payload["rows"] if abs(r["mu_star"] - 0.6) < 0.02)
+    assert row["switch_delays"], "mu* near 0.6 switches stability within 0..3"
+
+
+def test_response_writes_png_and_matches_theory(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["response", *SECTION5_ARGS, "--delays", "0.2", "--omega-range", "4:7:31", "--out",
+                 str(tmp_path), "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    loop = SingleModeLoop(0.003, 5.4, 0.6)
+    omega = np.array(payload["angular_frequency"])
+    exact = np.array(payload["series"][0]["exact_amplitude"])
+    np.testing.assert_allclose(exact, 1.0 / np.abs(loop.characteristic(1j * omega, 0.2)), rtol=1e-12)
+    assert Path(payload["png"]).exists()
+
+
+def test_report_for_section5(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["report", "--params", str(PRESETS / "paper_section5.yaml"), "--delays", "0.9", "--out",
+                 str(tmp_path), "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert Path(payload["report"]).exists()
+    by_delay = {round(r["delay"], 6): r for r in payload["delays"]}
+    assert by_delay[0.2]["stable"] and not by_delay[0.9]["stable"]
+    # the simulated growth rate is the rightmost root's real part
+    assert by_delay[0.9]["growth_rate_simulated"] == pytest.approx(by_delay[0.9]["rightmost_root"]["real"], rel=1e-3)
+    assert by_delay[0.2]["steady_amplitude_simulated"] == pytest.approx(by_delay[0.2]["steady_amplitude_exact"],
+                                                                        rel=1e-4)
+    for figure in payload["figures"].values():
+        assert Path(figure).read_bytes()[:4] == b"\x89PNG"
