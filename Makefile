@@ -16,8 +16,8 @@ test: setup
 	bash scripts/test.sh
 
 lint: setup
-	$(VENV)/bin/ruff check ros2_ws/src tests bench
-	cd ros2_ws/src/rtds_core && ../../../$(VENV)/bin/mypy --strict rtds_core
+	$(VENV)/bin/ruff check .
+	cd ros2_ws/src/rtds_core && MYPYPATH=. ../../../$(VENV)/bin/mypy --strict -p rtds_core
 
 bench:
 	bash scripts/setup.sh --bench

@@ -6,7 +6,7 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$repo"
 venv="$repo/.venv"
 echo "[test] ruff"
-"$venv/bin/ruff" check ros2_ws/src tests bench
+"$venv/bin/ruff" check .
 echo "[test] mypy --strict rtds_core"
 (cd ros2_ws/src/rtds_core && MYPYPATH=. "$venv/bin/mypy" --strict -p rtds_core)
 echo "[test] pytest"
