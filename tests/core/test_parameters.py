@@ -102,7 +102,7 @@ def test_presets_load_as_the_paper_states() -> None:
         ("/**:\n  ros__parameters:\n    equation: {zeta: 0.1, kappa: 2}\n", "missing parameter equation.mu_star"),
         ("/**:\n  ros__parameters:\n    equation: {zeta: 0.1, kappa: 2, mu_star: 0.1}\n    msd: {mass_kg: 1}\n",
          "not both"),
-        ("/**:\n  ros__parameters:\n    equation: {zeta: abc, kappa: 2, mu_star: 0.1}\n", "zeta must be a number"),
+        ("/**:\n  ros__parameters:\n    equation: {zeta: abc, kappa: 2, mu_star: 0.1}\n", "zeta must be a real number"),
     ],
 )
 def test_bad_files_give_one_clear_error(tmp_path: Path, text: str, message: str) -> None:

@@ -31,15 +31,13 @@ import numpy as np
 import numpy.typing as npt
 
 from rtds_core.beam_modes import clamped_free_eigenvalues, tip_values
+from rtds_core.validation import checked_number
 
 ComplexArray = npt.NDArray[np.complex128]
 FloatArray = npt.NDArray[np.float64]
 BETA_1_POW4: float = float(clamped_free_eigenvalues(1)[0] ** 4)
 
 
-def _require_finite(name: str, value: float) -> None:
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
 
 
 class Loop(Protocol):
@@ -85,10 +83,10 @@ class SingleModeLoop:
 
     def __post_init__(self) -> None:
         for name in ("zeta", "kappa", "mu_star"):
-            _require_finite(name, getattr(self, name))
+            checked_number(name, getattr(self, name))
         if np.isnan(self.v):
             object.__setattr__(self, "v", self.mu_star * BETA_1_POW4)
-        _require_finite("v", self.v)
+        checked_number("v", self.v)
         if self.kappa <= 0.0:
             raise ValueError(f"kappa must be > 0, got {self.kappa}")
 
@@ -139,7 +137,7 @@ class MultiModeLoop:
 
     def __post_init__(self) -> None:
         for name in ("zeta", "kappa", "mu"):
-            _require_finite(name, getattr(self, name))
+            checked_number(name, getattr(self, name))
         if self.mode_count < 1:
             raise ValueError(f"mode_count must be >= 1, got {self.mode_count}")
         if self.kappa <= 0.0:

@@ -49,6 +49,7 @@ import numpy.typing as npt
 from scipy.linalg import expm
 
 from rtds_core.characteristic import SingleModeLoop
+from rtds_core.validation import checked_number
 
 FloatArray = npt.NDArray[np.float64]
 HistoryFunction = Callable[[FloatArray], tuple[npt.ArrayLike, npt.ArrayLike, npt.ArrayLike]]
@@ -225,15 +226,6 @@ def step_operators(
     return propagator, weights, sinusoid
 
 
-def _finite(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return number
-
-
 def _history_delayed_part(
     history: HistoryFunction | None, loop: SingleModeLoop, delay: float, m: int
 ) -> tuple[FloatArray, float, float]:
@@ -292,11 +284,11 @@ def simulate_neutral_dde(
     """
     if not isinstance(loop, SingleModeLoop):
         raise ValueError(f"loop must be a SingleModeLoop, got {type(loop).__name__}")
-    delay = _finite("delay", delay)
-    forcing_amplitude = _finite("forcing_amplitude", forcing_amplitude)
-    forcing_angular_frequency = _finite("forcing_angular_frequency", forcing_angular_frequency)
-    duration = _finite("duration", duration)
-    max_step = _finite("max_step", max_step)
+    delay = checked_number("delay", delay)
+    forcing_amplitude = checked_number("forcing_amplitude", forcing_amplitude)
+    forcing_angular_frequency = checked_number("forcing_angular_frequency", forcing_angular_frequency)
+    duration = checked_number("duration", duration)
+    max_step = checked_number("max_step", max_step)
     if delay <= 0.0:
         raise ValueError(f"delay must be > 0, got {delay:g}")
     if duration <= 0.0:

@@ -31,7 +31,8 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
-from rtds_core.parameters import BeamProperties, ParameterError, _check
+from rtds_core.parameters import BeamProperties
+from rtds_core.validation import ParameterError, checked_number
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -77,7 +78,7 @@ class FiniteElementBeam:
 
     def __post_init__(self) -> None:
         for name in ("flexural_rigidity_n_m2", "mass_per_length_kg_per_m", "length_m"):
-            object.__setattr__(self, name, _check(name, getattr(self, name), positive=True))
+            object.__setattr__(self, name, checked_number(name, getattr(self, name), positive=True))
         object.__setattr__(self, "element_count", _check_count("element_count", self.element_count, 1))
 
     @classmethod
@@ -290,14 +291,14 @@ class PrescribedTipBeamStepper:
         if not isinstance(beam, FiniteElementBeam):
             raise ParameterError(f"beam must be a FiniteElementBeam, got {type(beam).__name__}")
         self._beam = beam
-        self._h = _check("sample_period_s", sample_period_s, positive=True)
-        alpha = _check("rayleigh_mass_per_s", rayleigh_mass_per_s, non_negative=True)
-        beta = _check("rayleigh_stiffness_s", rayleigh_stiffness_s, non_negative=True)
+        self._h = checked_number("sample_period_s", sample_period_s, positive=True)
+        alpha = checked_number("rayleigh_mass_per_s", rayleigh_mass_per_s, non_negative=True)
+        beta = checked_number("rayleigh_stiffness_s", rayleigh_stiffness_s, non_negative=True)
         m, k = beam.mass_matrix, beam.stiffness_matrix
         free, p = beam.free_indices, beam.tip_displacement_index
         m_ff, k_ff = m[np.ix_(free, free)], k[np.ix_(free, free)]
         if modal_damping_ratio is not None:
-            zeta = _check("modal_damping_ratio", modal_damping_ratio, non_negative=True)
+            zeta = checked_number("modal_damping_ratio", modal_damping_ratio, non_negative=True)
             if alpha or beta:
                 raise ParameterError(
                     "modal_damping_ratio excludes rayleigh_mass_per_s / rayleigh_stiffness_s: give one kind"

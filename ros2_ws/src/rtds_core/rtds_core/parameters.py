@@ -30,23 +30,9 @@ from typing import Any
 import yaml
 
 from rtds_core.beam_modes import clamped_free_eigenvalue, tip_value
+from rtds_core.validation import ParameterError, checked_number
 
-
-class ParameterError(ValueError):
-    """A parameter is missing, of the wrong type or out of range; the message names it."""
-
-
-def _check(name: str, value: object, *, positive: bool = False, non_negative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{name} must be a number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ParameterError(f"{name} must be finite, got {value!r}")
-    if positive and number <= 0.0:
-        raise ParameterError(f"{name} must be > 0, got {number:g}")
-    if non_negative and number < 0.0:
-        raise ParameterError(f"{name} must be >= 0, got {number:g}")
-    return number
+__all__ = ["BeamProperties", "EquationParameters", "ExperimentParameters", "ParameterError", "load_parameters"]
 
 
 BETA_1 = clamped_free_eigenvalue(1)
@@ -65,7 +51,7 @@ class BeamProperties:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            object.__setattr__(self, f.name, _check(f"beam.{f.name}", getattr(self, f.name), positive=True))
+            object.__setattr__(self, f.name, checked_number(f"beam.{f.name}", getattr(self, f.name), positive=True))
 
     @property
     def second_moment_of_area_m4(self) -> float:
@@ -119,15 +105,15 @@ class EquationParameters:
     v: float = float("nan")
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "zeta", _check("zeta", self.zeta, non_negative=True))
-        object.__setattr__(self, "kappa", _check("kappa", self.kappa, positive=True))
-        object.__setattr__(self, "mu_star", _check("mu_star", self.mu_star, non_negative=True))
-        object.__setattr__(self, "alpha_star", _check("alpha_star", self.alpha_star))
-        object.__setattr__(self, "omega", _check("omega", self.omega, non_negative=True))
-        object.__setattr__(self, "delay", _check("delay", self.delay, non_negative=True))
+        object.__setattr__(self, "zeta", checked_number("zeta", self.zeta, non_negative=True))
+        object.__setattr__(self, "kappa", checked_number("kappa", self.kappa, positive=True))
+        object.__setattr__(self, "mu_star", checked_number("mu_star", self.mu_star, non_negative=True))
+        object.__setattr__(self, "alpha_star", checked_number("alpha_star", self.alpha_star))
+        object.__setattr__(self, "omega", checked_number("omega", self.omega, non_negative=True))
+        object.__setattr__(self, "delay", checked_number("delay", self.delay, non_negative=True))
         if isinstance(self.v, float) and math.isnan(self.v):
             object.__setattr__(self, "v", self.mu_star * BETA_1**4)
-        object.__setattr__(self, "v", _check("v", self.v))
+        object.__setattr__(self, "v", checked_number("v", self.v))
 
     @property
     def mu(self) -> float:
@@ -163,6 +149,17 @@ class EquationParameters:
         )
 
 
+#: attribute -> (ROS parameter name, constraint keyword of checked_number or "" for any finite value)
+_EXPERIMENT_CONSTRAINTS = {
+    "msd_mass_kg": ("msd.mass_kg", "positive"),
+    "msd_damping_n_s_per_m": ("msd.damping_n_s_per_m", "non_negative"),
+    "msd_stiffness_n_per_m": ("msd.stiffness_n_per_m", "positive"),
+    "forcing_amplitude_n": ("forcing.amplitude_n", ""),
+    "forcing_frequency_hz": ("forcing.frequency_hz", "non_negative"),
+    "delay_s": ("transfer.delay_s", "non_negative"),
+}
+
+
 @dataclass(frozen=True)
 class ExperimentParameters:
     """The physical test (SI): beam, numerical MSD, sinusoidal forcing, transfer-system delay."""
@@ -176,17 +173,9 @@ class ExperimentParameters:
     delay_s: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "msd_mass_kg", _check("msd.mass_kg", self.msd_mass_kg, positive=True))
-        damping = _check("msd.damping_n_s_per_m", self.msd_damping_n_s_per_m, non_negative=True)
-        object.__setattr__(self, "msd_damping_n_s_per_m", damping)
-        object.__setattr__(
-            self, "msd_stiffness_n_per_m", _check("msd.stiffness_n_per_m", self.msd_stiffness_n_per_m, positive=True)
-        )
-        object.__setattr__(self, "forcing_amplitude_n", _check("forcing.amplitude_n", self.forcing_amplitude_n))
-        object.__setattr__(
-            self, "forcing_frequency_hz", _check("forcing.frequency_hz", self.forcing_frequency_hz, non_negative=True)
-        )
-        object.__setattr__(self, "delay_s", _check("transfer.delay_s", self.delay_s, non_negative=True))
+        for attribute, (name, constraint) in _EXPERIMENT_CONSTRAINTS.items():
+            value = checked_number(name, getattr(self, attribute), **{constraint: True} if constraint else {})
+            object.__setattr__(self, attribute, value)
 
     @property
     def time_unit_s(self) -> float:

@@ -32,6 +32,8 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
+from rtds_core.validation import checked_number
+
 FloatArray = npt.NDArray[np.float64]
 _Function = TypeVar("_Function", bound=Callable[..., Any])
 
@@ -45,19 +47,6 @@ QUERY_TOLERANCE_SAMPLES = 1e-6
 def typed_njit(function: _Function) -> _Function:
     """``numba.njit(cache=True)`` that keeps the Python signature for mypy."""
     return cast(_Function, numba.njit(cache=True)(function))
-
-
-def _finite(name: str, value: float, *, positive: bool = False, non_negative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and number <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {number:g}")
-    if non_negative and number < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {number:g}")
-    return number
 
 
 class Command(NamedTuple):
@@ -191,12 +180,12 @@ class MsdStepper:
         forcing_frequency_hz: float,
         sample_period_s: float,
     ) -> None:
-        self.mass_kg = _finite("mass_kg", mass_kg, positive=True)
-        self.damping_n_s_per_m = _finite("damping_n_s_per_m", damping_n_s_per_m, non_negative=True)
-        self.stiffness_n_per_m = _finite("stiffness_n_per_m", stiffness_n_per_m, positive=True)
-        self.forcing_amplitude_n = _finite("forcing_amplitude_n", forcing_amplitude_n)
-        self.forcing_frequency_hz = _finite("forcing_frequency_hz", forcing_frequency_hz, non_negative=True)
-        self.sample_period_s = _finite("sample_period_s", sample_period_s, positive=True)
+        self.mass_kg = checked_number("mass_kg", mass_kg, positive=True)
+        self.damping_n_s_per_m = checked_number("damping_n_s_per_m", damping_n_s_per_m, non_negative=True)
+        self.stiffness_n_per_m = checked_number("stiffness_n_per_m", stiffness_n_per_m, positive=True)
+        self.forcing_amplitude_n = checked_number("forcing_amplitude_n", forcing_amplitude_n)
+        self.forcing_frequency_hz = checked_number("forcing_frequency_hz", forcing_frequency_hz, non_negative=True)
+        self.sample_period_s = checked_number("sample_period_s", sample_period_s, positive=True)
         self.angular_frequency_rad_per_s = 2.0 * math.pi * self.forcing_frequency_hz
         #: Precomputed one-sample coefficients, shape (18,), read-only (layout in the module source).
         self.coefficients: FloatArray = msd_coefficients(
@@ -352,8 +341,8 @@ class DelayLine:
     """
 
     def __init__(self, delay_s: float, sample_period_s: float, extra_history_samples: int = 0) -> None:
-        self.delay_s = _finite("delay_s", delay_s, non_negative=True)
-        self.sample_period_s = _finite("sample_period_s", sample_period_s, positive=True)
+        self.delay_s = checked_number("delay_s", delay_s, non_negative=True)
+        self.sample_period_s = checked_number("sample_period_s", sample_period_s, positive=True)
         if extra_history_samples < 0:
             raise ValueError(f"extra_history_samples must be >= 0, got {extra_history_samples}")
         samples = self.delay_s / self.sample_period_s
@@ -471,9 +460,9 @@ class SingleModeBeamStepper:
     """
 
     def __init__(self, tip_mass_kg: float, tip_stiffness_n_per_m: float, tip_damping_n_s_per_m: float = 0.0) -> None:
-        self.tip_mass_kg = _finite("tip_mass_kg", tip_mass_kg, non_negative=True)
-        self.tip_stiffness_n_per_m = _finite("tip_stiffness_n_per_m", tip_stiffness_n_per_m)
-        self.tip_damping_n_s_per_m = _finite("tip_damping_n_s_per_m", tip_damping_n_s_per_m, non_negative=True)
+        self.tip_mass_kg = checked_number("tip_mass_kg", tip_mass_kg, non_negative=True)
+        self.tip_stiffness_n_per_m = checked_number("tip_stiffness_n_per_m", tip_stiffness_n_per_m)
+        self.tip_damping_n_s_per_m = checked_number("tip_damping_n_s_per_m", tip_damping_n_s_per_m, non_negative=True)
         single_mode_force(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # compile / load from cache now
 
     def step(self, tip_displacement_m: float, tip_velocity_m_per_s: float, tip_acceleration_m_per_s2: float) -> float:
