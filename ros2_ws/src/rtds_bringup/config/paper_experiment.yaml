@@ -3,6 +3,8 @@
 # values for steel are assumed (210 GPa, 7850 kg/m^3).
 /**:
   ros__parameters:
+    units: SI
+    sample_period_s: 0.001
     beam:
       youngs_modulus_pa: 2.1e+11
       density_kg_per_m3: 7850.0

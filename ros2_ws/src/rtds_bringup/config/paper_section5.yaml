@@ -2,6 +2,8 @@
 # v defaults to mu_star * beta_1^4; delay is in the same time unit.
 /**:
   ros__parameters:
+    units: equation
+    sample_period_s: 0.001
     equation:
       zeta: 0.003
       kappa: 5.4

@@ -23,7 +23,6 @@ kink of q'' to every t = j tau, inside the interval that the delayed read interp
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -242,18 +241,32 @@ def _check_delay(delay: float, sample_period: float, name: str) -> None:
         raise ValueError(f"{name} = {delay:g} must be at least one sample period ({sample_period:g})")
 
 
+def _fe_beam_stepper(
+    flexural_rigidity: float, mass_per_length: float, length: float, sample_period: float, element_count: int,
+    modal_damping_ratio: float,
+) -> BeamStepper:
+    from rtds_core.fe_beam import FiniteElementBeam, PrescribedTipBeamStepper
+
+    beam = FiniteElementBeam(flexural_rigidity, mass_per_length, length, element_count=element_count)
+    return PrescribedTipBeamStepper(
+        beam, sample_period, modal_damping_ratio=modal_damping_ratio if modal_damping_ratio > 0.0 else None
+    )
+
+
 def loop_from_experiment(
     params: ExperimentParameters,
     sample_period_s: float = 1e-3,
     beam: BeamKind = "single_mode",
     *,
     fe_element_count: int = 10,
+    fe_modal_damping_ratio: float = 0.0,
 ) -> LoopComponents:
     """Steppers of the physical experiment (SI units).
 
     ``beam="single_mode"``: the first-mode tip-equivalent mass m L / u_1(1)^2 and stiffness
     (``BeamProperties.tip_mass_kg``, ``tip_stiffness_n_per_m``), undamped. ``beam="fe"``: the Hermite-cubic
-    FE cantilever with ``fe_element_count`` elements and a prescribed tip (``rtds_core.fe_beam``), undamped.
+    FE cantilever with ``fe_element_count`` elements and a prescribed tip (``rtds_core.fe_beam``), with
+    ``fe_modal_damping_ratio`` on its tip-constrained modes (0: undamped).
     Raises ValueError if the delay is shorter than one sample period.
     """
     _check_delay(params.delay_s, sample_period_s, "transfer.delay_s")
@@ -270,26 +283,57 @@ def loop_from_experiment(
     if beam == "single_mode":
         beam_stepper = SingleModeBeamStepper(params.beam.tip_mass_kg, params.beam.tip_stiffness_n_per_m)
     elif beam == "fe":
-        if importlib.util.find_spec("rtds_core.fe_beam") is None:
-            raise NotImplementedError("beam='fe' needs rtds_core.fe_beam (not available in this installation)")
-        from rtds_core.fe_beam import FiniteElementBeam, PrescribedTipBeamStepper
-
-        beam_stepper = PrescribedTipBeamStepper(
-            FiniteElementBeam.from_beam(params.beam, element_count=fe_element_count), sample_period_s
-        )
+        beam_stepper = _fe_beam_stepper(
+            params.beam.flexural_rigidity_n_m2, params.beam.mass_per_length_kg_per_m, params.beam.length_m,
+            sample_period_s, fe_element_count, fe_modal_damping_ratio)
     else:
         raise ValueError(f"beam must be 'single_mode' or 'fe', got {beam!r}")
     return LoopComponents(msd, delay_line, beam_stepper)
 
 
-def loop_from_equation(params: EquationParameters, sample_period: float = 1e-3) -> LoopComponents:
+def loop_from_equation(
+    params: EquationParameters,
+    sample_period: float = 1e-3,
+    beam: BeamKind = "single_mode",
+    *,
+    fe_element_count: int = 10,
+    fe_modal_damping_ratio: float = 0.0,
+) -> LoopComponents:
     """Steppers of eq. (2.6) in equation units (time unit 1 / omega_0, everything nondimensional).
 
     M = 1, C = 2 zeta, K = kappa^2, A = alpha*, forcing frequency omega / (2 pi), delay tau; single-mode
-    beam with tip mass mu* and tip stiffness v. Raises ValueError if tau is shorter than one sample.
+    beam with tip mass mu* and tip stiffness v. ``beam="fe"``: the FE beam in the same units (length 1,
+    E I = mass per length = mu, so omega_0 = 1 and the beam's mass is mu = m L / M); it needs the physical
+    v = mu* beta_1^4. Raises ValueError if tau is shorter than one sample.
     """
     _check_delay(params.delay, sample_period, "delay")
     msd = MsdStepper(
         1.0, 2.0 * params.zeta, params.kappa**2, params.alpha_star, params.omega / (2.0 * math.pi), sample_period
     )
-    return LoopComponents(msd, DelayLine(params.delay, sample_period), SingleModeBeamStepper(params.mu_star, params.v))
+    beam_stepper: BeamStepper
+    if beam == "single_mode":
+        beam_stepper = SingleModeBeamStepper(params.mu_star, params.v)
+    elif beam == "fe":
+        if not params.has_physical_beam:
+            raise ValueError("beam='fe' needs v = mu_star * beta_1^4 (a physical beam)")
+        beam_stepper = _fe_beam_stepper(params.mu, params.mu, 1.0, sample_period, fe_element_count,
+                                        fe_modal_damping_ratio)
+    else:
+        raise ValueError(f"beam must be 'single_mode' or 'fe', got {beam!r}")
+    return LoopComponents(msd, DelayLine(params.delay, sample_period), beam_stepper)
+
+
+def build_loop(
+    params: ExperimentParameters | EquationParameters,
+    sample_period: float,
+    beam: BeamKind = "single_mode",
+    *,
+    fe_element_count: int = 10,
+    fe_modal_damping_ratio: float = 0.0,
+) -> LoopComponents:
+    """``loop_from_experiment`` or ``loop_from_equation``, by the kind of parameter set."""
+    if isinstance(params, ExperimentParameters):
+        return loop_from_experiment(params, sample_period, beam, fe_element_count=fe_element_count,
+                                    fe_modal_damping_ratio=fe_modal_damping_ratio)
+    return loop_from_equation(params, sample_period, beam, fe_element_count=fe_element_count,
+                              fe_modal_damping_ratio=fe_modal_damping_ratio)

@@ -1,0 +1,137 @@
+"""beam_node: the physical substructure. Emulated (rtds_core single-mode or FE beam) or a lab's driver.
+
+Subscribes ``actuator_command``, answers each sample with ``interface_force`` (trajectory_msgs/
+JointTrajectory: effort = load-cell force in N, positions = encoder tip displacement in m; same stamps as
+the command it answers) and, when ``publish_sensor_topics`` is true, one ``load_cell``
+(geometry_msgs/WrenchStamped, force.z) and one ``encoder`` (sensor_msgs/JointState) message per sample
+stamped with the execution time. Event driven in both modes: a sample is applied when its command
+arrives. The driver interface is documented in rtds_beam_emulator/driver.py.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver
+from rtds_common.experiment import BEAM_MODEL_SPECS
+from rtds_common.loop_node import LoopNode
+from rtds_common.qos import LOOP_QOS
+from rtds_common.runtime import ParameterSpec, run_node
+from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder
+from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
+from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
+from rtds_core.validation import ParameterError
+
+SPECS: tuple[ParameterSpec, ...] = BEAM_MODEL_SPECS + (
+    ParameterSpec("driver", "emulated", "'emulated' or a lab driver 'package.module:ClassName'"),
+    ParameterSpec("publish_sensor_topics", True, "also publish load_cell and encoder, one message per sample"),
+    ParameterSpec("sensor.force_noise_n", 0.0, "emulated load-cell noise, standard deviation (N)", 0.0, 1e6),
+    ParameterSpec("sensor.force_resolution_n", 0.0, "emulated load-cell quantisation step (N), 0 = off", 0.0, 1e6),
+    ParameterSpec("sensor.encoder_noise_m", 0.0, "emulated encoder noise, standard deviation (m)", 0.0, 10.0),
+    ParameterSpec("sensor.encoder_resolution_m", 0.0, "emulated encoder quantisation step (m), 0 = off", 0.0, 10.0),
+    ParameterSpec("sensor.seed", 0, "seed of the emulated sensor noise", 0, 2**31 - 1),
+)
+
+
+class BeamNode(LoopNode):
+    def __init__(self) -> None:
+        super().__init__("beam_node", SPECS)
+        o = self.options
+        self.driver: BeamDriver
+        if o["driver"] == "emulated":
+            stepper = self.setup.loop(o["beam_model"], int(o["fe.element_count"]), float(o["fe.modal_damping_ratio"])).beam
+            self.driver = EmulatedBeamDriver(stepper, o["sensor.force_noise_n"], o["sensor.force_resolution_n"],
+                                             o["sensor.encoder_noise_m"], o["sensor.encoder_resolution_m"],
+                                             int(o["sensor.seed"]))
+        else:
+            prefix = "driver_parameters."
+            plugin_parameters = {name[len(prefix):]: p.value for name, p in self._parameter_overrides.items()
+                                 if name.startswith(prefix)}
+            try:
+                self.driver = make_plugin_driver(o["driver"], plugin_parameters, self.setup.sample_period)
+            except ValueError as error:
+                raise ParameterError(f"parameter driver: {error}") from None
+        self.driver.reset()
+        self.publisher = self.raw_publisher(INTERFACE_FORCE)
+        self.sensors = bool(o["publish_sensor_topics"])
+        self.load_cell = self.create_publisher(WrenchStamped, LOAD_CELL, LOOP_QOS) if self.sensors else None
+        self.encoder = self.create_publisher(JointState, ENCODER, LOOP_QOS) if self.sensors else None
+        self.wrench_bytes = WrenchStampedEncoder("load_cell")
+        self.joint_state_bytes = JointStateEncoder(JOINT_NAME)
+        self.loop.subscribe_raw(JointTrajectory, ACTUATOR_COMMAND, self._on_command)
+        self.applied = 0
+        self.next_index = 1
+        self.end_seen = False
+        self.rejected = 0
+        self.out_of_order = 0
+
+    def _on_command(self, data: bytes) -> None:
+        try:
+            batch = decode_trajectory(data)
+        except TrajectoryFormatError as error:
+            self.rejected += 1
+            self.get_logger().warning(f"rejected actuator_command message: {error}")
+            return
+        if batch.size == 0:
+            self.end_seen = True
+            return
+        if batch.positions is None or batch.velocities is None or batch.accelerations is None:
+            self.rejected += 1
+            return
+        h = self.sample_period_ns
+        first = round((batch.stamp_ns + int(batch.offsets_ns[0])) / h)
+        if self.stepped and first != self.next_index:
+            self.out_of_order += 1
+            self.failure = self.failure or f"actuator command for sample {first}, expected {self.next_index}"
+            return
+        forces = np.empty(batch.size)
+        positions = np.empty(batch.size)
+        for i in range(batch.size):
+            measured = self.driver.apply(float(batch.positions[i]), float(batch.velocities[i]),
+                                         float(batch.accelerations[i]))
+            forces[i], positions[i] = measured.force_n, measured.tip_displacement_m
+        self.applied += batch.size
+        self.next_index = first + batch.size
+        self.publish_batch(self.publisher, int(batch.stamp_ns), batch.offsets_ns, positions=positions, effort=forces)
+        if self.sensors:
+            self._publish_sensors(batch.sample_times_ns(), positions, forces, batch.velocities)
+
+    def _publish_sensors(self, times_ns: np.ndarray, positions: np.ndarray, forces: np.ndarray,
+                         velocities: np.ndarray) -> None:
+        assert self.load_cell is not None and self.encoder is not None
+        for t, x, f, v in zip(times_ns.tolist(), positions.tolist(), forces.tolist(), velocities.tolist(), strict=True):
+            self.load_cell.publish(self.wrench_bytes.encode(t, 0.0, 0.0, f))
+            self.encoder.publish(self.joint_state_bytes.encode(t, x, v))
+
+    def run(self) -> int:
+        publishers = [self.publisher] + ([self.load_cell] if self.load_cell is not None else [])
+        if not self.wait_for_peers(publishers[:1], [ACTUATOR_COMMAND]):
+            self.report({})
+            return 1
+        started = time.perf_counter()
+        while not self.end_seen and self.failure is None:
+            if not self.loop.spin_once(0.1):
+                break
+        self.driver.stop()
+        self.publish_end(self.publisher)
+        values: dict[str, Any] = {"mode": self.options["mode"], "applied": self.applied, "rejected": self.rejected,
+                                  "out_of_order": self.out_of_order, "driver": self.options["driver"],
+                                  "beam_model": self.options["beam_model"],
+                                  "wall_time_s": time.perf_counter() - started}
+        self.report(values)
+        return 0 if self.failure is None else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node("beam_node", BeamNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

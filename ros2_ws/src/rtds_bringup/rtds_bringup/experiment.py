@@ -1,0 +1,288 @@
+"""rtds_experiment: start the node graph as separate processes on this host, run it, stop it, report.
+
+    rtds_experiment --preset paper_section5|paper_experiment|FILE.yaml --delay SECONDS
+                    --mode stepped|realtime --duration SECONDS [--beam single_mode|fe] [--out DIR] [--json]
+
+The three nodes are the executables ``ros2 run`` starts (install/<pkg>/lib/<pkg>/<exe>), each with
+``--ros-args --params-file PRESET`` and a few ``-p`` overrides. This process records the loop topics
+(raw CDR) and /diagnostics, waits for every node's final status, and writes ``trajectory.csv`` and
+``summary.json`` into the output folder. The graph runs on its own ROS_DOMAIN_ID with discovery limited
+to this host. ``--delay`` is in seconds for an SI preset and in equation time units for an equation one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from rtds_core.parameters import EquationParameters, ParameterError, load_parameters
+
+PROGRAM = "rtds_experiment"
+NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
+PRESETS = ("paper_section5", "paper_experiment")
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def install_root() -> Path:
+    """The colcon install folder holding this package (…/install/rtds_bringup/lib/python3.X/site-packages/…)."""
+    env = os.environ.get("RTDS_INSTALL")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "rtds_bringup" / "share" / "rtds_bringup").is_dir():
+            return parent
+    raise UsageError("cannot find the colcon install folder (set RTDS_INSTALL)")
+
+
+def executable(root: Path, package: str, name: str) -> Path:
+    path = root / package / "lib" / package / name
+    if not path.exists():
+        raise UsageError(f"{path} not found: build the workspace (scripts/setup.sh)")
+    return path
+
+
+def resolve_preset(root: Path, preset: str) -> Path:
+    if preset in PRESETS:
+        return root / "rtds_bringup" / "share" / "rtds_bringup" / "config" / f"{preset}.yaml"
+    path = Path(preset)
+    if not path.is_file():
+        raise UsageError(f"preset {preset!r} is neither {' nor '.join(PRESETS)} nor a file")
+    return path
+
+
+@dataclass
+class Recording:
+    """Raw loop messages and the nodes' final diagnostics."""
+
+    commands: list[bytes] = field(default_factory=list)
+    actuator: list[bytes] = field(default_factory=list)
+    forces: list[bytes] = field(default_factory=list)
+    statuses: dict[str, dict[str, str]] = field(default_factory=dict)
+
+
+def _decode_all(messages: list[bytes]) -> dict[str, np.ndarray]:
+    from rtds_common.trajectory_codec import decode_trajectory
+
+    columns: dict[str, list[np.ndarray]] = {"time_ns": [], "source_ns": [], "positions": [], "velocities": [],
+                                            "accelerations": [], "effort": []}
+    for data in messages:
+        batch = decode_trajectory(data)
+        if batch.size == 0:
+            continue
+        columns["time_ns"].append(batch.sample_times_ns())
+        columns["source_ns"].append(batch.stamp_ns + np.arange(batch.size, dtype=np.int64) * (
+            batch.offsets_ns[1] - batch.offsets_ns[0] if batch.size > 1 else 0))
+        for name in ("positions", "velocities", "accelerations", "effort"):
+            value = getattr(batch, name)
+            columns[name].append(value if value is not None else np.full(batch.size, np.nan))
+    return {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in columns.items()}
+
+
+def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
+              domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
+              timeout_s: float | None = None) -> dict[str, Any]:
+    """Run the three nodes as processes, record, and return the summary (also written to out/)."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from trajectory_msgs.msg import JointTrajectory
+
+    from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
+    from rtds_common.topics import ACTUATOR_COMMAND, DIAGNOSTICS, INTERFACE_COMMAND, INTERFACE_FORCE
+
+    params = load_parameters(preset)
+    equation_units = isinstance(params, EquationParameters)
+    delay_key = "equation.delay" if equation_units else "transfer.delay_s"
+    root = install_root()
+    domain = domain_id if domain_id is not None else random.randint(120, 220)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    overrides = ["-p", f"mode:={mode}", "-p", f"duration_s:={duration!r}", "-p", "min_subscribers:=2",
+                 "-p", f"beam_model:={beam}"]
+    if equation_units:
+        overrides += ["-p", "units:=equation"]
+    if delay is not None:
+        overrides += ["-p", f"{delay_key}:={float(delay)!r}"]
+    if sample_period is not None:
+        overrides += ["-p", f"sample_period_s:={float(sample_period)!r}"]
+    overrides += extra or []
+    out.mkdir(parents=True, exist_ok=True)
+    shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    rclpy.init(args=[])
+    node = rclpy.create_node("rtds_experiment_recorder")
+    recording = Recording()
+    node.create_subscription(JointTrajectory, INTERFACE_COMMAND, recording.commands.append, LOOP_QOS, raw=True)
+    node.create_subscription(JointTrajectory, ACTUATOR_COMMAND, recording.actuator.append, LOOP_QOS, raw=True)
+    node.create_subscription(JointTrajectory, INTERFACE_FORCE, recording.forces.append, LOOP_QOS, raw=True)
+
+    def on_diagnostics(message: DiagnosticArray) -> None:
+        for status in message.status:
+            name = status.name.rsplit("/", 1)[-1]
+            level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
+            if status.message == "finished" or level >= 2:
+                recording.statuses[name] = {"level": str(level), "message": status.message,
+                                            **{kv.key: kv.value for kv in status.values}}
+
+    node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
+    processes: dict[str, subprocess.Popen[bytes]] = {}
+    logs: dict[str, Path] = {}
+    started = time.monotonic()
+    limit = timeout_s if timeout_s is not None else 60.0 + (3.0 * duration if mode == "realtime" else 600.0)
+    try:
+        for package, name in NODES:
+            logs[name] = out / f"{name}.log"
+            with logs[name].open("wb") as log:
+                processes[name] = subprocess.Popen(
+                    [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides],
+                    env=env, stdout=log, stderr=subprocess.STDOUT)
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        while len(recording.statuses) < len(NODES) and time.monotonic() - started < limit:
+            executor.spin_once(timeout_sec=0.05)
+            if any(p.poll() not in (None, 0) for p in processes.values()):
+                failed = [n for n, p in processes.items() if p.poll() not in (None, 0)]
+                if all(n in recording.statuses for n in failed):
+                    continue
+                # give the others a moment to report, then stop
+                end = time.monotonic() + 2.0
+                while time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.05)
+                break
+        # the nodes exit by themselves after their final status; give them the time to do so
+        end = time.monotonic() + 10.0
+        while any(p.poll() is None for p in processes.values()) and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+    finally:
+        for process in processes.values():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        for process in processes.values():
+            try:
+                process.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        for name in set(os.listdir("/dev/shm")) - shm_before if os.path.isdir("/dev/shm") else ():
+            if "fastrtps" in name or "fastdds" in name:
+                try:
+                    os.unlink(os.path.join("/dev/shm", name))
+                except OSError:
+                    pass
+    return _summarise(recording, processes, logs, out, mode, delay if delay is not None else (
+        params.delay if equation_units else params.delay_s), equation_units)  # type: ignore[union-attr]
+
+
+def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, Path], out: Path, mode: str,
+               delay: float, equation_units: bool) -> dict[str, Any]:
+    commands = _decode_all(recording.commands)
+    actuator = _decode_all(recording.actuator)
+    forces = _decode_all(recording.forces)
+    n = int(commands["time_ns"].size)
+    csv = out / "trajectory.csv"
+    # align actuator/force samples to command samples by execution index (sample 0 has no actuator sample)
+    actuator_full = {k: np.full(n, np.nan) for k in ("positions", "velocities", "accelerations")}
+    force_full = np.full(n, np.nan)
+    measured_full = np.full(n, np.nan)
+    if n:
+        t0 = int(commands["time_ns"][0])
+        period = (int(commands["time_ns"][1]) - t0) if n > 1 else 1
+        for source, target in ((actuator, None), (forces, None)):
+            del target
+            idx = np.rint((source["time_ns"] - t0) / period).astype(np.int64) if source["time_ns"].size else np.zeros(
+                0, np.int64)
+            keep = (idx >= 0) & (idx < n)
+            if source is actuator:
+                for k in actuator_full:
+                    actuator_full[k][idx[keep]] = source[k][keep]
+            else:
+                force_full[idx[keep]] = source["effort"][keep]
+                measured_full[idx[keep]] = source["positions"][keep]
+        force_full[0] = 0.0 if np.isnan(force_full[0]) else force_full[0]
+        time_s = (commands["time_ns"] - t0) / 1e9
+        table = np.column_stack([np.arange(n), time_s, commands["positions"], commands["velocities"],
+                                 commands["accelerations"], actuator_full["positions"], actuator_full["velocities"],
+                                 actuator_full["accelerations"], force_full, measured_full])
+        header = ("sample,time_s,displacement,velocity,acceleration,actuator_displacement,actuator_velocity,"
+                  "actuator_acceleration,force,measured_displacement")
+        np.savetxt(csv, table, delimiter=",", header=header, comments="", fmt="%.17g")
+    msd = recording.statuses.get("msd_node", {})
+    transfer = recording.statuses.get("transfer_node", {})
+    measured_delay = float(msd["loop_delay_s.p50"]) if "loop_delay_s.p50" in msd else delay
+    summary: dict[str, Any] = {
+        "samples": max(n - 1, 0),
+        "mode": mode,
+        "delay": delay,
+        "delay_unit": "equation time unit" if equation_units else "s",
+        "measured_loop_delay": measured_delay,
+        "csv": str(csv),
+        "out": str(out),
+        "exit_codes": {name: p.returncode for name, p in processes.items()},
+        "nodes": recording.statuses,
+        "logs": {k: str(v) for k, v in logs.items()},
+        "transfer": {k: transfer.get(k) for k in ("late", "missing", "out_of_order", "middleware_delay_s.p50",
+                                                   "middleware_delay_s.p99") if k in transfer},
+        "ok": all(p.returncode == 0 for p in processes.values()) and len(recording.statuses) == len(NODES)
+        and all(s.get("message") == "finished" for s in recording.statuses.values()),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _Parser(prog=PROGRAM, description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--preset", required=True, help="paper_section5, paper_experiment or a YAML file")
+    parser.add_argument("--delay", type=float, help="transfer delay (s for SI presets, equation units otherwise)")
+    parser.add_argument("--mode", choices=("stepped", "realtime"), default="stepped")
+    parser.add_argument("--duration", type=float, default=10.0, help="run length (s or equation units)")
+    parser.add_argument("--beam", choices=("single_mode", "fe"), default="single_mode")
+    parser.add_argument("--sample-period", type=float, help="override sample_period_s")
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: random 120-220)")
+    parser.add_argument("--out", type=Path, default=Path("out/experiment"))
+    parser.add_argument("--json", action="store_true")
+    try:
+        args = parser.parse_args(argv)
+        if not (args.duration > 0):
+            raise UsageError("--duration must be > 0")
+        if args.delay is not None and not (args.delay > 0):
+            raise UsageError("--delay must be > 0")
+        root = install_root()
+        preset = resolve_preset(root, args.preset)
+        summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
+                            domain_id=args.domain_id, sample_period=args.sample_period)
+    except (UsageError, ParameterError) as error:
+        print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{summary['samples']} samples, mode {summary['mode']}, delay {summary['delay']}, "
+              f"measured loop delay {summary['measured_loop_delay']}; wrote {summary['csv']}")
+    return 0 if summary["ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,78 @@
+"""The experiment parameters every rtds node declares (the keys of the bringup presets).
+
+``units`` selects the parameter set: ``SI`` (the physical experiment: beam.*, msd.*, forcing.*,
+transfer.delay_s) or ``equation`` (eq. 2.6 in its own time unit: equation.*). Ranges are coarse
+plausibility bounds checked by ROS; the physics checks (e.g. delay >= one sample) are rtds_core's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from rclpy.node import Node
+
+from rtds_common.runtime import ParameterSpec, declare_parameters
+from rtds_core.closed_loop import LoopComponents, build_loop
+from rtds_core.parameters import EquationParameters, ExperimentParameters, parameters_from_mapping
+from rtds_core.validation import ParameterError
+
+EXPERIMENT_SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("units", "SI", "'SI' (physical experiment) or 'equation' (eq. 2.6, nondimensional time)"),
+    ParameterSpec("sample_period_s", 1e-3, "loop sample period (s, or equation time units)", 1e-6, 1.0),
+    ParameterSpec("beam.youngs_modulus_pa", 2.1e11, "beam Young's modulus (Pa)", 1e6, 1e13),
+    ParameterSpec("beam.density_kg_per_m3", 7850.0, "beam density (kg/m^3)", 1.0, 1e5),
+    ParameterSpec("beam.length_m", 1.0, "beam length, clamp to actuator (m)", 1e-3, 100.0),
+    ParameterSpec("beam.width_m", 0.05, "beam width (m)", 1e-5, 10.0),
+    ParameterSpec("beam.thickness_m", 0.005, "beam thickness (m)", 1e-6, 10.0),
+    ParameterSpec("msd.mass_kg", 5.0, "numerical MSD mass M (kg)", 1e-9, 1e9),
+    ParameterSpec("msd.damping_n_s_per_m", 1.0, "numerical MSD damping C (N s/m)", 0.0, 1e9),
+    ParameterSpec("msd.stiffness_n_per_m", 3500.0, "numerical MSD stiffness K (N/m)", 1e-9, 1e12),
+    ParameterSpec("forcing.amplitude_n", 6.0, "forcing amplitude A of A sin(2 pi f t) (N)", -1e9, 1e9),
+    ParameterSpec("forcing.frequency_hz", 2.0, "forcing frequency f (Hz)", 0.0, 1e5),
+    ParameterSpec("transfer.delay_s", 0.017, "transfer-system delay tau (s); >= one sample", 0.0, 100.0),
+    ParameterSpec("equation.zeta", 0.003, "eq. 2.6 damping ratio zeta", 0.0, 100.0),
+    ParameterSpec("equation.kappa", 5.4, "eq. 2.6 stiffness parameter kappa", 1e-9, 1e6),
+    ParameterSpec("equation.mu_star", 0.6, "eq. 2.6 rescaled mass ratio mu* (< 1)", 0.0, 0.999999),
+    ParameterSpec("equation.alpha_star", 1.0, "eq. 2.6 forcing amplitude alpha*", -1e9, 1e9),
+    ParameterSpec("equation.omega", 5.0, "eq. 2.6 forcing angular frequency omega", 0.0, 1e6),
+    ParameterSpec("equation.delay", 0.2, "eq. 2.6 delay tau (equation time units)", 0.0, 1e6),
+)
+
+BEAM_MODEL_SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("beam_model", "single_mode", "emulated beam: 'single_mode' (eq. 2.6) or 'fe' (finite elements)"),
+    ParameterSpec("fe.element_count", 10, "FE beam: number of Hermite-cubic elements", 1, 200),
+    ParameterSpec("fe.modal_damping_ratio", 0.0, "FE beam: damping ratio of the tip-constrained modes", 0.0, 1.0),
+)
+
+
+@dataclass(frozen=True)
+class ExperimentSetup:
+    parameters: ExperimentParameters | EquationParameters
+    sample_period: float
+    values: dict[str, Any]
+
+    @property
+    def delay(self) -> float:
+        p = self.parameters
+        return p.delay_s if isinstance(p, ExperimentParameters) else p.delay
+
+    def loop(self, beam: str = "single_mode", element_count: int = 10, damping_ratio: float = 0.0) -> LoopComponents:
+        if beam not in ("single_mode", "fe"):
+            raise ParameterError(f"parameter beam_model must be 'single_mode' or 'fe', got {beam!r}")
+        try:
+            return build_loop(self.parameters, self.sample_period, beam,  # type: ignore[arg-type]
+                              fe_element_count=element_count, fe_modal_damping_ratio=damping_ratio)
+        except ValueError as error:
+            raise ParameterError(str(error)) from None
+
+
+def declare_experiment(node: Node) -> ExperimentSetup:
+    """Declare the shared experiment parameters and build the validated parameter set."""
+    values = declare_parameters(node, EXPERIMENT_SPECS)
+    units = values["units"]
+    if units not in ("SI", "equation"):
+        raise ParameterError(f"parameter units must be 'SI' or 'equation', got {units!r}")
+    prefix = ("equation.",) if units == "equation" else ("beam.", "msd.", "forcing.", "transfer.")
+    chosen = {k: v for k, v in values.items() if k.startswith(prefix)}
+    return ExperimentSetup(parameters_from_mapping(chosen, source=node.get_name()), values["sample_period_s"], values)

@@ -1,0 +1,157 @@
+"""Base class of the three loop nodes: parameters, raw loop topics, start-up matching, timing, stop.
+
+Time stamps (all as ns; in ``units: equation`` runs one "second" is one equation time unit):
+* ``interface_command``: header.stamp = sample time of point 0, time_from_start = i h.
+* ``actuator_command`` and ``interface_force``: header.stamp = the *source* time of point 0 (the MSD
+  sample time whose displacement it carries), time_from_start = i h + applied delay, i.e. the time the
+  actuator executes the point (JointTrajectory semantics: executed at stamp + time_from_start).
+* An empty JointTrajectory (no points) on a loop topic is the end-of-run marker; each node forwards it
+  downstream and finishes.
+Stepped mode: sample times start at 0. Real-time mode: sample times are wall-clock (CLOCK_REALTIME) ns,
+so separate hosts need synchronised clocks (NTP/PTP).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+from trajectory_msgs.msg import JointTrajectory
+
+from rtds_common.experiment import ExperimentSetup, declare_experiment
+from rtds_common.qos import LOOP_QOS
+from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters
+from rtds_common.topics import JOINT_NAME
+from rtds_common.trajectory_codec import encode_trajectory
+from rtds_core.validation import ParameterError
+
+NS = 1_000_000_000
+
+COMMON_SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
+    ParameterSpec("min_subscribers", 1, "wait for this many subscribers on each output topic before starting", 1, 16),
+    ParameterSpec("startup_timeout_s", 30.0, "give up if peers are not matched within this time (s)", 0.1, 3600.0),
+    ParameterSpec("idle_timeout_s", 10.0, "stepped mode: finish with an error after this long without input (s)",
+                  0.1, 3600.0),
+)
+
+
+class LoopNode(Node):
+    """Common plumbing; subclasses implement ``run()``."""
+
+    def __init__(self, name: str, extra_specs: tuple[ParameterSpec, ...] = ()) -> None:
+        super().__init__(name)
+        self.setup: ExperimentSetup = declare_experiment(self)
+        self.options: dict[str, Any] = declare_parameters(self, COMMON_SPECS + extra_specs)
+        if self.options["mode"] not in ("stepped", "realtime"):
+            raise ParameterError(f"parameter mode must be 'stepped' or 'realtime', got {self.options['mode']!r}")
+        self.stepped = self.options["mode"] == "stepped"
+        self.sample_period_ns = round(self.setup.sample_period * NS)
+        self.loop = LeanLoop(self)
+        self.diagnostics = DiagnosticsPublisher(self, name)
+        self.finished = False
+        self.failure: str | None = None
+
+    # --- topics ---------------------------------------------------------------------------------
+    def raw_publisher(self, topic: str) -> Any:
+        return self.create_publisher(JointTrajectory, topic, LOOP_QOS)
+
+    def publish_batch(self, publisher: Any, stamp_ns: int, offsets_ns: np.ndarray, **fields: Any) -> None:
+        publisher.publish(encode_trajectory(stamp_ns, offsets_ns, JOINT_NAME, **fields))
+
+    def publish_end(self, publisher: Any) -> None:
+        publisher.publish(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
+
+    def wait_for_peers(self, publishers: list[Any], input_topics: list[str]) -> bool:
+        """Spin until every publisher has min_subscribers and every input topic has a publisher."""
+        need = int(self.options["min_subscribers"])
+
+        def matched() -> bool:
+            return all(p.get_subscription_count() >= need for p in publishers) and all(
+                self.count_publishers(t) >= 1 for t in input_topics)
+
+        # Poll the graph without taking messages: an input that arrives now must wait until our own
+        # outputs are matched, or what we publish in answer would be lost (volatile topics).
+        deadline = time.monotonic() + float(self.options["startup_timeout_s"])
+        while not matched() and time.monotonic() < deadline and self.context.ok():
+            time.sleep(0.01)
+        ok = matched()
+        if not ok:
+            self.failure = "peers not matched within startup_timeout_s"
+            self.get_logger().error(self.failure)
+        else:
+            time.sleep(0.2)  # let the other side finish matching (reliable delivery from the first sample)
+        return ok
+
+    # --- reporting ------------------------------------------------------------------------------
+    def report(self, values: dict[str, Any]) -> None:
+        level = DiagnosticStatus.OK if self.failure is None else DiagnosticStatus.ERROR
+        self.diagnostics.publish(level, "finished" if self.failure is None else self.failure, values)
+
+    def close(self) -> None:
+        self.loop.close()
+
+
+def percentiles(values: list[float] | np.ndarray, scale: float = 1.0) -> dict[str, float]:
+    """p50/p99/max of a sample (empty -> NaNs), multiplied by scale."""
+    data = np.asarray(values, dtype=np.float64) * scale
+    if data.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"p50": float(np.percentile(data, 50)), "p99": float(np.percentile(data, 99)), "max": float(data.max())}
+
+
+class TickTimer:
+    """Deadline-driven ticks t0 + k h on the wall clock (CLOCK_REALTIME ns): no drift accumulates.
+
+    ``wait(k)`` serves the node's subscriptions until the deadline of tick k, then returns the lateness
+    (ns). Statistics: lateness of every tick, |period - h| between consecutive ticks, overruns (ticks
+    that started more than one period late).
+    """
+
+    def __init__(self, node: LoopNode, epoch_ns: int) -> None:
+        self.node = node
+        self.epoch_ns = epoch_ns
+        self.period_ns = node.sample_period_ns
+        self.lateness_ns: list[int] = []
+        self.periods_ns: list[int] = []
+        self.overruns = 0
+        self._previous: int | None = None
+
+    def deadline(self, k: int) -> int:
+        return self.epoch_ns + k * self.period_ns
+
+    def wait(self, k: int) -> int | None:
+        """Block until tick k's deadline (serving messages); None if shut down meanwhile."""
+        deadline = self.deadline(k)
+        while True:
+            remaining = deadline - time.time_ns()
+            if remaining <= 0:
+                break
+            if not self.node.loop.spin_once(remaining / NS):
+                return None
+        self.node.loop.spin_once(0.0)  # take what arrived just before the deadline
+        now = time.time_ns()
+        lateness = now - deadline
+        self.lateness_ns.append(lateness)
+        if lateness > self.period_ns:
+            self.overruns += 1
+        if self._previous is not None:
+            self.periods_ns.append(now - self._previous)
+        self._previous = now
+        return lateness
+
+    def summary(self) -> dict[str, float]:
+        lateness = np.asarray(self.lateness_ns, dtype=np.float64)
+        values: dict[str, float] = {
+            "ticks": float(lateness.size),
+            "on_time_fraction": float(np.mean(lateness <= self.period_ns)) if lateness.size else float("nan"),
+            "overruns": float(self.overruns),
+        }
+        jitter = np.abs(np.asarray(self.periods_ns, dtype=np.float64) - self.period_ns)
+        for key, stats in (("period_jitter_ms", percentiles(jitter, 1e-6)), ("lateness_ms", percentiles(lateness, 1e-6))):
+            for name, value in stats.items():
+                values[f"{key}.{name}"] = value
+        return values

@@ -1,0 +1,174 @@
+"""Node runtime shared by the rtds nodes: declared parameters, the lean receive loop, main().
+
+* ``ParameterSpec`` / ``declare_parameters``: every tunable is a declared ROS parameter with a
+  description and a range; a value out of range or of the wrong type makes the node refuse to start
+  with one line naming the parameter (exit status 2).
+* ``LeanLoop``: waits on the node's raw (serialized) subscriptions and the SIGINT/SIGTERM guard condition
+  with one rcl wait set and drains every ready subscription before waiting again. rclpy's
+  SingleThreadedExecutor costs ~0.8 ms per 3-hop round trip here against ~0.35-0.45 ms for this loop
+  (BENCHMARKS.md, bare ring), which is why the loop topics use it. Parameters are read at start-up; the
+  node's parameter services are not served while the loop runs (change a parameter by restarting).
+* ``run_node``: rclpy init, construction (refusal on bad parameters), run, clean shutdown.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterUninitializedException,
+)
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerGuardCondition
+
+from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
+from rtds_common.topics import DIAGNOSTICS
+from rtds_core.validation import ParameterError
+
+RawHandler = Callable[[bytes], None]
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """A declared ROS parameter: name (dotted), default, description, optional [low, high] range."""
+
+    name: str
+    default: float | int | str | bool
+    description: str
+    low: float | None = None
+    high: float | None = None
+
+
+def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, Any]:
+    """Declare all ``specs`` (with ranges) and return their values; ParameterError names a bad one."""
+    values: dict[str, Any] = {}
+    for spec in specs:
+        descriptor = ParameterDescriptor(description=spec.description)
+        if isinstance(spec.default, bool) or isinstance(spec.default, str):
+            pass
+        elif isinstance(spec.default, int):
+            if spec.low is not None and spec.high is not None:
+                descriptor.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=0)]
+        elif spec.low is not None and spec.high is not None:
+            descriptor.floating_point_range = [
+                FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+        try:
+            value = node.declare_parameter(spec.name, spec.default, descriptor).value
+        except InvalidParameterValueException:
+            override = node.get_parameter_overrides().get(spec.name)  # type: ignore[attr-defined]
+            shown = override.value if override is not None else "?"
+            raise ParameterError(
+                f"parameter {spec.name} = {shown!r} is outside [{spec.low:g}, {spec.high:g}]") from None
+        except (InvalidParameterTypeException, ParameterUninitializedException) as error:
+            raise ParameterError(f"parameter {spec.name} has the wrong type: {error}") from None
+        if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f"parameter {spec.name} must be finite, got {value!r}")
+        values[spec.name] = value
+    return values
+
+
+class LeanLoop:
+    """Receive loop over raw subscriptions: wait once, drain all ready subscriptions, repeat."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._subscriptions: list[tuple[Any, RawHandler]] = []
+        self._guard = SignalHandlerGuardCondition(context=node.context)
+        self._wait_set: Any = None
+
+    def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler) -> None:
+        """Subscribe with the loop QoS; ``handler`` gets the CDR bytes of each message."""
+        subscription = self._node.create_subscription(msg_type, topic, lambda _msg: None, LOOP_QOS, raw=True)
+        self._subscriptions.append((subscription, handler))
+        self._wait_set = None
+
+    def spin_once(self, timeout_s: float) -> bool:
+        """Wait up to timeout_s; handle every available message. False once shutdown was requested."""
+        if not self._node.context.ok():
+            return False
+        if self._wait_set is None:
+            self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, self._node.context.handle)
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for subscription, _ in self._subscriptions:
+            wait_set.add_subscription(subscription.handle)
+        wait_set.add_guard_condition(self._guard.handle)
+        wait_set.wait(max(0, int(timeout_s * 1e9)))
+        if self._guard.handle.pointer in wait_set.get_ready_entities("guard_condition"):
+            return False
+        ready = set(wait_set.get_ready_entities("subscription"))
+        for subscription, handler in self._subscriptions:
+            if subscription.handle.pointer not in ready:
+                continue
+            while True:
+                taken = subscription.handle.take_message(subscription.msg_type, True)
+                if taken is None:
+                    break
+                handler(taken[0])
+        return self._node.context.ok()
+
+    def spin_until(self, done: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
+        """Spin until ``done()`` (True) or timeout/shutdown (False)."""
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0 or not self.spin_once(min(poll_s, remaining)):
+                return done()
+        return True
+
+    def close(self) -> None:
+        self._guard.destroy()
+
+
+def key_values(values: dict[str, Any]) -> list[KeyValue]:
+    return [KeyValue(key=str(k), value=(f"{v:.9g}" if isinstance(v, float) else str(v))) for k, v in values.items()]
+
+
+class DiagnosticsPublisher:
+    """Publishes one DiagnosticStatus of this node on /diagnostics."""
+
+    def __init__(self, node: Node, hardware_id: str) -> None:
+        self._node = node
+        self._hardware_id = hardware_id
+        self._publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
+
+    def publish(self, level: bytes, message: str, values: dict[str, Any]) -> None:
+        status = DiagnosticStatus(level=level, name=self._node.get_fully_qualified_name(), message=message,
+                                  hardware_id=self._hardware_id, values=key_values(values))
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._node.get_clock().now().to_msg()
+        self._publisher.publish(array)
+
+
+def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | None = None) -> int:
+    """main() of an rtds node: refuse bad parameters in one line (exit 2), run, shut down cleanly."""
+    rclpy.init(args=list(argv) if argv is not None else sys.argv)
+    node = None
+    try:
+        try:
+            node = factory()
+        except (ParameterError, ValueError) as error:
+            print(f"{program}: error: {str(error).splitlines()[0]}", file=sys.stderr, flush=True)
+            return 2
+        result = node.run()
+        return int(result) if result is not None else 0
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()

@@ -1,0 +1,10 @@
+"""Topic names (relative, so a namespace moves the whole graph) and the joint name of the interface."""
+
+INTERFACE_COMMAND = "interface_command"  # msd_node -> transfer_node: trajectory_msgs/JointTrajectory
+ACTUATOR_COMMAND = "actuator_command"  # transfer_node -> beam_node: trajectory_msgs/JointTrajectory
+INTERFACE_FORCE = "interface_force"  # beam_node -> msd_node: trajectory_msgs/JointTrajectory (effort)
+LOAD_CELL = "load_cell"  # beam_node: geometry_msgs/WrenchStamped, force.z in N, one per sample
+ENCODER = "encoder"  # beam_node: sensor_msgs/JointState, tip displacement (m) and velocity (m/s)
+RUN_STATUS = "run_status"  # every node: diagnostic_msgs/DiagnosticStatus when it finishes (latched)
+DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
+JOINT_NAME = "interface"

@@ -1,0 +1,158 @@
+"""msd_node: the numerical substructure (rtds_core.steppers.MsdStepper) behind ROS topics.
+
+Publishes ``interface_command`` (trajectory_msgs/JointTrajectory: displacement, velocity, acceleration of
+the interface per sample), subscribes ``interface_force`` (the load-cell force per sample, in ``effort``).
+
+* stepped: sample k+1 is computed when the force F_{k+1} arrives (it depends on commands up to
+  k + 1 - floor(tau/h) only, so the beam answers a batch of up to floor(tau/h) samples at once); the run
+  equals ``rtds_core.closed_loop.run_closed_loop`` sample for sample.
+* realtime: deadlines t0 + k h on the wall clock (no drift); at each deadline the latest force is used
+  (held if none arrived), overruns and stale forces are counted, and the loop delay (now minus the source
+  time of the force used) is measured.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+from trajectory_msgs.msg import JointTrajectory
+
+from rtds_common.loop_node import NS, LoopNode, TickTimer, percentiles
+from rtds_common.runtime import ParameterSpec, run_node
+from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE
+from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
+
+SPECS = (ParameterSpec("duration_s", 10.0, "length of the run (s, or equation time units)", 0.0, 1e7),)
+
+
+class MsdNode(LoopNode):
+    def __init__(self) -> None:
+        super().__init__("msd_node", SPECS)
+        components = self.setup.loop()
+        self.msd = components.msd
+        self.sample_count = int(round(float(self.options["duration_s"]) / self.setup.sample_period))
+        self.publisher = self.raw_publisher(INTERFACE_COMMAND)
+        self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
+        self.index = 0
+        self.rejected = 0
+        self.end_seen = False
+        # realtime bookkeeping
+        self.latest_force = 0.0
+        self.latest_force_source_ns: int | None = None
+        self.fresh_force = False
+        self.loop_delays_ns: list[int] = []
+        self.stale = 0
+
+    # --- stepped ----------------------------------------------------------------------------
+    def _on_force(self, data: bytes) -> None:
+        try:
+            batch = decode_trajectory(data)
+        except TrajectoryFormatError as error:
+            self.rejected += 1
+            self.get_logger().warning(f"rejected interface_force message: {error}")
+            return
+        if batch.size == 0:
+            self.end_seen = True
+            return
+        if batch.effort is None:
+            self.rejected += 1
+            return
+        if not self.stepped:
+            self.latest_force = float(batch.effort[-1])
+            self.latest_force_source_ns = int(batch.stamp_ns) + (batch.size - 1) * self.sample_period_ns
+            self.fresh_force = True
+            return
+        first_index = self._force_index(batch.stamp_ns, int(batch.offsets_ns[0]))
+        if first_index != self.index + 1:
+            self.failure = f"force for sample {first_index} arrived, expected {self.index + 1}"
+            self.get_logger().error(self.failure)
+            return
+        count = min(batch.size, self.sample_count - self.index)
+        xs = np.empty(count)
+        vs = np.empty(count)
+        accs = np.empty(count)
+        for i in range(count):
+            command = self.msd.advance(float(batch.effort[i]))
+            xs[i], vs[i], accs[i] = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
+        start = self.index + 1
+        self.index += count
+        self._publish_commands(start, xs, vs, accs)
+
+    def _force_index(self, stamp_ns: int, first_offset_ns: int) -> int:
+        """Sample index at which point 0 of a force batch is executed (stamp + time_from_start)."""
+        return round((stamp_ns + first_offset_ns) / self.sample_period_ns)
+
+    def _publish_commands(self, start_index: int, xs: np.ndarray, vs: np.ndarray, accs: np.ndarray) -> None:
+        offsets = np.arange(xs.size, dtype=np.int64) * self.sample_period_ns
+        self.publish_batch(self.publisher, start_index * self.sample_period_ns, offsets,
+                           positions=xs, velocities=vs, accelerations=accs)
+
+    def run(self) -> int:
+        if not self.wait_for_peers([self.publisher], [INTERFACE_FORCE]):
+            self.report({})
+            return 1
+        return self._run_stepped() if self.stepped else self._run_realtime()
+
+    def _run_stepped(self) -> int:
+        command = self.msd.start(0.0)
+        self._publish_commands(0, np.array([command.displacement_m]), np.array([command.velocity_m_per_s]),
+                               np.array([command.acceleration_m_per_s2]))
+        started = time.perf_counter()
+        idle = float(self.options["idle_timeout_s"])
+        last_index, last_progress = self.index, time.monotonic()
+        while self.index < self.sample_count and self.failure is None:
+            if not self.loop.spin_once(0.1):
+                self.failure = "shut down before the end of the run"
+                break
+            if self.index != last_index:
+                last_index, last_progress = self.index, time.monotonic()
+            elif time.monotonic() - last_progress > idle:
+                self.failure = f"no force for sample {self.index + 1} within idle_timeout_s"
+        elapsed = time.perf_counter() - started
+        self.publish_end(self.publisher)
+        self.loop.spin_until(lambda: self.end_seen, 2.0)
+        self.report({"samples": self.index, "mode": "stepped", "wall_time_s": elapsed,
+                     "samples_per_s": self.index / elapsed if elapsed > 0 else math.nan, "rejected": self.rejected})
+        return 0 if self.failure is None else 1
+
+    def _run_realtime(self) -> int:
+        h = self.sample_period_ns
+        timer = TickTimer(self, (time.time_ns() // h + int(0.1 * NS) // h + 1) * h)  # ~0.1 s ahead
+        for k in range(self.sample_count + 1):
+            if timer.wait(k) is None:
+                self.failure = "shut down before the end of the run"
+                break
+            if k == 0:
+                command = self.msd.start(0.0)
+            else:
+                if not self.fresh_force:
+                    self.stale += 1
+                self.fresh_force = False
+                if self.latest_force_source_ns is not None:
+                    self.loop_delays_ns.append(time.time_ns() - self.latest_force_source_ns)
+                command = self.msd.advance(self.latest_force)
+            self.index = k
+            self.publish_batch(self.publisher, timer.deadline(k), np.zeros(1, np.int64),
+                               positions=np.array([command.displacement_m]),
+                               velocities=np.array([command.velocity_m_per_s]),
+                               accelerations=np.array([command.acceleration_m_per_s2]))
+        self.publish_end(self.publisher)
+        self.loop.spin_until(lambda: self.end_seen, 2.0)
+        values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": timer.epoch_ns,
+                                  "stale_forces": self.stale, "rejected": self.rejected, **timer.summary()}
+        for name, value in percentiles(self.loop_delays_ns, 1e-9).items():
+            values[f"loop_delay_s.{name}"] = value
+        self.report(values)
+        return 0 if self.failure is None else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node("msd_node", MsdNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

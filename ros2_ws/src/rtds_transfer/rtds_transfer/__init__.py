@@ -1,0 +1,1 @@
+"""rtds_transfer: The transfer system: delays the interface command (delay line of rtds_core)."""

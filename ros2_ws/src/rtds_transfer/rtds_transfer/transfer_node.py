@@ -1,0 +1,151 @@
+"""transfer_node: the transfer system (actuator) with an injected delay, rtds_core.steppers.DelayLine.
+
+Subscribes ``interface_command``, publishes ``actuator_command``: the command at t - tau for each sample
+t = k h (k >= 1). Any tau >= one sample period, also non-integer multiples of h: the delay line
+interpolates between the two bracketing samples with a quintic Hermite polynomial through displacement,
+velocity and acceleration at both ends (exact for polynomials of degree <= 5).
+
+* stepped: as soon as the commands up to k - floor(tau/h) are in, samples up to k are released, in one
+  batch (the lookahead the delay allows).
+* realtime: each sample k is released at its wall-clock deadline t0 + k h (t0 = the stamp of the MSD's
+  sample 0); a command that has not arrived by then is late: the previous output is held and counted.
+Measured and reported: the injected delay, the middleware delay of the incoming commands (arrival time
+minus stamp), late, missing (gaps) and out-of-order samples.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any
+
+import numpy as np
+from trajectory_msgs.msg import JointTrajectory
+
+from rtds_common.loop_node import LoopNode, TickTimer, percentiles
+from rtds_common.runtime import run_node
+from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND
+from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
+from rtds_core.steppers import Command
+
+
+class TransferNode(LoopNode):
+    def __init__(self) -> None:
+        super().__init__("transfer_node")
+        self.delay_line = self.setup.loop().delay_line
+        self.delay_ns = round(self.setup.delay * 1e9)
+        self.publisher = self.raw_publisher(ACTUATOR_COMMAND)
+        self.loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, self._on_command)
+        self.pushed = -1  # index of the newest command in the delay line
+        self.released = 0  # samples 1..released have been sent
+        self.epoch_ns: int | None = None
+        self.end_seen = False
+        self.rejected = 0
+        self.missing = 0
+        self.out_of_order = 0
+        self.late = 0
+        self.arrival_delays_ns: list[int] = []
+
+    def _on_command(self, data: bytes) -> None:
+        try:
+            batch = decode_trajectory(data)
+        except TrajectoryFormatError as error:
+            self.rejected += 1
+            self.get_logger().warning(f"rejected interface_command message: {error}")
+            return
+        if batch.size == 0:
+            self.end_seen = True
+            return
+        if batch.positions is None or batch.velocities is None or batch.accelerations is None:
+            self.rejected += 1
+            return
+        h = self.sample_period_ns
+        if self.epoch_ns is None:
+            self.epoch_ns = 0 if self.stepped else int(batch.stamp_ns)
+        if not self.stepped:
+            self.arrival_delays_ns.append(time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
+        times = batch.sample_times_ns() - self.epoch_ns
+        for i in range(batch.size):
+            index = round(int(times[i]) / h)
+            if index <= self.pushed:
+                self.out_of_order += 1
+                continue
+            if index > self.pushed + 1:
+                self.missing += index - self.pushed - 1
+                self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
+                return
+            self.delay_line.push(Command(index * self.setup.sample_period, float(batch.positions[i]),
+                                         float(batch.velocities[i]), float(batch.accelerations[i])))
+            self.pushed = index
+        if self.stepped:
+            self._release_up_to(self.pushed + self.delay_line.whole_samples)
+
+    def _release_up_to(self, last: int) -> None:
+        first = self.released + 1
+        if last < first:
+            return
+        count = last - first + 1
+        xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
+        for i in range(count):
+            command = self.delay_line.delayed_at(first + i)
+            xs[i], vs[i], accs[i] = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
+        self._publish(first, xs, vs, accs)
+        self.released = last
+
+    def _publish(self, first: int, xs: np.ndarray, vs: np.ndarray, accs: np.ndarray) -> None:
+        h = self.sample_period_ns
+        assert self.epoch_ns is not None
+        source = self.epoch_ns + first * h - self.delay_ns
+        offsets = np.arange(xs.size, dtype=np.int64) * h + self.delay_ns
+        self.publish_batch(self.publisher, source, offsets, positions=xs, velocities=vs, accelerations=accs)
+
+    def run(self) -> int:
+        if not self.wait_for_peers([self.publisher], [INTERFACE_COMMAND]):
+            self.report({})
+            return 1
+        started = time.perf_counter()
+        values: dict[str, Any] = {}
+        if self.stepped:
+            while not self.end_seen and self.failure is None:
+                if not self.loop.spin_once(0.1):
+                    break
+        else:
+            values = self._run_realtime()
+        self.publish_end(self.publisher)
+        values.update({
+            "mode": self.options["mode"], "released": self.released, "injected_delay_s": self.setup.delay,
+            "rejected": self.rejected, "missing": self.missing, "out_of_order": self.out_of_order,
+            "late": self.late, "wall_time_s": time.perf_counter() - started,
+        })
+        for name, value in percentiles(self.arrival_delays_ns, 1e-9).items():
+            values[f"middleware_delay_s.{name}"] = value
+        self.report(values)
+        return 0 if self.failure is None else 1
+
+    def _run_realtime(self) -> dict[str, Any]:
+        while self.epoch_ns is None:
+            if not self.loop.spin_once(0.1) or self.end_seen:
+                return {}
+        timer = TickTimer(self, self.epoch_ns)
+        held = Command(0.0, 0.0, 0.0, 0.0)
+        k = 1
+        while not self.end_seen and self.failure is None:
+            if timer.wait(k) is None:
+                break
+            if self.pushed >= k - self.delay_line.whole_samples:
+                held = self.delay_line.delayed_at(k)
+            else:
+                self.late += 1
+            self._publish(k, np.array([held.displacement_m]), np.array([held.velocity_m_per_s]),
+                          np.array([held.acceleration_m_per_s2]))
+            self.released = k
+            k += 1
+        return dict(timer.summary())
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node("transfer_node", TransferNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
