@@ -21,7 +21,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver
 from rtds_common.experiment import BEAM_MODEL_SPECS
-from rtds_common.loop_node import LoopNode
+from rtds_common.loop_node import LoopNode, percentiles
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder
@@ -29,7 +29,8 @@ from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_FORCE, JOINT
 from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
 from rtds_core.validation import ParameterError
 
-SPECS: tuple[ParameterSpec, ...] = BEAM_MODEL_SPECS + (
+SPECS: tuple[ParameterSpec, ...] = (
+    *BEAM_MODEL_SPECS,
     ParameterSpec("driver", "emulated", "'emulated' or a lab driver 'package.module:ClassName'"),
     ParameterSpec("publish_sensor_topics", True, "also publish load_cell and encoder, one message per sample"),
     ParameterSpec("sensor.force_noise_n", 0.0, "emulated load-cell noise, standard deviation (N)", 0.0, 1e6),
@@ -46,7 +47,8 @@ class BeamNode(LoopNode):
         o = self.options
         self.driver: BeamDriver
         if o["driver"] == "emulated":
-            stepper = self.setup.loop(o["beam_model"], int(o["fe.element_count"]), float(o["fe.modal_damping_ratio"])).beam
+            loop = self.setup.loop(o["beam_model"], int(o["fe.element_count"]), float(o["fe.modal_damping_ratio"]))
+            stepper = loop.beam
             self.driver = EmulatedBeamDriver(stepper, o["sensor.force_noise_n"], o["sensor.force_resolution_n"],
                                              o["sensor.encoder_noise_m"], o["sensor.encoder_resolution_m"],
                                              int(o["sensor.seed"]))
@@ -71,6 +73,7 @@ class BeamNode(LoopNode):
         self.end_seen = False
         self.rejected = 0
         self.out_of_order = 0
+        self.execution_lags_ns: list[int] = []
 
     def _on_command(self, data: bytes) -> None:
         try:
@@ -86,6 +89,8 @@ class BeamNode(LoopNode):
             self.rejected += 1
             return
         h = self.sample_period_ns
+        if not self.stepped:  # how late the actuator executes the sample against its nominal time
+            self.execution_lags_ns.append(time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
         first = round((batch.stamp_ns + int(batch.offsets_ns[0])) / h)
         if self.stepped and first != self.next_index:
             self.out_of_order += 1
@@ -125,6 +130,8 @@ class BeamNode(LoopNode):
                                   "out_of_order": self.out_of_order, "driver": self.options["driver"],
                                   "beam_model": self.options["beam_model"],
                                   "wall_time_s": time.perf_counter() - started}
+        for name, value in percentiles(self.execution_lags_ns, 1e-9).items():
+            values[f"execution_lag_s.{name}"] = value
         self.report(values)
         return 0 if self.failure is None else 1
 

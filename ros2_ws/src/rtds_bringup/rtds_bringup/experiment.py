@@ -13,6 +13,7 @@ to this host. ``--delay`` is in seconds for an SI preset and in equation time un
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import random
@@ -100,8 +101,12 @@ def _decode_all(messages: list[bytes]) -> dict[str, np.ndarray]:
 
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
-              timeout_s: float | None = None) -> dict[str, Any]:
-    """Run the three nodes as processes, record, and return the summary (also written to out/)."""
+              timeout_s: float | None = None, attach: bool = False) -> dict[str, Any]:
+    """Run the three nodes as processes, record, and return the summary (also written to out/).
+
+    ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
+    on the current ROS_DOMAIN_ID and discovery settings, until every node has reported its final status.
+    """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from trajectory_msgs.msg import JointTrajectory
@@ -128,8 +133,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     out.mkdir(parents=True, exist_ok=True)
     shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
 
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if not attach:
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     rclpy.init(args=[])
     node = rclpy.create_node("rtds_experiment_recorder")
     recording = Recording()
@@ -146,19 +152,19 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                                             **{kv.key: kv.value for kv in status.values}}
 
     node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
     processes: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     started = time.monotonic()
     limit = timeout_s if timeout_s is not None else 60.0 + (3.0 * duration if mode == "realtime" else 600.0)
     try:
-        for package, name in NODES:
+        for package, name in NODES if not attach else ():
             logs[name] = out / f"{name}.log"
             with logs[name].open("wb") as log:
                 processes[name] = subprocess.Popen(
                     [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides],
                     env=env, stdout=log, stderr=subprocess.STDOUT)
-        executor = rclpy.executors.SingleThreadedExecutor()
-        executor.add_node(node)
         while len(recording.statuses) < len(NODES) and time.monotonic() - started < limit:
             executor.spin_once(timeout_sec=0.05)
             if any(p.poll() not in (None, 0) for p in processes.values()):
@@ -184,14 +190,13 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
         for name in set(os.listdir("/dev/shm")) - shm_before if os.path.isdir("/dev/shm") else ():
             if "fastrtps" in name or "fastdds" in name:
-                try:
+                with contextlib.suppress(OSError):
                     os.unlink(os.path.join("/dev/shm", name))
-                except OSError:
-                    pass
     return _summarise(recording, processes, logs, out, mode, delay if delay is not None else (
         params.delay if equation_units else params.delay_s), equation_units)  # type: ignore[union-attr]
 
@@ -229,9 +234,12 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
         header = ("sample,time_s,displacement,velocity,acceleration,actuator_displacement,actuator_velocity,"
                   "actuator_acceleration,force,measured_displacement")
         np.savetxt(csv, table, delimiter=",", header=header, comments="", fmt="%.17g")
-    msd = recording.statuses.get("msd_node", {})
+    beam = recording.statuses.get("beam_node", {})
     transfer = recording.statuses.get("transfer_node", {})
-    measured_delay = float(msd["loop_delay_s.p50"]) if "loop_delay_s.p50" in msd else delay
+    # Effective loop delay: the injected delay plus how late the actuator executed its samples (p50).
+    # In stepped mode the beam executes every sample exactly tau after its source: the injected delay.
+    lag = float(beam.get("execution_lag_s.p50", "nan"))
+    measured_delay = delay + lag if mode == "realtime" and np.isfinite(lag) else delay
     summary: dict[str, Any] = {
         "samples": max(n - 1, 0),
         "mode": mode,
@@ -262,6 +270,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sample-period", type=float, help="override sample_period_s")
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: random 120-220)")
     parser.add_argument("--out", type=Path, default=Path("out/experiment"))
+    parser.add_argument("--attach", action="store_true",
+                        help="start no nodes: record a graph started elsewhere (current ROS_DOMAIN_ID)")
+    parser.add_argument("--timeout", type=float, help="give up after this many seconds (wall clock)")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
@@ -272,7 +283,8 @@ def main(argv: list[str] | None = None) -> int:
         root = install_root()
         preset = resolve_preset(root, args.preset)
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
-                            domain_id=args.domain_id, sample_period=args.sample_period)
+                            domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
+                            attach=args.attach)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2

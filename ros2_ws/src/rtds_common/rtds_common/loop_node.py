@@ -111,6 +111,9 @@ class TickTimer:
     that started more than one period late).
     """
 
+    #: the last part of each wait is a busy poll of the subscriptions: the rcl wait wakes up 0.1-0.4 ms late
+    BUSY_TAIL_NS = 250_000
+
     def __init__(self, node: LoopNode, epoch_ns: int) -> None:
         self.node = node
         self.epoch_ns = epoch_ns
@@ -130,9 +133,9 @@ class TickTimer:
             remaining = deadline - time.time_ns()
             if remaining <= 0:
                 break
-            if not self.node.loop.spin_once(remaining / NS):
+            timeout = (remaining - self.BUSY_TAIL_NS) / NS if remaining > self.BUSY_TAIL_NS else 0.0
+            if not self.node.loop.spin_once(timeout):
                 return None
-        self.node.loop.spin_once(0.0)  # take what arrived just before the deadline
         now = time.time_ns()
         lateness = now - deadline
         self.lateness_ns.append(lateness)
@@ -151,7 +154,8 @@ class TickTimer:
             "overruns": float(self.overruns),
         }
         jitter = np.abs(np.asarray(self.periods_ns, dtype=np.float64) - self.period_ns)
-        for key, stats in (("period_jitter_ms", percentiles(jitter, 1e-6)), ("lateness_ms", percentiles(lateness, 1e-6))):
+        for key, stats in (("period_jitter_ms", percentiles(jitter, 1e-6)),
+                           ("lateness_ms", percentiles(lateness, 1e-6))):
             for name, value in stats.items():
                 values[f"{key}.{name}"] = value
         return values

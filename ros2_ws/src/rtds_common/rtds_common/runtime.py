@@ -55,7 +55,7 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, 
     values: dict[str, Any] = {}
     for spec in specs:
         descriptor = ParameterDescriptor(description=spec.description)
-        if isinstance(spec.default, bool) or isinstance(spec.default, str):
+        if isinstance(spec.default, (bool, str)):
             pass
         elif isinstance(spec.default, int):
             if spec.low is not None and spec.high is not None:

@@ -201,7 +201,8 @@ def decode_trajectory(data: bytes) -> TrajectoryBatch:
     rest = np.frombuffer(body, dtype=rest_dtype, count=count - 1, offset=offset + first_dtype.itemsize)
     arrays: dict[str, FloatArray | None] = {}
     for field, has in zip(FIELDS, key, strict=True):
-        counts_ok = bool(np.all(first[f"{field}_count"] == int(has))) and bool(np.all(rest[f"{field}_count"] == int(has)))
+        expected = int(has)
+        counts_ok = bool(np.all(first[f"{field}_count"] == expected)) and bool(np.all(rest[f"{field}_count"] == expected))
         if not counts_ok:
             raise TrajectoryFormatError(f"points disagree on the number of {field}")
         arrays[field] = np.concatenate([first[field], rest[field]]).astype(np.float64) if has else None

@@ -13,6 +13,7 @@ the interface per sample), subscribes ``interface_force`` (the load-cell force p
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import time
@@ -26,7 +27,11 @@ from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE
 from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
 
-SPECS = (ParameterSpec("duration_s", 10.0, "length of the run (s, or equation time units)", 0.0, 1e7),)
+SPECS = (
+    ParameterSpec("duration_s", 10.0, "length of the run (s, or equation time units)", 0.0, 1e7),
+    ParameterSpec("realtime.force_wait_fraction", 0.6,
+                  "realtime: sample k is computed this fraction of a period after t_k, to let F_k arrive", 0.0, 0.95),
+)
 
 
 class MsdNode(LoopNode):
@@ -34,7 +39,7 @@ class MsdNode(LoopNode):
         super().__init__("msd_node", SPECS)
         components = self.setup.loop()
         self.msd = components.msd
-        self.sample_count = int(round(float(self.options["duration_s"]) / self.setup.sample_period))
+        self.sample_count = round(float(self.options["duration_s"]) / self.setup.sample_period)
         self.publisher = self.raw_publisher(INTERFACE_COMMAND)
         self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
         self.index = 0
@@ -43,7 +48,9 @@ class MsdNode(LoopNode):
         # realtime bookkeeping
         self.latest_force = 0.0
         self.latest_force_source_ns: int | None = None
-        self.fresh_force = False
+        self.latest_force_index = -1
+        self.realtime_index_offset = 0
+        self.delay_ns = round(self.setup.delay * NS)
         self.loop_delays_ns: list[int] = []
         self.stale = 0
 
@@ -62,9 +69,11 @@ class MsdNode(LoopNode):
             self.rejected += 1
             return
         if not self.stepped:
-            self.latest_force = float(batch.effort[-1])
-            self.latest_force_source_ns = int(batch.stamp_ns) + (batch.size - 1) * self.sample_period_ns
-            self.fresh_force = True
+            index = self._force_index(batch.stamp_ns, int(batch.offsets_ns[-1])) - self.realtime_index_offset
+            if index > self.latest_force_index:
+                self.latest_force = float(batch.effort[-1])
+                self.latest_force_index = index
+                self.latest_force_source_ns = int(batch.stamp_ns) + int(batch.offsets_ns[-1]) - self.delay_ns
             return
         first_index = self._force_index(batch.stamp_ns, int(batch.offsets_ns[0]))
         if first_index != self.index + 1:
@@ -120,32 +129,40 @@ class MsdNode(LoopNode):
         return 0 if self.failure is None else 1
 
     def _run_realtime(self) -> int:
+        """Sample k is computed at t_k + f h (f = realtime.force_wait_fraction) with F_k if it has arrived,
+        else with the newest force (held, counted as stale). Its command is stamped t_k."""
         h = self.sample_period_ns
-        timer = TickTimer(self, (time.time_ns() // h + int(0.1 * NS) // h + 1) * h)  # ~0.1 s ahead
-        for k in range(self.sample_count + 1):
-            if timer.wait(k) is None:
-                self.failure = "shut down before the end of the run"
-                break
-            if k == 0:
-                command = self.msd.start(0.0)
-            else:
-                if not self.fresh_force:
-                    self.stale += 1
-                self.fresh_force = False
-                if self.latest_force_source_ns is not None:
-                    self.loop_delays_ns.append(time.time_ns() - self.latest_force_source_ns)
-                command = self.msd.advance(self.latest_force)
-            self.index = k
-            self.publish_batch(self.publisher, timer.deadline(k), np.zeros(1, np.int64),
-                               positions=np.array([command.displacement_m]),
-                               velocities=np.array([command.velocity_m_per_s]),
-                               accelerations=np.array([command.acceleration_m_per_s2]))
+        epoch = (time.time_ns() // h + int(0.1 * NS) // h + 1) * h  # a sample boundary ~0.1 s ahead
+        self.realtime_index_offset = epoch // h
+        wait_ns = round(float(self.options["realtime.force_wait_fraction"]) * h)
+        timer = TickTimer(self, epoch + wait_ns)
+        gc.disable()  # no collector pauses inside the deadline loop
+        try:
+            for k in range(self.sample_count + 1):
+                if timer.wait(k) is None:
+                    self.failure = "shut down before the end of the run"
+                    break
+                if k == 0:
+                    command = self.msd.start(0.0)
+                else:
+                    if self.latest_force_index != k:
+                        self.stale += 1
+                    if self.latest_force_source_ns is not None:
+                        self.loop_delays_ns.append(time.time_ns() - self.latest_force_source_ns)
+                    command = self.msd.advance(self.latest_force)
+                self.index = k
+                self.publish_batch(self.publisher, epoch + k * h, np.zeros(1, np.int64),
+                                   positions=np.array([command.displacement_m]),
+                                   velocities=np.array([command.velocity_m_per_s]),
+                                   accelerations=np.array([command.acceleration_m_per_s2]))
+        finally:
+            gc.enable()
         self.publish_end(self.publisher)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
-        values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": timer.epoch_ns,
+        values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": epoch,
                                   "stale_forces": self.stale, "rejected": self.rejected, **timer.summary()}
         for name, value in percentiles(self.loop_delays_ns, 1e-9).items():
-            values[f"loop_delay_s.{name}"] = value
+            values[f"information_age_s.{name}"] = value
         self.report(values)
         return 0 if self.failure is None else 1
 

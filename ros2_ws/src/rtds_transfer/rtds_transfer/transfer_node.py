@@ -15,6 +15,7 @@ minus stamp), late, missing (gaps) and out-of-order samples.
 
 from __future__ import annotations
 
+import gc
 import sys
 import time
 from typing import Any
@@ -129,6 +130,7 @@ class TransferNode(LoopNode):
         timer = TickTimer(self, self.epoch_ns)
         held = Command(0.0, 0.0, 0.0, 0.0)
         k = 1
+        gc.disable()  # no collector pauses inside the deadline loop
         while not self.end_seen and self.failure is None:
             if timer.wait(k) is None:
                 break
@@ -140,6 +142,7 @@ class TransferNode(LoopNode):
                           np.array([held.acceleration_m_per_s2]))
             self.released = k
             k += 1
+        gc.enable()
         return dict(timer.summary())
 
 
