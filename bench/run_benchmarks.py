@@ -47,6 +47,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 import numpy.typing as npt  # noqa: E402
+
 from rtds_core import dde as dde_module  # noqa: E402
 from rtds_core.characteristic import SingleModeLoop  # noqa: E402
 from rtds_core.dde import DdeSolution, simulate_neutral_dde  # noqa: E402

@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from rtds_core.beam_modes import clamped_free_eigenvalue, clamped_free_eigenvalues, mode_shape, tip_value
 from scipy.integrate import quad
+
+from rtds_core.beam_modes import clamped_free_eigenvalue, clamped_free_eigenvalues, mode_shape, tip_value
 
 
 @pytest.mark.parametrize("k", [1, 2, 3, 7, 30, 200])

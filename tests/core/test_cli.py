@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.cli import main
 from rtds_core.parameters import ExperimentParameters, load_parameters

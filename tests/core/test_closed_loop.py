@@ -7,6 +7,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 import pytest
+
 from rtds_core.closed_loop import (
     LoopComponents,
     LoopTrajectory,

@@ -21,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 import pytest
+
 from rtds_core import dde
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.dde import DdeSolution, simulate_neutral_dde

@@ -19,11 +19,12 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 import scipy.linalg
+from scipy.optimize import brentq
+
 from rtds_core.beam_modes import clamped_free_eigenvalue, clamped_free_eigenvalues
 from rtds_core.characteristic import MultiModeLoop
 from rtds_core.fe_beam import FiniteElementBeam, PrescribedTipBeamStepper
 from rtds_core.parameters import BeamProperties
-from scipy.optimize import brentq
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]

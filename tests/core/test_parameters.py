@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
+
 from rtds_core.beam_modes import clamped_free_eigenvalue
 from rtds_core.parameters import (
     BeamProperties,

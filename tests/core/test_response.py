@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from rtds_core.characteristic import BETA_1_POW4, SingleModeLoop
 from rtds_core.dde import simulate_neutral_dde
 from rtds_core.response import (

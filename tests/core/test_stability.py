@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
+
 from rtds_core.characteristic import BETA_1_POW4, MultiModeLoop, SingleModeLoop
 from rtds_core.stability import (
     argument_principle_count,
@@ -18,7 +20,6 @@ from rtds_core.stability import (
     single_mode_crossing_frequencies,
     stability_chart,
 )
-from scipy.optimize import brentq
 
 SECTION5 = SingleModeLoop(zeta=0.003, kappa=5.4, mu_star=0.6)
 

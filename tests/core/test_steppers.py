@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import pytest
+
 from rtds_core.steppers import (
     BeamStepper,
     Command,

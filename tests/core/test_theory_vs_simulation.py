@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from scipy.signal import find_peaks
+
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.dde import simulate_neutral_dde
 from rtds_core.response import exact_steady_state
 from rtds_core.stability import rightmost_roots
-from scipy.signal import find_peaks
 
 SECTION5 = SingleModeLoop(zeta=0.003, kappa=5.4, mu_star=0.6)
 

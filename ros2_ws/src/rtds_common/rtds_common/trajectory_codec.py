@@ -202,8 +202,7 @@ def decode_trajectory(data: bytes) -> TrajectoryBatch:
     arrays: dict[str, FloatArray | None] = {}
     for field, has in zip(FIELDS, key, strict=True):
         expected = int(has)
-        counts_ok = bool(np.all(first[f"{field}_count"] == expected)) and bool(np.all(rest[f"{field}_count"] == expected))
-        if not counts_ok:
+        if not (np.all(first[f"{field}_count"] == expected) and np.all(rest[f"{field}_count"] == expected)):
             raise TrajectoryFormatError(f"points disagree on the number of {field}")
         arrays[field] = np.concatenate([first[field], rest[field]]).astype(np.float64) if has else None
     offsets_ns = (np.concatenate([first["sec"], rest["sec"]]).astype(np.int64) * NANOSECONDS_PER_SECOND

@@ -75,6 +75,8 @@ class MsdNode(LoopNode):
                 self.latest_force_index = index
                 self.latest_force_source_ns = int(batch.stamp_ns) + int(batch.offsets_ns[-1]) - self.delay_ns
             return
+        if self.index >= self.sample_count:
+            return  # forces the lookahead produced beyond the end of the run
         first_index = self._force_index(batch.stamp_ns, int(batch.offsets_ns[0]))
         if first_index != self.index + 1:
             self.failure = f"force for sample {first_index} arrived, expected {self.index + 1}"
