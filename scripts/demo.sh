@@ -17,4 +17,9 @@ echo "[demo] critical delays of section 5:"
 "$theory" crossings --params "$presets/paper_section5.yaml" --max-delay 3
 echo "[demo] rightmost roots of section 5 at delay 0.9:"
 "$theory" roots --params "$presets/paper_section5.yaml" --delay 0.9 --count 3
-echo "[demo] reports: $out/section5/report.md and $out/section6/report.md"
+experiment="$repo/ros2_ws/install/rtds_bringup/lib/rtds_bringup/rtds_experiment"
+echo "[demo] node graph, stepped (three processes): section 5 at delay 0.9, 20 time units"
+"$experiment" --preset paper_section5 --delay 0.9 --mode stepped --duration 20 --out "$out/graph_stepped"
+echo "[demo] node graph, real time at 1 kHz: section-6 rig at 17 ms, 10 s"
+"$experiment" --preset paper_experiment --mode realtime --duration 10 --out "$out/graph_realtime"
+echo "[demo] reports: $out/section5/report.md and $out/section6/report.md; graph runs: $out/graph_*/summary.json"
