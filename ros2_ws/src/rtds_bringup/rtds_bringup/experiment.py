@@ -82,21 +82,30 @@ class Recording:
 
 
 def _decode_all(messages: list[bytes]) -> dict[str, np.ndarray]:
-    from rtds_common.trajectory_codec import decode_trajectory
+    """Concatenate the samples of recorded JointTrajectory batches: execution times (ns) and fields."""
+    from rtds_common.trajectory_codec import FIELDS, decode_trajectory
 
-    columns: dict[str, list[np.ndarray]] = {"time_ns": [], "source_ns": [], "positions": [], "velocities": [],
-                                            "accelerations": [], "effort": []}
+    columns: dict[str, list[np.ndarray]] = {name: [] for name in ("time_ns", *FIELDS)}
     for data in messages:
         batch = decode_trajectory(data)
         if batch.size == 0:
             continue
         columns["time_ns"].append(batch.sample_times_ns())
-        columns["source_ns"].append(batch.stamp_ns + np.arange(batch.size, dtype=np.int64) * (
-            batch.offsets_ns[1] - batch.offsets_ns[0] if batch.size > 1 else 0))
-        for name in ("positions", "velocities", "accelerations", "effort"):
+        for name in FIELDS:
             value = getattr(batch, name)
             columns[name].append(value if value is not None else np.full(batch.size, np.nan))
     return {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in columns.items()}
+
+
+def _on_sample_grid(samples: dict[str, np.ndarray], t0_ns: int, period_ns: int, n: int,
+                    fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Place decoded samples at their sample index round((t - t0)/h) in arrays of length n (NaN elsewhere)."""
+    grid = {name: np.full(n, np.nan) for name in fields}
+    index = np.rint((samples["time_ns"] - t0_ns) / period_ns).astype(np.int64)
+    keep = (index >= 0) & (index < n)
+    for name in fields:
+        grid[name][index[keep]] = samples[name][keep]
+    return grid
 
 
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
@@ -204,33 +213,19 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
 def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, Path], out: Path, mode: str,
                delay: float, equation_units: bool) -> dict[str, Any]:
     commands = _decode_all(recording.commands)
-    actuator = _decode_all(recording.actuator)
-    forces = _decode_all(recording.forces)
     n = int(commands["time_ns"].size)
     csv = out / "trajectory.csv"
-    # align actuator/force samples to command samples by execution index (sample 0 has no actuator sample)
-    actuator_full = {k: np.full(n, np.nan) for k in ("positions", "velocities", "accelerations")}
-    force_full = np.full(n, np.nan)
-    measured_full = np.full(n, np.nan)
     if n:
         t0 = int(commands["time_ns"][0])
         period = (int(commands["time_ns"][1]) - t0) if n > 1 else 1
-        for source, target in ((actuator, None), (forces, None)):
-            del target
-            idx = np.rint((source["time_ns"] - t0) / period).astype(np.int64) if source["time_ns"].size else np.zeros(
-                0, np.int64)
-            keep = (idx >= 0) & (idx < n)
-            if source is actuator:
-                for k in actuator_full:
-                    actuator_full[k][idx[keep]] = source[k][keep]
-            else:
-                force_full[idx[keep]] = source["effort"][keep]
-                measured_full[idx[keep]] = source["positions"][keep]
-        force_full[0] = 0.0 if np.isnan(force_full[0]) else force_full[0]
-        time_s = (commands["time_ns"] - t0) / 1e9
-        table = np.column_stack([np.arange(n), time_s, commands["positions"], commands["velocities"],
-                                 commands["accelerations"], actuator_full["positions"], actuator_full["velocities"],
-                                 actuator_full["accelerations"], force_full, measured_full])
+        actuator = _on_sample_grid(_decode_all(recording.actuator), t0, period, n,
+                                   ("positions", "velocities", "accelerations"))
+        measured = _on_sample_grid(_decode_all(recording.forces), t0, period, n, ("effort", "positions"))
+        measured["effort"][0] = 0.0 if np.isnan(measured["effort"][0]) else measured["effort"][0]  # F_0 = 0
+        table = np.column_stack([
+            np.arange(n), (commands["time_ns"] - t0) / 1e9, commands["positions"], commands["velocities"],
+            commands["accelerations"], actuator["positions"], actuator["velocities"], actuator["accelerations"],
+            measured["effort"], measured["positions"]])
         header = ("sample,time_s,displacement,velocity,acceleration,actuator_displacement,actuator_velocity,"
                   "actuator_acceleration,force,measured_displacement")
         np.savetxt(csv, table, delimiter=",", header=header, comments="", fmt="%.17g")
