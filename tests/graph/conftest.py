@@ -1,0 +1,70 @@
+"""Fixtures for multi-host ROS graph tests (one network namespace per "machine").
+
+* ``virtual_hosts``: factory, ``vh = virtual_hosts(3)`` (keyword arguments as for
+  ``netns.VirtualHosts``; ``domain_id`` defaults to the test's ``ros_domain_id``).  Skips the
+  test with the reason when network namespaces cannot be created here; every harness made
+  by the factory is closed after the test, whatever happened.
+* ``ros_domain_id``: a test-only ROS_DOMAIN_ID, random in 150..200.
+* ``ping_peer``: argv prefix that runs ``ping_peer.py`` with the venv's Python.
+"""
+
+from __future__ import annotations
+
+import functools
+import random
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from netns import VirtualHosts, cleanup_stale, namespaces_available
+
+HERE = Path(__file__).resolve().parent
+DOMAIN_ID_RANGE = (150, 200)
+
+
+@functools.cache
+def _availability() -> tuple[bool, str]:
+    ok, reason = namespaces_available()
+    if ok:
+        cleanup_stale()  # namespaces of earlier, killed runs of this harness
+    return ok, reason
+
+
+@pytest.fixture
+def ros_domain_id() -> int:
+    """A ROS_DOMAIN_ID for this test only (random in 150..200)."""
+    return random.randint(*DOMAIN_ID_RANGE)
+
+
+@pytest.fixture
+def virtual_hosts(ros_domain_id: int) -> Iterator[Callable[..., VirtualHosts]]:
+    ok, reason = _availability()
+    if not ok:
+        pytest.skip(f"network namespaces unavailable: {reason}")
+    made: list[VirtualHosts] = []
+
+    def make(n: int, **kwargs: Any) -> VirtualHosts:
+        kwargs.setdefault("domain_id", ros_domain_id)
+        vh = VirtualHosts(n, **kwargs)
+        made.append(vh)
+        return vh.open()
+
+    try:
+        yield make
+    finally:
+        errors: list[BaseException] = []
+        for vh in reversed(made):
+            try:
+                vh.close()
+            except Exception as exc:  # close every harness even when one fails
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+
+
+@pytest.fixture
+def ping_peer() -> list[str]:
+    """argv prefix running tests/graph/ping_peer.py with this interpreter (the venv's)."""
+    return [sys.executable, str(HERE / "ping_peer.py")]
