@@ -26,7 +26,6 @@ from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder
 from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
-from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
 from rtds_core.validation import ParameterError
 
 SPECS: tuple[ParameterSpec, ...] = (
@@ -70,24 +69,14 @@ class BeamNode(LoopNode):
         self.loop.subscribe_raw(JointTrajectory, ACTUATOR_COMMAND, self._on_command)
         self.applied = 0
         self.next_index = 1
-        self.end_seen = False
-        self.rejected = 0
         self.out_of_order = 0
         self.execution_lags_ns: list[int] = []
 
     def _on_command(self, data: bytes) -> None:
-        try:
-            batch = decode_trajectory(data)
-        except TrajectoryFormatError as error:
-            self.rejected += 1
-            self.get_logger().warning(f"rejected actuator_command message: {error}")
+        batch = self.take_batch(data, ACTUATOR_COMMAND, ("positions", "velocities", "accelerations"))
+        if batch is None:
             return
-        if batch.size == 0:
-            self.end_seen = True
-            return
-        if batch.positions is None or batch.velocities is None or batch.accelerations is None:
-            self.rejected += 1
-            return
+        assert batch.positions is not None and batch.velocities is not None and batch.accelerations is not None
         h = self.sample_period_ns
         if not self.stepped:  # how late the actuator executes the sample against its nominal time
             self.execution_lags_ns.append(time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))

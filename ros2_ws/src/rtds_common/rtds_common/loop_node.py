@@ -25,7 +25,7 @@ from rtds_common.experiment import ExperimentSetup, declare_experiment
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters
 from rtds_common.topics import JOINT_NAME
-from rtds_common.trajectory_codec import encode_trajectory
+from rtds_common.trajectory_codec import TrajectoryBatch, TrajectoryFormatError, decode_trajectory, encode_trajectory
 from rtds_core.validation import ParameterError
 
 NS = 1_000_000_000
@@ -52,8 +52,9 @@ class LoopNode(Node):
         self.sample_period_ns = round(self.setup.sample_period * NS)
         self.loop = LeanLoop(self)
         self.diagnostics = DiagnosticsPublisher(self, name)
-        self.finished = False
         self.failure: str | None = None
+        self.rejected = 0  # malformed loop messages (counted, logged, never used)
+        self.end_seen = False  # the upstream end-of-run marker arrived
 
     # --- topics ---------------------------------------------------------------------------------
     def raw_publisher(self, topic: str) -> Any:
@@ -61,6 +62,24 @@ class LoopNode(Node):
 
     def publish_batch(self, publisher: Any, stamp_ns: int, offsets_ns: np.ndarray, **fields: Any) -> None:
         publisher.publish(encode_trajectory(stamp_ns, offsets_ns, JOINT_NAME, **fields))
+
+    def take_batch(self, data: bytes, topic: str, required: tuple[str, ...]) -> TrajectoryBatch | None:
+        """Decode a loop message; count and log a malformed one, note the end marker (None: nothing to do)."""
+        try:
+            batch = decode_trajectory(data)
+        except TrajectoryFormatError as error:
+            self.rejected += 1
+            self.get_logger().warning(f"rejected {topic} message: {error}")
+            return None
+        if batch.size == 0:
+            self.end_seen = True
+            return None
+        missing = [name for name in required if getattr(batch, name) is None]
+        if missing:
+            self.rejected += 1
+            self.get_logger().warning(f"rejected {topic} message without {missing[0]}")
+            return None
+        return batch
 
     def publish_end(self, publisher: Any) -> None:
         publisher.publish(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))

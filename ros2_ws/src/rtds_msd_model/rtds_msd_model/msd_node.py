@@ -25,7 +25,6 @@ from trajectory_msgs.msg import JointTrajectory
 from rtds_common.loop_node import NS, LoopNode, TickTimer, percentiles
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE
-from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
 
 SPECS = (
     ParameterSpec("duration_s", 10.0, "length of the run (s, or equation time units)", 0.0, 1e7),
@@ -43,8 +42,6 @@ class MsdNode(LoopNode):
         self.publisher = self.raw_publisher(INTERFACE_COMMAND)
         self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
         self.index = 0
-        self.rejected = 0
-        self.end_seen = False
         # realtime bookkeeping
         self.latest_force = 0.0
         self.latest_force_source_ns: int | None = None
@@ -56,18 +53,10 @@ class MsdNode(LoopNode):
 
     # --- stepped ----------------------------------------------------------------------------
     def _on_force(self, data: bytes) -> None:
-        try:
-            batch = decode_trajectory(data)
-        except TrajectoryFormatError as error:
-            self.rejected += 1
-            self.get_logger().warning(f"rejected interface_force message: {error}")
+        batch = self.take_batch(data, INTERFACE_FORCE, ("effort",))
+        if batch is None:
             return
-        if batch.size == 0:
-            self.end_seen = True
-            return
-        if batch.effort is None:
-            self.rejected += 1
-            return
+        assert batch.effort is not None
         if not self.stepped:
             index = self._force_index(batch.stamp_ns, int(batch.offsets_ns[-1])) - self.realtime_index_offset
             if index > self.latest_force_index:

@@ -26,7 +26,6 @@ from trajectory_msgs.msg import JointTrajectory
 from rtds_common.loop_node import LoopNode, TickTimer, percentiles
 from rtds_common.runtime import run_node
 from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND
-from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
 from rtds_core.steppers import Command
 
 
@@ -40,26 +39,16 @@ class TransferNode(LoopNode):
         self.pushed = -1  # index of the newest command in the delay line
         self.released = 0  # samples 1..released have been sent
         self.epoch_ns: int | None = None
-        self.end_seen = False
-        self.rejected = 0
         self.missing = 0
         self.out_of_order = 0
         self.late = 0
         self.arrival_delays_ns: list[int] = []
 
     def _on_command(self, data: bytes) -> None:
-        try:
-            batch = decode_trajectory(data)
-        except TrajectoryFormatError as error:
-            self.rejected += 1
-            self.get_logger().warning(f"rejected interface_command message: {error}")
+        batch = self.take_batch(data, INTERFACE_COMMAND, ("positions", "velocities", "accelerations"))
+        if batch is None:
             return
-        if batch.size == 0:
-            self.end_seen = True
-            return
-        if batch.positions is None or batch.velocities is None or batch.accelerations is None:
-            self.rejected += 1
-            return
+        assert batch.positions is not None and batch.velocities is not None and batch.accelerations is not None
         h = self.sample_period_ns
         if self.epoch_ns is None:
             self.epoch_ns = 0 if self.stepped else int(batch.stamp_ns)
