@@ -118,6 +118,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.utilities import try_shutdown
     from trajectory_msgs.msg import JointTrajectory
 
     from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
@@ -201,7 +202,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 process.wait()
         executor.shutdown()
         node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
         for name in set(os.listdir("/dev/shm")) - shm_before if os.path.isdir("/dev/shm") else ():
             if "fastrtps" in name or "fastdds" in name:
                 with contextlib.suppress(OSError):

@@ -14,6 +14,7 @@ so separate hosts need synchronised clocks (NTP/PTP).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -114,7 +115,7 @@ class LoopNode(Node):
         self.loop.close()
 
 
-def percentiles(values: list[float] | np.ndarray, scale: float = 1.0) -> dict[str, float]:
+def percentiles(values: Sequence[float] | np.ndarray, scale: float = 1.0) -> dict[str, float]:
     """p50/p99/max of a sample (empty -> NaNs), multiplied by scale."""
     data = np.asarray(values, dtype=np.float64) * scale
     if data.size == 0:

@@ -31,6 +31,7 @@ from rclpy.exceptions import (
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerGuardCondition
+from rclpy.utilities import try_shutdown
 
 from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
 from rtds_common.topics import DIAGNOSTICS
@@ -171,4 +172,4 @@ def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | Non
         if node is not None:
             node.close()
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
