@@ -1,1 +1,7 @@
 """rtds_beam_emulator: The physical substructure: emulated beam (single mode or FE), or a lab's driver."""
+
+import os
+
+# Before numpy loads: idle OpenBLAS worker threads spin and steal the CPU from a real-time loop
+# (measured in BENCHMARKS.md). A value set by the user wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

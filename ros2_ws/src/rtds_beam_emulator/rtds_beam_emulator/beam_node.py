@@ -110,9 +110,7 @@ class BeamNode(LoopNode):
             self.report({})
             return 1
         started = time.perf_counter()
-        while not self.end_seen and self.failure is None:
-            if not self.loop.spin_once(0.1):
-                break
+        self.serve_until_end()
         self.driver.stop()
         self.publish_end(self.publisher)
         values: dict[str, Any] = {"mode": self.options["mode"], "applied": self.applied, "rejected": self.rejected,

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.duration import Duration
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory
 
@@ -35,7 +36,7 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
     ParameterSpec("min_subscribers", 1, "wait for this many subscribers on each output topic before starting", 1, 16),
     ParameterSpec("startup_timeout_s", 30.0, "give up if peers are not matched within this time (s)", 0.1, 3600.0),
-    ParameterSpec("idle_timeout_s", 10.0, "stepped mode: finish with an error after this long without input (s)",
+    ParameterSpec("idle_timeout_s", 10.0, "finish with an error after this long without input from the peer (s)",
                   0.1, 3600.0),
 )
 
@@ -56,6 +57,7 @@ class LoopNode(Node):
         self.failure: str | None = None
         self.rejected = 0  # malformed loop messages (counted, logged, never used)
         self.end_seen = False  # the upstream end-of-run marker arrived
+        self.received = 0  # loop messages taken (any kind)
 
     # --- topics ---------------------------------------------------------------------------------
     def raw_publisher(self, topic: str) -> Any:
@@ -66,6 +68,7 @@ class LoopNode(Node):
 
     def take_batch(self, data: bytes, topic: str, required: tuple[str, ...]) -> TrajectoryBatch | None:
         """Decode a loop message; count and log a malformed one, note the end marker (None: nothing to do)."""
+        self.received += 1
         try:
             batch = decode_trajectory(data)
         except TrajectoryFormatError as error:
@@ -83,7 +86,23 @@ class LoopNode(Node):
         return batch
 
     def publish_end(self, publisher: Any) -> None:
+        """The end-of-run marker; waits (<= 2 s) until every subscriber acknowledged it: the node exits next."""
         publisher.publish(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
+        publisher.wait_for_all_acked(Duration(seconds=2))
+
+    def serve_until_end(self) -> None:
+        """Event-driven nodes: handle input until the end marker, a failure, shutdown, or no input for
+        idle_timeout_s (a lost peer: reported as a failure)."""
+        idle = float(self.options["idle_timeout_s"])
+        last = time.monotonic()
+        while not self.end_seen and self.failure is None:
+            before = self.received
+            if not self.loop.spin_once(0.1):
+                break
+            if self.received != before:
+                last = time.monotonic()
+            elif time.monotonic() - last > idle:
+                self.failure = "no input within idle_timeout_s"
 
     def wait_for_peers(self, publishers: list[Any], input_topics: list[str]) -> bool:
         """Spin until every publisher has min_subscribers and every input topic has a publisher."""
@@ -110,6 +129,7 @@ class LoopNode(Node):
     def report(self, values: dict[str, Any]) -> None:
         level = DiagnosticStatus.OK if self.failure is None else DiagnosticStatus.ERROR
         self.diagnostics.publish(level, "finished" if self.failure is None else self.failure, values)
+        self.diagnostics.wait_for_all_acked(2.0)  # the node exits next: do not lose its final status
 
     def close(self) -> None:
         self.loop.close()

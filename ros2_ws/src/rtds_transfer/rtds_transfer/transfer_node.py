@@ -26,13 +26,15 @@ from trajectory_msgs.msg import JointTrajectory
 from rtds_common.loop_node import LoopNode, TickTimer, percentiles
 from rtds_common.runtime import run_node
 from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND
-from rtds_core.steppers import Command
+from rtds_core.steppers import Command, DelayLine
 
 
 class TransferNode(LoopNode):
     def __init__(self) -> None:
         super().__init__("transfer_node")
-        self.delay_line = self.setup.loop().delay_line
+        # extra history: a real-time stall of up to 1 s must not overwrite samples still to be released
+        self.delay_line = DelayLine(self.setup.delay, self.setup.sample_period,
+                                    extra_history_samples=round(1.0 / self.setup.sample_period))
         self.delay_ns = round(self.setup.delay * 1e9)
         self.publisher = self.raw_publisher(ACTUATOR_COMMAND)
         self.loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, self._on_command)
@@ -96,9 +98,7 @@ class TransferNode(LoopNode):
         started = time.perf_counter()
         values: dict[str, Any] = {}
         if self.stepped:
-            while not self.end_seen and self.failure is None:
-                if not self.loop.spin_once(0.1):
-                    break
+            self.serve_until_end()
         else:
             values = self._run_realtime()
         self.publish_end(self.publisher)
@@ -120,12 +120,21 @@ class TransferNode(LoopNode):
         held = Command(0.0, 0.0, 0.0, 0.0)
         k = 1
         gc.disable()  # no collector pauses inside the deadline loop
+        idle_ticks = round(float(self.options["idle_timeout_s"]) / self.setup.sample_period)
+        last_received, last_input_tick = self.received, 0
         while not self.end_seen and self.failure is None:
             if timer.wait(k) is None:
                 break
-            if self.pushed >= k - self.delay_line.whole_samples:
+            if self.received != last_received:
+                last_received, last_input_tick = self.received, k
+            elif k - last_input_tick > idle_ticks:
+                self.failure = "no command within idle_timeout_s"
+                break
+            try:
+                if self.pushed < k - self.delay_line.whole_samples:
+                    raise LookupError("not arrived yet")
                 held = self.delay_line.delayed_at(k)
-            else:
+            except LookupError:  # not arrived, or (after a long stall) already overwritten: hold, count
                 self.late += 1
             self._publish(k, np.array([held.displacement_m]), np.array([held.velocity_m_per_s]),
                           np.array([held.acceleration_m_per_s2]))
