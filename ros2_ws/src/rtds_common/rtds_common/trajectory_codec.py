@@ -11,12 +11,22 @@ A test compares every byte with ``rclpy.serialization.serialize_message`` of the
 Layout (XCDR1, little endian): 4-byte encapsulation header, then the body; a primitive of size n is aligned
 to n relative to the body start. After the first point the alignment of a point's start is periodic, so
 all points but the first share one fixed numpy record layout.
+
+One-point batches (every message of the real-time loop, and of the stepped loop at a one-sample delay) take
+a fast path: one precompiled ``struct.Struct`` per layout (joint name, frame id, fields present) packs or
+unpacks the whole message in one call, the constant bytes (encapsulation, strings, counts, padding) coming
+from a template that the general path produced. Encoding: the template is the general encoder's own output
+for that layout, so the bytes are the same by construction. Decoding: a message is decoded by a template
+only if all its constant bytes equal those of a message the general decoder parsed before (same length
+too), so it has the same layout and the general decoder would return the same batch; anything else goes
+through the general decoder. About 1-3 us per call instead of 15-50 us.
 """
 
 from __future__ import annotations
 
 import functools
 import struct
+import typing
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,9 +71,16 @@ def _align(offset: int, size: int) -> int:
     return (offset + size - 1) // size * size
 
 
-@functools.lru_cache(maxsize=64)
-def _point_layout(present: tuple[bool, bool, bool, bool], start_mod8: int) -> tuple[np.dtype[np.void], int]:
-    """Record dtype of one point starting at body offset = start_mod8 (mod 8), and its end mod 8."""
+@functools.lru_cache(maxsize=128)
+def _point_layout(
+    present: tuple[bool, bool, bool, bool], start_mod8: int, size_bound: bool = False
+) -> tuple[np.dtype[np.void], int]:
+    """Record dtype of one point starting at body offset = start_mod8 (mod 8), and its end mod 8.
+
+    Fast CDR aligns a sequence's doubles to 8 only when the sequence is not empty. Its *buffer size*,
+    however, is computed as if it aligned every double sequence (``size_bound=True``), and rclpy sends the
+    whole buffer, so a message from rclpy may carry up to that many trailing bytes after the last field.
+    """
     names: list[str] = []
     formats: list[str] = []
     offsets: list[int] = []
@@ -74,8 +91,8 @@ def _point_layout(present: tuple[bool, bool, bool, bool], start_mod8: int) -> tu
         formats.append("<u4")
         offsets.append(position - start_mod8)
         position += 4
-        # Fast CDR aligns to the element size after a sequence length even when the sequence is empty.
-        position = _align(position, 8)
+        if has or size_bound:
+            position = _align(position, 8)
         if has:
             names.append(field)
             formats.append("<f8")
@@ -90,11 +107,107 @@ def _point_layout(present: tuple[bool, bool, bool, bool], start_mod8: int) -> tu
     return dtype, position % 8
 
 
+def _size_bound(present: tuple[bool, bool, bool, bool], points_offset: int, count: int) -> int:
+    """Body length rclpy (Fast CDR) gives a message whose points start at ``points_offset``."""
+    position = points_offset
+    for _ in range(count):
+        dtype, _ = _point_layout(present, position % 8, True)
+        position += dtype.itemsize
+    return position
+
+
 def _string(text: str, offset: int) -> tuple[bytes, int]:
     """CDR string at body offset (aligned to 4): length including NUL, bytes, NUL."""
     data = text.encode("utf-8") + b"\x00"
     padding = _align(offset, 4) - offset
     return b"\x00" * padding + struct.pack("<I", len(data)) + data, offset + padding + 4 + len(data)
+
+
+_F8 = np.dtype(np.float64)
+_I8 = np.dtype(np.int64)
+_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
+
+
+@dataclass(frozen=True)
+class _OnePointTemplate:
+    """Whole-message struct of a one-point batch: constant byte chunks interleaved with the variable fields.
+
+    Variable fields, in message order: stamp sec (i4), stamp nanosec (u4), one f8 per present field
+    (FIELDS order), point sec (i4), point nanosec (u4). ``args`` is the packing argument list with the
+    constant chunks in place (variables None); ``variables`` / ``constants`` are their indices in it.
+    """
+
+    struct: struct.Struct
+    args: tuple[object, ...]
+    variables: tuple[int, ...]
+    constants: tuple[bytes, ...]
+    constant_indices: tuple[int, ...]
+    present: tuple[bool, bool, bool, bool]
+    joint_name: str
+    frame_id: str
+
+
+def _one_point_template(message: bytes, point_offset: int, present: tuple[bool, bool, bool, bool],
+                        joint_name: str, frame_id: str) -> _OnePointTemplate:
+    """Template of the one-point ``message`` whose point starts at body offset ``point_offset``."""
+    dtype, _ = _point_layout(present, point_offset % 8)
+    fields = dtype.fields
+    assert fields is not None
+    start = 4 + point_offset  # message offset of the point
+    slots = [(4, "i"), (8, "I")]
+    slots += [(start + fields[field][1], "d") for field, has in zip(FIELDS, present, strict=True) if has]
+    slots += [(start + fields["sec"][1], "i"), (start + fields["nanosec"][1], "I")]
+    fmt = ["<"]
+    args: list[object] = []
+    variables: list[int] = []
+    constant_indices: list[int] = []
+    position = 0
+    for offset, code in slots:
+        if offset > position:
+            fmt.append(f"{offset - position}s")
+            constant_indices.append(len(args))
+            args.append(bytes(message[position:offset]))
+        fmt.append(code)
+        variables.append(len(args))
+        args.append(None)
+        position = offset + (8 if code == "d" else 4)
+    if len(message) > position:
+        fmt.append(f"{len(message) - position}s")
+        constant_indices.append(len(args))
+        args.append(bytes(message[position:]))
+    packer = struct.Struct("".join(fmt))
+    if packer.size != len(message):  # layout and message disagree: never for messages of this schema
+        raise AssertionError("one-point template does not cover the message")
+    return _OnePointTemplate(packer, tuple(args), tuple(variables), tuple(args[i] for i in constant_indices),  # type: ignore[misc]
+                             tuple(constant_indices), present, joint_name, frame_id)
+
+
+_ENCODE_TEMPLATES: dict[tuple[tuple[bool, bool, bool, bool], str, str], _OnePointTemplate] = {}
+_DECODE_TEMPLATES: dict[int, list[_OnePointTemplate]] = {}
+_MAX_TEMPLATES = 64
+
+
+def _encode_template(present: tuple[bool, bool, bool, bool], joint_name: str, frame_id: str) -> _OnePointTemplate:
+    key = (present, joint_name, frame_id)
+    template = _ENCODE_TEMPLATES.get(key)
+    if template is None:
+        one = np.zeros(1)
+        f = [one if has else None for has in present]
+        message = _encode_general(0, np.zeros(1, np.int64), joint_name, f[0], f[1], f[2], f[3], frame_id=frame_id)
+        template = _one_point_template(message, _points_offset(message), present, joint_name, frame_id)
+        if len(_ENCODE_TEMPLATES) >= _MAX_TEMPLATES:
+            _ENCODE_TEMPLATES.clear()
+        _ENCODE_TEMPLATES[key] = template
+    return template
+
+
+def _points_offset(message: bytes) -> int:
+    """Body offset of the first point of a message written by the general encoder."""
+    body = memoryview(message)[4:]
+    _, offset = _read_string(body, 8)
+    offset = _align(offset, 4) + 4
+    _, offset = _read_string(body, offset)
+    return _align(offset, 4) + 4
 
 
 def encode_trajectory(
@@ -108,6 +221,45 @@ def encode_trajectory(
     frame_id: str = "",
 ) -> bytes:
     """Serialized JointTrajectory (CDR bytes) of n samples; given arrays have shape (n,)."""
+    if type(offsets_ns) is np.ndarray and offsets_ns.shape == (1,) and offsets_ns.dtype is _I8:
+        # One point, float64/int64 arrays: one struct call (the general path below gives the same bytes).
+        values = (positions, velocities, accelerations, effort)
+        for value in values:
+            if value is not None and not (type(value) is np.ndarray and value.shape == (1,) and value.dtype is _F8):
+                break
+        else:
+            sec, nanosec = divmod(int(stamp_ns), NANOSECONDS_PER_SECOND)
+            point_sec, point_nanosec = divmod(int(offsets_ns[0]), NANOSECONDS_PER_SECOND)
+            if _INT32_MIN <= point_sec <= _INT32_MAX and _INT32_MIN <= sec <= _INT32_MAX:
+                template = _encode_template((positions is not None, velocities is not None,
+                                             accelerations is not None, effort is not None), joint_name, frame_id)
+                args = list(template.args)
+                variables = template.variables
+                args[variables[0]] = sec
+                args[variables[1]] = nanosec
+                slot = 2
+                for value in values:
+                    if value is not None:
+                        args[variables[slot]] = float(typing.cast(FloatArray, value)[0])
+                        slot += 1
+                args[variables[slot]] = point_sec
+                args[variables[slot + 1]] = point_nanosec
+                return template.struct.pack(*args)
+    return _encode_general(stamp_ns, offsets_ns, joint_name, positions, velocities, accelerations, effort,
+                           frame_id=frame_id)
+
+
+def _encode_general(
+    stamp_ns: int,
+    offsets_ns: npt.ArrayLike,
+    joint_name: str,
+    positions: npt.ArrayLike | None = None,
+    velocities: npt.ArrayLike | None = None,
+    accelerations: npt.ArrayLike | None = None,
+    effort: npt.ArrayLike | None = None,
+    frame_id: str = "",
+) -> bytes:
+    """General path of ``encode_trajectory`` (any number of points)."""
     offsets = np.asarray(offsets_ns, dtype=np.int64)
     values = (positions, velocities, accelerations, effort)
     present = tuple(v is not None for v in values)
@@ -129,8 +281,8 @@ def encode_trajectory(
     offset += padding + 4
     if count == 0:
         return ENCAPSULATION_CDR_LE + bytes(head)
-    first_dtype, next_mod = _point_layout(present, offset % 8)  # type: ignore[arg-type]
-    rest_dtype, steady_mod = _point_layout(present, next_mod)  # type: ignore[arg-type]
+    first_dtype, next_mod = _point_layout(present, offset % 8)
+    rest_dtype, steady_mod = _point_layout(present, next_mod)
     if steady_mod != next_mod:  # never happens for this schema (periodic after one point); guard anyway
         raise AssertionError("non-periodic JointTrajectory point layout")
     first = np.zeros(1, dtype=first_dtype)
@@ -143,7 +295,9 @@ def encode_trajectory(
             if value is not None:
                 records[f"{field}_count"] = 1
                 records[field] = np.asarray(value, dtype=np.float64)[sl]
-    return ENCAPSULATION_CDR_LE + bytes(head) + first.tobytes() + rest.tobytes()
+    body = bytes(head) + first.tobytes() + rest.tobytes()
+    padding = _size_bound(present, offset, count) - len(body)  # type: ignore[arg-type]
+    return ENCAPSULATION_CDR_LE + body + b"\x00" * max(padding, 0)
 
 
 def _read_string(body: memoryview, offset: int) -> tuple[str, int]:
@@ -160,6 +314,43 @@ def _read_string(body: memoryview, offset: int) -> tuple[str, int]:
 def decode_trajectory(data: bytes) -> TrajectoryBatch:
     """Parse a JointTrajectory batch written by ``encode_trajectory`` (or any publisher using the same
     one-joint, 0-or-1-values-per-field layout). Raises TrajectoryFormatError for anything else."""
+    templates = _DECODE_TEMPLATES.get(len(data))
+    if templates is not None:
+        for template in templates:
+            values = template.struct.unpack(data)
+            if tuple([values[i] for i in template.constant_indices]) != template.constants:
+                continue
+            v = [values[i] for i in template.variables]
+            arrays: list[FloatArray | None] = []
+            slot = 2
+            for has in template.present:
+                if has:
+                    arrays.append(np.array([v[slot]], dtype=np.float64))
+                    slot += 1
+                else:
+                    arrays.append(None)
+            return TrajectoryBatch(v[0] * NANOSECONDS_PER_SECOND + v[1],
+                                   np.array([v[slot] * NANOSECONDS_PER_SECOND + v[slot + 1]], dtype=np.int64),
+                                   arrays[0], arrays[1], arrays[2], arrays[3], template.joint_name, template.frame_id)
+    try:
+        return _decode_general(data, remember=True)
+    except (struct.error, ValueError, IndexError, TypeError) as error:  # truncated or garbled beyond the checks
+        if isinstance(error, TrajectoryFormatError):
+            raise
+        raise TrajectoryFormatError(f"malformed JointTrajectory: {error}") from None
+
+
+def _remember_decode_template(data: bytes, point_offset: int, present: tuple[bool, bool, bool, bool],
+                              joint_name: str, frame_id: str) -> None:
+    """Make the fast path decode messages with exactly the constant bytes of ``data`` (one point)."""
+    if sum(len(t) for t in _DECODE_TEMPLATES.values()) >= _MAX_TEMPLATES:
+        _DECODE_TEMPLATES.clear()
+    template = _one_point_template(bytes(data), point_offset, present, joint_name, frame_id)
+    _DECODE_TEMPLATES.setdefault(len(data), []).append(template)
+
+
+def _decode_general(data: bytes, remember: bool = False) -> TrajectoryBatch:
+    """General path of ``decode_trajectory``; ``remember``: make a one-point layout a fast-path template."""
     if len(data) < 12 or data[:4] != ENCAPSULATION_CDR_LE:
         raise TrajectoryFormatError("not a little-endian CDR message")
     body = memoryview(data)[4:]
@@ -189,13 +380,15 @@ def decode_trajectory(data: bytes) -> TrajectoryBatch:
         (n,) = struct.unpack_from("<I", body, probe)
         if n > 1:
             raise TrajectoryFormatError(f"expected 0 or 1 value per field and point, got {n}")
-        probe = _align(probe + 4, 8) + 8 * n
+        probe += 4
+        if n:
+            probe = _align(probe, 8) + 8
         present.append(bool(n))
     key = (present[0], present[1], present[2], present[3])
     first_dtype, next_mod = _point_layout(key, offset % 8)
     rest_dtype, _ = _point_layout(key, next_mod)
     needed = offset + first_dtype.itemsize + (count - 1) * rest_dtype.itemsize
-    if not needed <= len(body) < needed + 8:  # serializers may pad the end to a multiple of 8
+    if not needed <= len(body) <= max(needed, _size_bound(key, offset, count)) + 8:
         raise TrajectoryFormatError(f"length {len(body)} does not match {count} points of the expected layout")
     first = np.frombuffer(body, dtype=first_dtype, count=1, offset=offset)
     rest = np.frombuffer(body, dtype=rest_dtype, count=count - 1, offset=offset + first_dtype.itemsize)
@@ -207,5 +400,7 @@ def decode_trajectory(data: bytes) -> TrajectoryBatch:
         arrays[field] = np.concatenate([first[field], rest[field]]).astype(np.float64) if has else None
     offsets_ns = (np.concatenate([first["sec"], rest["sec"]]).astype(np.int64) * NANOSECONDS_PER_SECOND
                   + np.concatenate([first["nanosec"], rest["nanosec"]]).astype(np.int64))
+    if remember and count == 1 and len(body) == needed:
+        _remember_decode_template(data, offset, key, joint_name, frame_id)
     return TrajectoryBatch(stamp_ns, offsets_ns, arrays["positions"], arrays["velocities"],
                            arrays["accelerations"], arrays["effort"], joint_name, frame_id)

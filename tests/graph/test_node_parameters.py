@@ -1,0 +1,121 @@
+"""Each node executable refuses a bad configuration before joining the graph: exit status 2 and exactly one
+line on stderr, ``<node>: error: ...`` naming the parameter (or the parameter file).
+
+The nodes are the installed executables (what ``ros2 run`` starts), each with the test's ROS_DOMAIN_ID
+and LOCALHOST discovery, in its own session with a hard SIGKILL timeout, and with
+``startup_timeout_s:=1.0`` so that a node that wrongly accepts the configuration exits on its own
+(status 1, "peers not matched") instead of waiting for peers.
+
+Not covered, because it is rcl's behaviour and not the nodes': ``-p msd.mass_kg:=heavy`` *after* a
+parameter file that sets ``msd.mass_kg`` is silently dropped by rcl's YAML override parser (the file's
+double wins; a string over a string, or an integer over a string, does override), so the node cannot see
+it; the wrong type is therefore tested without a file and inside a file.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import os
+from pathlib import Path
+
+import pytest
+from test_graph_stepped import CONFIG, INSTALL, ProcessResult, run_isolated
+
+EXECUTABLES = {
+    "msd_node": INSTALL / "rtds_msd_model" / "lib" / "rtds_msd_model" / "msd_node",
+    "transfer_node": INSTALL / "rtds_transfer" / "lib" / "rtds_transfer" / "transfer_node",
+    "beam_node": INSTALL / "rtds_beam_emulator" / "lib" / "rtds_beam_emulator" / "beam_node",
+}
+SI = str(CONFIG / "paper_experiment.yaml")
+EQUATION = str(CONFIG / "paper_section5.yaml")
+MISSING = "/nonexistent/rtds-test/missing.yaml"
+PROCESS_TIMEOUT_S = 90.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    name: str
+    args: tuple[str, ...]  # after --ros-args
+    names: str  # what the error line must contain (parameter name or file)
+    nodes: tuple[str, ...] = tuple(EXECUTABLES)
+
+
+def write_files(folder: Path) -> dict[str, str]:
+    folder.mkdir(parents=True, exist_ok=True)
+    wrong_type = folder / "wrong_type.yaml"
+    wrong_type.write_text(Path(SI).read_text().replace("mass_kg: 5.0", "mass_kg: heavy"))
+    assert "mass_kg: heavy" in wrong_type.read_text()
+    malformed = folder / "malformed.yaml"
+    malformed.write_text("/**:\n  ros__parameters:\n    msd: [mass_kg: 5.0\n")
+    return {"wrong_type": str(wrong_type), "malformed": str(malformed)}
+
+
+def cases(files: dict[str, str]) -> list[Case]:
+    return [
+        Case("out_of_range", ("--params-file", SI, "-p", "sample_period_s:=5.0"), "sample_period_s"),
+        Case("out_of_range_int", ("--params-file", SI, "-p", "min_subscribers:=99"), "min_subscribers"),
+        Case("wrong_type", ("-p", "msd.mass_kg:=heavy"), "msd.mass_kg"),
+        Case("wrong_type_in_file", ("--params-file", files["wrong_type"]), "msd.mass_kg"),
+        Case("invalid_mode", ("--params-file", SI, "-p", "mode:=fast"), "mode"),
+        Case("delay_below_one_sample_si", ("--params-file", SI, "-p", "transfer.delay_s:=0.0005"), "transfer.delay_s"),
+        Case("delay_below_one_sample_equation", ("--params-file", EQUATION, "-p", "equation.delay:=0.0005"),
+             "equation.delay"),
+        Case("bogus_units", ("--params-file", SI, "-p", "units:=bogus"), "units"),
+        Case("missing_params_file", ("--params-file", MISSING), MISSING),
+        Case("malformed_params_file", ("--params-file", files["malformed"]), files["malformed"]),
+        Case("duration_out_of_range", ("--params-file", SI, "-p", "duration_s:=-1.0"), "duration_s", ("msd_node",)),
+        Case("fe_element_count", ("--params-file", SI, "-p", "fe.element_count:=500"), "fe.element_count",
+             ("beam_node",)),
+        Case("beam_model", ("--params-file", SI, "-p", "beam_model:=plate"), "beam_model", ("beam_node",)),
+    ]
+
+
+class Refusals:
+    """All (case, node) processes, started together (3 at a time) by the first test that needs one."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.files = write_files(folder / "files")
+        self.cases = {case.name: case for case in cases(self.files)}
+        self.results: dict[tuple[str, str], ProcessResult] | None = None
+
+    def get(self, case: str, node: str, domain_id: int) -> ProcessResult:
+        if self.results is None:
+            env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                       OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+            jobs = [(c.name, n) for c in self.cases.values() for n in c.nodes]
+
+            def start(job: tuple[str, str]) -> ProcessResult:
+                name, executable = job
+                argv = [str(EXECUTABLES[executable]), "--ros-args", *self.cases[name].args,
+                        "-p", "startup_timeout_s:=1.0"]
+                return run_isolated(argv, PROCESS_TIMEOUT_S, env=env,
+                                    listing=self.folder / f"{name}-{executable}.shm")
+
+            with concurrent.futures.ThreadPoolExecutor(max_workers=3) as pool:
+                self.results = dict(zip(jobs, pool.map(start, jobs), strict=True))
+        return self.results[(case, node)]
+
+
+@pytest.fixture(scope="module")
+def refusals(tmp_path_factory: pytest.TempPathFactory) -> Refusals:
+    return Refusals(tmp_path_factory.mktemp("refusals"))
+
+
+CASE_NODES = [(c.name, n) for c in cases({"wrong_type": "", "malformed": ""}) for n in c.nodes]
+
+
+@pytest.mark.parametrize(("case", "node"), CASE_NODES, ids=[f"{n}-{c}" for c, n in CASE_NODES])
+def test_node_refuses_bad_configuration_with_one_line(refusals: Refusals, ros_domain_id: int, case: str,
+                                                      node: str) -> None:
+    result = refusals.get(case, node, ros_domain_id)
+    expected = refusals.cases[case].names
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    shown = "\n".join(lines[:12])
+    assert not result.leftovers
+    assert result.returncode == 2, f"{node} {case}: exit {result.returncode}, stderr:\n{shown}"
+    assert len(lines) == 1, f"{node} {case}: {len(lines)} stderr lines:\n{shown}"
+    assert lines[0].startswith(f"{node}: error: "), lines[0]
+    assert expected in lines[0], f"{node} {case}: {expected!r} not named in {lines[0]!r}"
+    assert result.stdout.strip() == ""
