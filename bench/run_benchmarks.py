@@ -10,7 +10,11 @@ Figures (goals from the issue):
 2. stability chart on a 500 x 500 (delay, mu*) grid: <= 0.5 s;
 3. reference integrator of eq. (2.6): >= 1e7 samples/s at error <= 1e-9 (compiled), plain Python for scale;
 4. JiTCDDE on the same neutral problem at the same accuracy, and the time ratio JiTCDDE / rtds;
-5. the discrete-time single-mode closed loop: compiled kernel vs the plain-Python steppers (>= 1e7 samples/s).
+5. the discrete-time single-mode closed loop: compiled kernel vs the plain-Python steppers (>= 1e7 samples/s);
+6. the node graph (three processes on this host, ``bench/bench_graph.py`` in a subprocess; ``--no-graph`` skips
+   it): stepped sample period at a one-sample delay against a bare three-process ring (<= 1.25x), samples/s
+   against the delay (>= 20000/s for d >= 100), equality with the reference loop, real time at 1 kHz for 60 s
+   (on time >= 99.9 %, jitter, added loop delay p50 <= 1 ms), and the one-point codec.
 
 The machine is assumed noisy: every time is a median of repeated runs, and every ratio comes from runs
 interleaved in the same process. The workspace sources (ros2_ws/src/rtds_core) are imported, not the
@@ -24,12 +28,14 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import importlib.metadata
+import json
 import math
 import os
 import platform
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -752,6 +758,39 @@ def bench_closed_loop(settings: Settings, report: Report) -> None:
     )
 
 
+# --- 6. node graph -------------------------------------------------------------------------------
+
+
+def bench_node_graph(settings: Settings, report: Report) -> None:
+    """Run bench/bench_graph.py in a subprocess (it starts ROS processes) and add its rows and section."""
+    here = Path(__file__).resolve().parent
+    if str(here) not in sys.path:
+        sys.path.insert(0, str(here))
+    import bench_graph
+
+    timeout = 1800.0 if settings.quick else 3600.0
+    with tempfile.TemporaryDirectory(prefix="rtds_bench_graph_") as folder:
+        result_file = Path(folder) / "graph.json"
+        argv = [sys.executable, str(here / "bench_graph.py"), "--json", str(result_file)]
+        if settings.quick:
+            argv.append("--quick")
+        try:
+            # stdout (the rendered section) is not needed; progress goes to stderr. Every ROS process that
+            # bench_graph starts has its own timeout too, so nothing outlives a kill of it by long.
+            done = subprocess.run(argv, stdout=subprocess.DEVNULL, timeout=timeout, check=False, cwd=REPO)
+            failure = None if done.returncode == 0 and result_file.exists() else f"exit status {done.returncode}"
+        except subprocess.TimeoutExpired:
+            failure = f"timed out after {timeout:.0f} s"
+        if failure is not None:
+            report.unavailable.append(f"node graph: bench/bench_graph.py failed ({failure})")
+            report.rows.append(Row("6", "node graph (bench/bench_graph.py)", "not available", "(see issue)", "-"))
+            return
+        result = json.loads(result_file.read_text())
+    rows, section = bench_graph.render(result, number="6")
+    report.rows += [Row(*row) for row in rows]
+    report.details.append(section)
+
+
 # --- output ---------------------------------------------------------------------------------------
 
 
@@ -789,6 +828,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--write", type=Path, metavar="FILE", help="regenerate this markdown file (BENCHMARKS.md)")
     parser.add_argument("--quick", action="store_true", help="short smoke-test run")
+    parser.add_argument("--graph", action=argparse.BooleanOptionalAction, default=True,
+                        help="include the node-graph benchmarks (section 6; several minutes, starts ROS processes)")
     args = parser.parse_args(argv)
     settings = Settings.make(args.quick)
     report = Report()
@@ -806,6 +847,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     bench_jitcdde(settings, report, choice)
     print("[bench] 5 closed loop ...", file=sys.stderr, flush=True)
     bench_closed_loop(settings, report)
+    if args.graph:
+        print("[bench] 6 node graph (bench/bench_graph.py) ...", file=sys.stderr, flush=True)
+        bench_node_graph(settings, report)
     elapsed = time.perf_counter() - start
     text = render(report, settings, machine_facts(), elapsed)
     print(text)

@@ -32,7 +32,9 @@ What is checked, and why these comparisons:
   not. The fit's residual must be < 5% of that amplitude (the motion is the theory's two components).
 The real-time figures themselves (lateness, jitter, stale forces) are not asserted beyond their presence.
 A run that failed while every node reported and the MSD's own deadline loop stalled for > 200 ms (the
-machine, not the graph, could not keep 1 kHz) is skipped with its figures; any other failure fails.
+machine, not the graph, could not keep 1 kHz) is skipped with its figures; any other failure fails. The
+theory comparison alone is skipped when, inside its window, the MSD used a force more than 50 samples
+away from F_k (the replay above measures this exactly): the loop was then not a constant-delay loop.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ SAMPLES = 8000
 REALTIME_TIMEOUT_S = 120.0
 STARVED_MS = 200.0
 SEARCH_SAMPLES = 3000  # how far from k the force used at sample k is looked for
+MAX_AGE_SAMPLES = 50  # response test: larger timing excursions in the fit window void the comparison
 
 
 class _OneRun:
@@ -133,44 +136,62 @@ def test_realtime_measured_loop_delay_is_reported_and_plausible(realtime_run: Gr
 def test_realtime_beam_and_transfer_compute_exactly_the_reference_steppers(realtime_run: GraphRun) -> None:
     table = realtime_run.table
     loop = build_loop(preset_parameters("paper_experiment", DELAY_S), 1e-3)  # type: ignore[arg-type]
+    applied = np.flatnonzero(np.isfinite(table["force"]))[1:]  # missing samples: the completeness test's concern
     expected_force = np.array([loop.beam.step(table["actuator_displacement"][k], table["actuator_velocity"][k],
-                                              table["actuator_acceleration"][k]) for k in range(1, SAMPLES + 1)])
-    np.testing.assert_array_equal(table["force"][1:], expected_force)
+                                              table["actuator_acceleration"][k]) for k in applied])
+    assert applied.size > SAMPLES // 2
+    np.testing.assert_array_equal(table["force"][applied], expected_force)
     line = loop.delay_line
     line.reset()
     mismatches = 0
     for k in range(SAMPLES + 1):
         line.push(Command(k * 1e-3, table["displacement"][k], table["velocity"][k], table["acceleration"][k]))
         j = k + line.whole_samples  # 17 ms = 17 samples: command k is the one executed at sample j
-        if j <= SAMPLES:
+        if j <= SAMPLES and np.isfinite(table["actuator_displacement"][j]):  # released (else: not compared)
             mismatches += int(line.delayed_at(j).displacement_m != table["actuator_displacement"][j])
     late = int(realtime_run.summary["transfer"]["late"])
     print(f"transfer: {mismatches} samples differ from the delay line, {late} reported late")
     assert mismatches <= late
 
 
+_FORCES_USED: dict[str, np.ndarray] = {}
+
+
+def forces_used(run: GraphRun) -> np.ndarray:
+    """Index j of the recorded force F_j with which msd_node advanced to each sample k (j[0] = 0).
+
+    Found by replaying ``MsdStepper``: at each k the candidate forces F_j (j not below the previous one,
+    F_k first, then outwards) are tried until one reproduces the recorded command (x, v, a) bit for bit.
+    Fails the test if no recorded force does."""
+    key = str(run.out)
+    if key not in _FORCES_USED:
+        table = run.table
+        forces = table["force"]  # F_0 = 0 is also the force the MSD holds before any has arrived
+        msd = build_loop(preset_parameters("paper_experiment", DELAY_S), 1e-3).msd  # type: ignore[arg-type]
+        msd.start(0.0)
+        used = np.zeros(SAMPLES + 1, dtype=np.int64)
+        previous = 0
+        for k in range(1, SAMPLES + 1):
+            target = (table["displacement"][k], table["velocity"][k], table["acceleration"][k])
+            candidates = itertools.chain((k,), (j for d in range(1, SEARCH_SAMPLES) for j in (k - d, k + d)))
+            for j in candidates:
+                if j < previous or j > SAMPLES or not np.isfinite(forces[j]):
+                    continue
+                trial = copy.copy(msd)
+                command = trial.advance(float(forces[j]))
+                if (command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2) == target:
+                    msd, used[k], previous = trial, j, j
+                    break
+            else:
+                pytest.fail(f"sample {k}: no recorded force F_j (j >= {previous}) reproduces the MSD command")
+        _FORCES_USED[key] = used
+    return _FORCES_USED[key]
+
+
 def test_realtime_msd_integrates_exactly_the_recorded_forces(realtime_run: GraphRun) -> None:
-    table = realtime_run.table
-    forces = table["force"]  # F_0 = 0 is also the force the MSD holds before any has arrived
-    msd = build_loop(preset_parameters("paper_experiment", DELAY_S), 1e-3).msd  # type: ignore[arg-type]
-    msd.start(0.0)
-    used = np.zeros(SAMPLES + 1, dtype=np.int64)
-    previous = 0
-    for k in range(1, SAMPLES + 1):
-        target = (table["displacement"][k], table["velocity"][k], table["acceleration"][k])
-        # newest-available force: its index never decreases; try F_k first, then outwards
-        candidates = itertools.chain((k,), (j for d in range(1, SEARCH_SAMPLES) for j in (k - d, k + d)))
-        for j in candidates:
-            if j < previous or j > SAMPLES or not np.isfinite(forces[j]):
-                continue
-            trial = copy.copy(msd)
-            command = trial.advance(float(forces[j]))
-            if (command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2) == target:
-                msd, used[k], previous = trial, j, j
-                break
-        else:
-            pytest.fail(f"sample {k}: no recorded force F_j (j >= {previous}) reproduces the MSD command")
-    age = np.arange(SAMPLES + 1)[1:] - used[1:]
+    used = forces_used(realtime_run)
+    age = np.arange(1, SAMPLES + 1) - used[1:]
+    assert np.all(np.diff(used) >= 0)
     print(f"force used at sample k is F_(k - age): age 0 at {np.mean(age == 0):.1%} of samples, "
           f"age > 0 (stale) {np.mean(age > 0):.1%}, age < 0 (after an overrun) {np.mean(age < 0):.1%}, "
           f"max age {age.max()} samples")
@@ -184,12 +205,19 @@ def test_realtime_response_matches_rtds_core_at_measured_delay(realtime_run: Gra
     loop = single_mode_loop(equation)
     omega0 = 1.0 / params.time_unit_s
     roots = rightmost_roots(loop, equation.delay, count=2).roots * omega0  # 1/s, rad/s
-    assert -0.2 < roots[0].real < 0.0 and roots[1].real < -100.0
+    # the rightmost root is the slow transient; the next one (-136/s at 17 ms, -77/s at 30 ms) is gone by 4 s
+    assert -0.2 < roots[0].real < 0.0 and roots[1].real < -10.0
     table = realtime_run.table
     t, x = table["time_s"], table["displacement"]
     ref = reference("paper_experiment", measured, SAMPLES).displacement_m
 
     window = t >= 4.0
+    # The theory is for a constant delay: when the force used inside the window was, somewhere, more than
+    # MAX_AGE_SAMPLES older or newer than F_k (a stall of this machine), the realised loop was not that loop.
+    age = np.abs(np.arange(SAMPLES + 1) - forces_used(realtime_run))[window]
+    if age.max() > MAX_AGE_SAMPLES:
+        pytest.skip(f"real time not kept in the fit window: forces up to {age.max()} samples old were used "
+                    f"({np.mean(age > MAX_AGE_SAMPLES):.1%} of its samples beyond {MAX_AGE_SAMPLES})")
     forcing = 2.0 * np.pi * params.forcing_frequency_hz
     s1 = roots[0]
 

@@ -1,0 +1,861 @@
+"""Node-graph benchmarks (issue 3): the three rtds nodes as processes on this host, next to a bare ring.
+
+Usage (from the repository root; the workspace must be built, ``scripts/setup.sh``)::
+
+    .venv/bin/python bench/bench_graph.py [--quick] [--json FILE] [--markdown FILE]
+                                          [--parts ratio,throughput,reference,realtime]
+
+Figures:
+
+* **ratio** (stepped, one-sample delay, paper_section5 with ``equation.delay = 0.001``, h = 1e-3): the graph's
+  sample period (1 / msd_node ``samples_per_s``) against the round trip of a bare three-process ring
+  (``bench/ring_peer.py``: same executor ``LeanLoop``, same ``LOOP_QOS``, the same one-sample JointTrajectory
+  raw bytes forwarded unchanged). Ring and graph runs alternate; goal: median graph period <= 1.25 x median
+  ring round trip.
+* **throughput** (stepped): samples/s (msd_node's own figure) against the delay d in samples, goal
+  >= 20000 samples/s for d >= 100. Three set-ups, each labelled: the three nodes alone (min_subscribers 1,
+  publish_sensor_topics false / true) and the runner (``rtds_experiment``: a 4th process records the loop
+  topics, min_subscribers 2, sensor topics on).
+* **reference**: one runner recording compared sample for sample with ``rtds_core.closed_loop.run_closed_loop``.
+* **realtime** (paper_experiment, 17 ms, 1 kHz, 60 s; through the runner): on-time fraction (goal >= 99.9 %),
+  period jitter p50/p99, lateness, the added loop delay over the injected one (beam execution lag, goal
+  p50 <= 1 ms) and the MSD's information age, with the machine load during the run.
+
+Every process gets a hard timeout (SIGKILL) and its own ROS_DOMAIN_ID from DOMAINS (Fast DDS refuses ids
+above 232), discovery limited to this host; the three nodes started here run in a private namespace and the
+ring uses private topic names, so another graph on the same domain cannot cross-talk. Fast DDS shared-memory
+files that appeared during a run and that no live process uses any more are removed after it.
+The result is JSON (``--json``); ``render`` turns it into the summary rows and the Markdown section that
+bench/run_benchmarks.py puts into BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import secrets
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+INSTALL = REPO / "ros2_ws" / "install"
+PYTHON = sys.executable
+RING_PEER = Path(__file__).resolve().parent / "ring_peer.py"
+# Fast DDS refuses ids above 232 ("Calculated port number is too high"), so 230-250 leaves only 230-232, where
+# other graphs on this machine were seen (cross-talk); the runner's default is 120-220, tests use 150-200.
+DOMAINS = (225, 226, 227, 228, 229)
+NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
+SHM_DIR = Path("/dev/shm")
+SHM_PREFIXES = ("fastrtps_", "fastdds_", "sem.fastrtps_", "sem.fastdds_")
+SAMPLE_PERIOD = 1e-3
+DELAYS = (1, 10, 100, 200, 1000)
+RATIO_GOAL = 1.25
+THROUGHPUT_GOAL = 20_000.0
+ON_TIME_GOAL = 0.999
+ADDED_DELAY_GOAL_S = 1e-3
+
+
+@dataclass(frozen=True)
+class Settings:
+    quick: bool
+    ratio_pairs: int
+    ring_round_trips: int
+    ratio_samples: int
+    throughput_repeats: int
+    throughput_samples: dict[int, int]
+    realtime_s: float
+
+    @classmethod
+    def make(cls, quick: bool) -> Settings:
+        if quick:
+            return cls(True, 2, 2000, 2000, 1, {1: 2000, 10: 5000, 100: 20000, 200: 20000, 1000: 40000}, 10.0)
+        return cls(False, 5, 5000, 5000, 3, {1: 5000, 10: 20000, 100: 60000, 200: 60000, 1000: 100000}, 60.0)
+
+
+# --- processes, domains, shared memory ---------------------------------------------------------------
+
+_domain_cycle = 0
+
+
+def next_domain() -> int:
+    global _domain_cycle
+    domain = DOMAINS[_domain_cycle % len(DOMAINS)]
+    _domain_cycle += 1
+    return domain
+
+
+def ros_env(domain: int) -> dict[str, str]:
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+
+
+def shm_files() -> set[str]:
+    try:
+        return {name for name in os.listdir(SHM_DIR) if name.startswith(SHM_PREFIXES)}
+    except OSError:
+        return set()
+
+
+def shm_in_use() -> set[str]:
+    """Names of /dev/shm files that a live process has open or mapped."""
+    used: set[str] = set()
+    prefix = str(SHM_DIR) + "/"
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        with contextlib.suppress(OSError), open(proc / "maps", encoding="utf-8", errors="replace") as maps:
+            for line in maps:
+                index = line.find(prefix)
+                if index >= 0:
+                    used.add(line[index + len(prefix):].strip().removesuffix(" (deleted)"))
+        with contextlib.suppress(OSError):
+            for fd in (proc / "fd").iterdir():
+                with contextlib.suppress(OSError):
+                    target = os.readlink(fd)
+                    if target.startswith(prefix):
+                        used.add(target[len(prefix):])
+    return used
+
+
+@contextlib.contextmanager
+def shm_cleanup() -> Iterator[None]:
+    """Remove the Fast DDS /dev/shm files that appeared inside the block and that nobody uses any more."""
+    before = shm_files()
+    try:
+        yield
+    finally:
+        new = shm_files() - before
+        if new:
+            used = shm_in_use()
+            for name in new - used:
+                with contextlib.suppress(OSError):
+                    os.unlink(SHM_DIR / name)
+
+
+class Processes:
+    """Processes of one run: each in its own session, all stopped (SIGINT, then SIGKILL) on exit."""
+
+    def __init__(self) -> None:
+        self.items: list[tuple[str, subprocess.Popen[bytes]]] = []
+
+    def start(self, name: str, argv: list[str], env: dict[str, str], log: Path | None = None,
+              stdout_pipe: bool = False) -> subprocess.Popen[bytes]:
+        out: Any = subprocess.PIPE if stdout_pipe else (log.open("wb") if log is not None else subprocess.DEVNULL)
+        err: Any = subprocess.DEVNULL
+        if log is not None:
+            err = subprocess.STDOUT if not stdout_pipe else log.open("wb")
+        process = subprocess.Popen(argv, env=env, stdout=out, stderr=err, start_new_session=True)
+        for handle in (out, err):
+            if hasattr(handle, "close"):
+                handle.close()
+        self.items.append((name, process))
+        return process
+
+    def wait_all(self, deadline: float) -> None:
+        for _, process in self.items:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                process.wait(timeout=max(0.0, deadline - time.monotonic()))
+
+    def stop(self) -> None:
+        for _, process in self.items:
+            if process.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(process.pid, signal.SIGINT)
+        end = time.monotonic() + 3.0
+        for _, process in self.items:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                process.wait(timeout=max(0.0, end - time.monotonic()))
+        for _, process in self.items:
+            if process.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(process.pid, signal.SIGKILL)
+                process.wait()
+
+    def __enter__(self) -> Processes:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class Load:
+    """Machine load over an interval: load average, busy fraction of all CPUs (/proc/stat), our CPU time."""
+
+    def __init__(self) -> None:
+        self.load_start = os.getloadavg()
+        self.cpu_start = self._cpu()
+        self.wall_start = time.monotonic()
+        self.children_start = self._children()
+
+    @staticmethod
+    def _cpu() -> tuple[float, float]:
+        fields = [float(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+        idle = fields[3] + fields[4]
+        return sum(fields) - idle, sum(fields)
+
+    @staticmethod
+    def _children() -> float:
+        usage = os.times()
+        return usage.children_user + usage.children_system
+
+    def finish(self) -> dict[str, float]:
+        busy0, total0 = self.cpu_start
+        busy1, total1 = self._cpu()
+        wall = time.monotonic() - self.wall_start
+        cpus = os.cpu_count() or 1
+        ours = (self._children() - self.children_start) / wall / cpus if wall > 0 else math.nan
+        return {"loadavg_start": self.load_start[0], "loadavg_end": os.getloadavg()[0],
+                "cpu_busy_fraction": (busy1 - busy0) / (total1 - total0) if total1 > total0 else math.nan,
+                "our_cpu_fraction": ours, "cpus": float(cpus), "wall_s": wall}
+
+
+# --- the ring -----------------------------------------------------------------------------------------
+
+
+def run_ring(round_trips: int, warmup: int = 200, codec: bool = False, timeout_s: float = 90.0) -> dict[str, Any]:
+    domain = next_domain()
+    env = ros_env(domain)
+    token = secrets.token_hex(3)
+    topics = [f"rtds_bench_ring_{token}_{k}" for k in "abc"]
+    extra = ["--codec"] if codec else []
+    deadline = time.monotonic() + timeout_s
+    with shm_cleanup(), Processes() as procs:
+        for k in (0, 1):
+            procs.start(f"relay{k}", [PYTHON, str(RING_PEER), "--role", "relay", "--input", topics[k], "--output",
+                                      topics[k + 1], "--timeout", str(timeout_s), *extra], env)
+        origin = procs.start("origin", [PYTHON, str(RING_PEER), "--role", "origin", "--input", topics[2], "--output",
+                                        topics[0], "--count", str(round_trips), "--warmup", str(warmup),
+                                        "--timeout", str(timeout_s), *extra], env, stdout_pipe=True)
+        try:
+            out, _ = origin.communicate(timeout=max(1.0, deadline - time.monotonic() + 5.0))
+        except subprocess.TimeoutExpired:
+            return {"error": "ring timed out", "domain": domain}
+        procs.wait_all(time.monotonic() + 3.0)
+    lines = [line for line in out.decode(errors="replace").splitlines() if line.startswith("{")]
+    if not lines:
+        return {"error": "ring origin printed nothing", "domain": domain}
+    result: dict[str, Any] = json.loads(lines[-1])
+    result["domain"] = domain
+    return result
+
+
+# --- the three nodes alone (no recorder) ----------------------------------------------------------------
+
+_LISTENER = r"""
+import json, sys, time
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rtds_common.qos import DIAGNOSTICS_QOS
+namespace, timeout = sys.argv[1], float(sys.argv[2])
+rclpy.init(args=[])
+node = rclpy.create_node("rtds_bench_diagnostics_listener")
+def on_status(message):
+    for status in message.status:
+        if not status.name.startswith(namespace + "/"):
+            continue
+        level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
+        if status.message == "finished" or level >= 2:
+            print(json.dumps({"node": status.name.rsplit("/", 1)[-1], "status": {
+                "level": str(level), "message": status.message, **{kv.key: kv.value for kv in status.values}}}),
+                flush=True)
+node.create_subscription(DiagnosticArray, "/diagnostics", on_status, DIAGNOSTICS_QOS)
+executor = rclpy.executors.SingleThreadedExecutor()
+executor.add_node(node)
+print("ready", flush=True)
+end = time.monotonic() + timeout
+while time.monotonic() < end:
+    executor.spin_once(timeout_sec=0.05)
+"""
+
+
+def node_executable(package: str, name: str) -> Path:
+    return INSTALL / package / "lib" / package / name
+
+
+def preset_path(name: str) -> Path:
+    return INSTALL / "rtds_bringup" / "share" / "rtds_bringup" / "config" / f"{name}.yaml"
+
+
+def _read_statuses(path: Path) -> dict[str, Any]:
+    statuses: dict[str, Any] = {}
+    with contextlib.suppress(OSError):
+        for line in path.read_text(errors="replace").splitlines():
+            if line.startswith("{"):
+                with contextlib.suppress(ValueError, KeyError):
+                    record = json.loads(line)
+                    statuses[record["node"]] = record["status"]
+    return statuses
+
+
+def run_nodes(preset: str, overrides: list[str], timeout_s: float, logdir: Path,
+              pythonpath: Path | None = None) -> dict[str, Any]:
+    """Start the three nodes (private namespace) and a /diagnostics listener; return their final statuses.
+
+    A node's last messages (end-of-run marker, final status) were lost at times when it exited right after
+    publishing them (the nodes now wait for their acknowledgement); as a guard, nodes still running 2 s after
+    msd_node (the one whose figures are used) has exited are stopped, and a run without msd_node's status is
+    repeated (``nodes_stepped``; counted in the result's ``lost_messages``).
+    """
+    domain = next_domain()
+    env = ros_env(domain)
+    if pythonpath is not None:  # e.g. a copy of rtds_common with another codec, imported before the installed one
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(pythonpath), env.get("PYTHONPATH", "")]))
+    namespace = f"/rtds_bench_{secrets.token_hex(3)}"
+    logdir.mkdir(parents=True, exist_ok=True)
+    listener_out = logdir / "diagnostics.jsonl"
+    load = Load()
+    deadline = time.monotonic() + timeout_s
+    with shm_cleanup(), Processes() as procs:
+        listener = procs.start("listener", [PYTHON, "-c", _LISTENER, namespace, str(timeout_s + 10.0)], env,
+                               log=listener_out)
+        while "ready" not in listener_out.read_text(errors="replace") and time.monotonic() < deadline:
+            if listener.poll() is not None:
+                return {"error": "diagnostics listener did not start", "domain": domain}
+            time.sleep(0.02)
+        nodes = {name: procs.start(name, [str(node_executable(package, name)), "--ros-args", "-r",
+                                          f"__ns:={namespace}", "--params-file", str(preset_path(preset)),
+                                          *overrides], env, log=logdir / f"{name}.log")
+                 for package, name in NODES}
+        msd_exit: float | None = None
+        while time.monotonic() < deadline:
+            if all(p.poll() is not None for p in nodes.values()):
+                break
+            if msd_exit is None and nodes["msd_node"].poll() is not None:
+                msd_exit = time.monotonic()
+            if msd_exit is not None and time.monotonic() - msd_exit > 2.0:
+                break
+            time.sleep(0.05)
+        time.sleep(0.5)  # statuses in flight
+        codes = {name: process.poll() for name, process in nodes.items()}
+    statuses = _read_statuses(listener_out)
+    missing = [name for _, name in NODES if name not in statuses]
+    msd = statuses.get("msd_node", {})
+    ok = codes.get("msd_node") == 0 and msd.get("message") == "finished" and all(
+        s.get("message") == "finished" for s in statuses.values())
+    return {"nodes": statuses, "exit_codes": codes, "ok": ok, "missing_statuses": missing,
+            "hung": [name for name, code in codes.items() if code is None], "domain": domain, "load": load.finish()}
+
+
+def stepped_overrides(delay_samples: int, samples: int, sensors: bool) -> list[str]:
+    delay = delay_samples / 1000.0  # h = 1e-3; d / 1000 is the exact decimal of d h
+    duration = samples / 1000.0
+    return ["-p", "mode:=stepped", "-p", f"duration_s:={duration!r}", "-p", "min_subscribers:=1",
+            "-p", "units:=equation", "-p", f"equation.delay:={delay!r}", "-p", "beam_model:=single_mode",
+            "-p", f"sample_period_s:={SAMPLE_PERIOD!r}", "-p", f"publish_sensor_topics:={str(sensors).lower()}"]
+
+
+LOST: dict[str, int] = {"runs": 0, "msd_status_lost": 0, "other_status_lost": 0, "hung_after_end": 0}
+
+
+def nodes_stepped(delay_samples: int, samples: int, sensors: bool, logdir: Path, attempts: int = 3,
+                  pythonpath: Path | None = None) -> dict[str, Any]:
+    """One stepped run of the nodes alone; repeated (up to ``attempts``) when msd_node's final status was lost."""
+    result: dict[str, Any] = {}
+    for attempt in range(attempts):
+        result = run_nodes("paper_section5", stepped_overrides(delay_samples, samples, sensors),
+                           timeout_s=60.0 + samples / 200.0, logdir=logdir / f"attempt{attempt}",
+                           pythonpath=pythonpath)
+        result["samples_per_s"] = _samples_per_s(result)
+        result["attempts"] = attempt + 1
+        LOST["runs"] += 1
+        missing = result.get("missing_statuses", [])
+        LOST["msd_status_lost"] += int("msd_node" in missing)
+        LOST["other_status_lost"] += len([m for m in missing if m != "msd_node"])
+        LOST["hung_after_end"] += int(bool(result.get("hung")))
+        if result.get("ok") and math.isfinite(result["samples_per_s"]):
+            break
+    return result
+
+
+# --- through the runner (recorder = 4th process) ----------------------------------------------------------
+
+
+def run_runner(preset: str, delay: float, mode: str, duration: float, out: Path, timeout_s: float) -> dict[str, Any]:
+    domain = next_domain()
+    env = ros_env(domain)
+    runner = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
+    argv = [str(runner), "--preset", preset, "--delay", repr(delay), "--mode", mode, "--duration", repr(duration),
+            "--domain-id", str(domain), "--out", str(out), "--timeout", str(timeout_s), "--json"]
+    load = Load()
+    with shm_cleanup(), Processes() as procs:
+        process = procs.start("runner", argv, env, stdout_pipe=True)
+        try:
+            stdout, _ = process.communicate(timeout=timeout_s + 30.0)
+        except subprocess.TimeoutExpired:
+            return {"error": "runner timed out", "domain": domain}
+    lines = [line for line in stdout.decode(errors="replace").splitlines() if line.startswith("{")]
+    if not lines:
+        return {"error": f"runner printed no summary (exit {process.returncode})", "domain": domain}
+    summary: dict[str, Any] = json.loads(lines[-1])
+    summary["domain"] = domain
+    summary["load"] = load.finish()
+    summary["samples_per_s"] = _samples_per_s(summary)
+    return summary
+
+
+def runner_stepped(delay_samples: int, samples: int, out: Path, attempts: int = 3) -> dict[str, Any]:
+    """One stepped runner run; repeated on the next domain (up to ``attempts``) when it did not finish cleanly
+    (the runner's graph has no namespace, so another graph on the same domain would disturb it)."""
+    result: dict[str, Any] = {}
+    for attempt in range(attempts):
+        result = run_runner("paper_section5", delay_samples / 1000.0, "stepped", samples / 1000.0,
+                            out / f"attempt{attempt}", timeout_s=60.0 + samples / 200.0)
+        result["attempts"] = attempt + 1
+        if result.get("ok") and math.isfinite(result["samples_per_s"]):
+            break
+    return result
+
+
+def _samples_per_s(result: dict[str, Any]) -> float:
+    try:
+        return float(result["nodes"]["msd_node"]["samples_per_s"])
+    except (KeyError, TypeError, ValueError):
+        return math.nan
+
+
+def median(values: Sequence[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return statistics.median(finite) if finite else math.nan
+
+
+# --- parts ----------------------------------------------------------------------------------------------
+
+
+def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
+    """Ring and graph (d = 1), alternating: ring, graph without sensor topics, graph with them."""
+    rings: list[dict[str, Any]] = []
+    graphs: dict[str, list[dict[str, Any]]] = {"sensors_off": [], "sensors_on": []}
+    variants: list[tuple[str, bool, Path | None]] = [("sensors_off", False, None), ("sensors_on", True, None)]
+    if BASELINE is not None:
+        graphs["baseline_sensors_off"] = []
+        variants.append(("baseline_sensors_off", False, BASELINE))
+    for pair in range(settings.ratio_pairs):
+        rings.append(run_ring(settings.ring_round_trips))
+        for key, sensors, path in variants:
+            graphs[key].append(nodes_stepped(1, settings.ratio_samples, sensors, work / f"ratio_{key}_{pair}",
+                                             pythonpath=path))
+        print(f"[bench_graph] ratio pair {pair + 1}: ring {rings[-1].get('mean_round_trip_us', math.nan):.0f} us, "
+              f"graph {1e6 / graphs['sensors_off'][-1]['samples_per_s']:.0f} us (sensors off), "
+              f"{1e6 / graphs['sensors_on'][-1]['samples_per_s']:.0f} us (on)"
+              + (f", baseline {1e6 / graphs['baseline_sensors_off'][-1]['samples_per_s']:.0f} us" if BASELINE else ""),
+              file=sys.stderr, flush=True)
+    ring_mean = [float(r.get("mean_round_trip_us", math.nan)) for r in rings]
+    ring_p50 = [float(r.get("rtt_us", {}).get("p50", math.nan)) for r in rings]
+    result: dict[str, Any] = {"ring_mean_round_trip_us": ring_mean, "ring_rtt_p50_us": ring_p50,
+                              "ring_runs": rings, "graph_runs": graphs, "round_trips": settings.ring_round_trips,
+                              "samples": settings.ratio_samples}
+    for key, runs in graphs.items():
+        periods = [1e6 / r["samples_per_s"] if r["samples_per_s"] > 0 else math.nan for r in runs]
+        result[f"graph_{key}_period_us"] = periods
+        result[f"graph_{key}_ok"] = [bool(r.get("ok")) for r in runs]
+        result[f"ratio_{key}"] = median(periods) / median(ring_mean)
+        result[f"pair_ratios_{key}"] = [p / r for p, r in zip(periods, ring_mean, strict=True)]
+    return result
+
+
+def part_throughput(settings: Settings, work: Path) -> dict[str, Any]:
+    table: dict[str, dict[str, list[float]]] = {"nodes_sensors_off": {}, "nodes_sensors_on": {}, "runner": {}}
+    failures: list[str] = []
+    for repeat in range(settings.throughput_repeats):
+        for d in DELAYS:
+            n = settings.throughput_samples[d]
+            for key in table:
+                if key == "runner":
+                    result = runner_stepped(d, n, work / f"throughput_runner_d{d}_{repeat}")
+                else:
+                    result = nodes_stepped(d, n, key.endswith("on"), work / f"throughput_{key}_d{d}_{repeat}")
+                if not result.get("ok"):
+                    failures.append(f"{key} d={d} repeat {repeat}: {result.get('error', 'not ok')}")
+                table[key].setdefault(str(d), []).append(result["samples_per_s"])
+            print(f"[bench_graph] throughput d={d} repeat {repeat + 1}: "
+                  + ", ".join(f"{k} {table[k][str(d)][-1]:.0f}/s" for k in table), file=sys.stderr, flush=True)
+    return {"samples_per_s": table, "samples": {str(d): n for d, n in settings.throughput_samples.items()},
+            "failures": failures}
+
+
+def part_reference(settings: Settings, work: Path, delay_samples: int = 100) -> dict[str, Any]:
+    """A runner recording at d samples, compared with rtds_core.closed_loop.run_closed_loop."""
+    import numpy as np
+
+    sys.path.insert(0, str(REPO / "ros2_ws" / "src" / "rtds_core"))
+    from rtds_core.closed_loop import loop_from_equation, run_closed_loop
+    from rtds_core.parameters import EquationParameters, load_parameters
+
+    samples = settings.throughput_samples[delay_samples]
+    out = work / f"reference_d{delay_samples}"
+    summary = runner_stepped(delay_samples, samples, out)
+    out = out / f"attempt{summary.get('attempts', 1) - 1}"
+    params = load_parameters(preset_path("paper_section5"))
+    assert isinstance(params, EquationParameters)
+    fields = {name: getattr(params, name) for name in ("zeta", "kappa", "mu_star", "alpha_star", "omega")}
+    parts = loop_from_equation(EquationParameters(**fields, delay=delay_samples / 1000.0), SAMPLE_PERIOD)
+    reference = run_closed_loop(parts.msd, parts.delay_line, parts.beam, samples)
+    try:
+        table = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as error:
+        return {"error": f"no trajectory: {error}", "summary_ok": summary.get("ok")}
+    n = min(table.shape[0], samples + 1)
+    columns = {"displacement": (2, reference.displacement_m), "velocity": (3, reference.velocity_m_per_s),
+               "acceleration": (4, reference.acceleration_m_per_s2), "force": (8, reference.force_n),
+               "actuator_displacement": (5, reference.delayed_displacement_m)}
+    diffs: dict[str, float] = {}
+    for name, (column, values) in columns.items():
+        graph = table[:n, column]
+        ref = values[:n]
+        keep = np.isfinite(graph)
+        diffs[name] = float(np.max(np.abs(graph[keep] - ref[keep]))) if keep.any() else math.nan
+    return {"delay_samples": delay_samples, "recorded_rows": int(table.shape[0]), "expected_rows": samples + 1,
+            "max_abs_diff": diffs,
+            "bit_identical": table.shape[0] == samples + 1 and all(v == 0.0 for v in diffs.values()),
+            "summary_ok": bool(summary.get("ok")), "samples_per_s": summary.get("samples_per_s")}
+
+
+REALTIME_KEYS = {
+    "msd_node": ("on_time_fraction", "overruns", "period_jitter_ms.p50", "period_jitter_ms.p99", "period_jitter_ms.max",
+                 "lateness_ms.p50", "lateness_ms.p99", "stale_forces", "information_age_s.p50",
+                 "information_age_s.p99", "ticks"),
+    "transfer_node": ("on_time_fraction", "overruns", "period_jitter_ms.p50", "period_jitter_ms.p99",
+                      "lateness_ms.p50", "lateness_ms.p99", "late", "middleware_delay_s.p50",
+                      "middleware_delay_s.p99", "ticks"),
+    "beam_node": ("execution_lag_s.p50", "execution_lag_s.p99", "execution_lag_s.max", "applied"),
+}
+
+
+def part_realtime(settings: Settings, work: Path) -> dict[str, Any]:
+    duration = settings.realtime_s
+    results: dict[str, Any] = {"duration_s": duration}
+    for attempt in range(2):  # once more on the next domain if it did not finish cleanly
+        runner = run_runner("paper_experiment", 0.017, "realtime", duration, work / f"realtime_runner{attempt}",
+                            timeout_s=90.0 + 2.0 * duration)
+        if runner.get("ok"):
+            break
+    results["runner"] = _realtime_figures(runner)
+    results["runner"]["attempts"] = attempt + 1
+    overrides = ["-p", "mode:=realtime", "-p", f"duration_s:={duration!r}", "-p", "min_subscribers:=1",
+                 "-p", "transfer.delay_s:=0.017"]
+    alone = run_nodes("paper_experiment", overrides, timeout_s=60.0 + 2.0 * duration, logdir=work / "realtime_nodes")
+    results["nodes"] = _realtime_figures(alone)
+    return results
+
+
+def _realtime_figures(result: dict[str, Any]) -> dict[str, Any]:
+    figures: dict[str, Any] = {"ok": bool(result.get("ok")), "load": result.get("load", {})}
+    if "error" in result:
+        figures["error"] = result["error"]
+    nodes = result.get("nodes", {}) or {}
+    for node, keys in REALTIME_KEYS.items():
+        values = nodes.get(node, {})
+        figures[node] = {k: float(values[k]) for k in keys if k in values}
+    return figures
+
+
+def part_codec(settings: Settings, work: Path) -> dict[str, Any]:
+    """One-point JointTrajectory encode/decode (rtds_common.trajectory_codec, as installed): the struct fast
+    path against the general numpy path, same process, interleaved; median of repeats; bytes compared."""
+    import timeit
+
+    import numpy as np
+
+    from rtds_common import trajectory_codec as codec
+
+    general = hasattr(codec, "_encode_general")
+    offsets = np.zeros(1, np.int64)
+    one = np.array([0.25])
+    kinds = {"interface_command (positions, velocities, accelerations)": dict(positions=one, velocities=one,
+                                                                               accelerations=one),
+             "interface_force (positions, effort)": dict(positions=one, effort=one)}
+    repeats, number = (5, 2000) if settings.quick else (15, 5000)
+    rows: dict[str, Any] = {}
+    for label, fields in kinds.items():
+        data = codec.encode_trajectory(1_234_000_000, offsets, "interface", **fields)  # type: ignore[arg-type]
+        codec.decode_trajectory(data)
+        calls = {"encode": lambda f=fields: codec.encode_trajectory(1_234_000_000, offsets, "interface", **f),
+                 "decode": lambda d=data: codec.decode_trajectory(d)}
+        if general:
+            calls["encode_general"] = lambda f=fields: codec._encode_general(1_234_000_000, offsets, "interface",
+                                                                              **f)
+            calls["decode_general"] = lambda d=data: codec._decode_general(d)
+        times: dict[str, list[float]] = {name: [] for name in calls}
+        for _ in range(repeats):
+            for name, call in calls.items():
+                times[name].append(timeit.timeit(call, number=number) / number)
+        row = {name: statistics.median(values) * 1e6 for name, values in times.items()}
+        if general:
+            row["same_bytes"] = data == codec._encode_general(1_234_000_000, offsets, "interface", **fields)
+        rows[label] = row
+    return {"per_call_us": rows, "has_general_path": general}
+
+
+PARTS = ("codec", "ratio", "throughput", "reference", "realtime")
+#: --baseline: a folder put first on the nodes' PYTHONPATH for an extra graph variant in the ratio part
+BASELINE: Path | None = None
+
+
+def run(settings: Settings, parts: Sequence[str], work: Path) -> dict[str, Any]:
+    started = time.perf_counter()
+    result: dict[str, Any] = {"quick": settings.quick, "domains": list(DOMAINS), "loadavg_start": os.getloadavg()[0]}
+    for part in parts:
+        print(f"[bench_graph] {part} ...", file=sys.stderr, flush=True)
+        function = {"codec": part_codec, "ratio": part_ratio, "throughput": part_throughput,
+                    "reference": part_reference, "realtime": part_realtime}[part]
+        result[part] = function(settings, work)
+    result["elapsed_s"] = time.perf_counter() - started
+    result["lost_messages"] = dict(LOST)
+    return result
+
+
+# --- rendering ------------------------------------------------------------------------------------------
+
+
+def _status(ok: bool) -> str:
+    return "PASS" if ok else "MISS"
+
+
+def _f(value: Any, digits: str = ".3g") -> str:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return "n/a"
+    return format(number, digits) if math.isfinite(number) else "n/a"
+
+
+def _ms(value_s: Any) -> str:
+    try:
+        return f"{float(value_s) * 1e3:.3g} ms"
+    except (TypeError, ValueError):
+        return "n/a"
+
+
+def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, str, str, str, str]], str]:
+    """(summary rows (number, figure, measured, goal, status), Markdown detail section) of a run."""
+    rows: list[tuple[str, str, str, str, str]] = []
+    lines = [f"### {number}. Node graph: three processes on this host (stepped and real time)", ""]
+    lines.append(
+        "`bench/bench_graph.py` (run by this script in a subprocess). Stepped mode: paper_section5 (h = 1e-3), the "
+        "three node executables started as processes with `--ros-args --params-file`, each run on its own "
+        f"ROS_DOMAIN_ID (from {', '.join(map(str, result.get('domains', DOMAINS)))}: Fast DDS refuses ids above 232) "
+        "with `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`. Samples/s is msd_node's own final figure (samples / "
+        "wall time of its stepped loop, start-up excluded). Set-ups: **nodes alone** = the three nodes with "
+        "`min_subscribers:=1` (plus a process listening to /diagnostics only, no loop topic), "
+        "`publish_sensor_topics` false or true; **runner** = `rtds_experiment` (a 4th process records the loop "
+        "topics; `min_subscribers:=2`, sensor topics on, nobody subscribes to them).")
+    lines.append("")
+    codec = result.get("codec")
+    if codec and codec.get("has_general_path"):
+        lines += ["**One-point codec** (`rtds_common.trajectory_codec`; every message of the d = 1 and real-time "
+                  "loops is one point): the struct fast path against the general numpy path (the code before "
+                  "this optimisation), per call, hot loop in one process, median of interleaved repeats; the fast "
+                  "path writes the general path's bytes (checked here for these messages).",
+                  "", "| message | encode fast | encode general | decode fast | decode general | same bytes |",
+                  "|---|---|---|---|---|---|"]
+        for label, row in codec["per_call_us"].items():
+            lines.append(f"| {label} | {row['encode']:.1f} us | {row['encode_general']:.1f} us | "
+                         f"{row['decode']:.1f} us | {row['decode_general']:.1f} us | "
+                         f"{'yes' if row['same_bytes'] else 'NO'} |")
+        lines.append("")
+        worst = max(codec["per_call_us"].values(), key=lambda r: r["encode"] + r["decode"])
+        rows.append((number + "g", "one-point JointTrajectory codec, encode + decode per call (fast path; general "
+                     "path)",
+                     f"{worst['encode']:.1f} + {worst['decode']:.1f} us ({worst['encode_general']:.0f} + "
+                     f"{worst['decode_general']:.0f} us)", "(for scale)", "-"))
+    ratio = result.get("ratio")
+    if ratio:
+        ring = median(ratio["ring_mean_round_trip_us"])
+        ring_p50 = median(ratio["ring_rtt_p50_us"])
+        off = median(ratio["graph_sensors_off_period_us"])
+        on = median(ratio["graph_sensors_on_period_us"])
+        r_off, r_on = ratio["ratio_sensors_off"], ratio["ratio_sensors_on"]
+        lines += [
+            "**One-sample delay against a bare ring** (`equation.delay = 0.001`, d = 1: every sample is one full "
+            "round trip msd -> transfer -> beam -> msd). The ring (`bench/ring_peer.py`) is three processes with "
+            "the same executor (`LeanLoop`), QoS (`LOOP_QOS`) and message (a one-sample JointTrajectory, raw CDR, "
+            "forwarded unchanged); its figure is its wall time / round trips (like the graph's samples/s), "
+            f"{ratio['round_trips']} round trips after 200 warm-up ones; graph runs of {ratio['samples']} samples. "
+            f"Ring and graph runs alternate, {len(ratio['ring_runs'])} rounds; ratio = median graph period / median "
+            "ring round trip.",
+            "",
+            "| round | ring round trip (mean) | ring round trip (p50 of single trips) | graph period, sensors off | "
+            "ratio | graph period, sensors on | ratio |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for i, (mean, p50, a, b) in enumerate(zip(ratio["ring_mean_round_trip_us"], ratio["ring_rtt_p50_us"],
+                                                 ratio["graph_sensors_off_period_us"],
+                                                 ratio["graph_sensors_on_period_us"], strict=True)):
+            lines.append(f"| {i + 1} | {_f(mean, '.0f')} us | {_f(p50, '.0f')} us | {_f(a, '.0f')} us | "
+                         f"{_f(a / mean, '.2f')} | {_f(b, '.0f')} us | {_f(b / mean, '.2f')} |")
+        lines += [f"| median | {_f(ring, '.0f')} us | {_f(ring_p50, '.0f')} us | {_f(off, '.0f')} us | "
+                  f"{_f(r_off, '.2f')} | {_f(on, '.0f')} us | {_f(r_on, '.2f')} |", ""]
+        rows.append((number, "stepped graph, d = 1 sample: sample period / bare-ring round trip (nodes alone, "
+                     "sensor topics off; on)", f"{off:.0f} us / {ring:.0f} us = {r_off:.2f}; sensors on {r_on:.2f}",
+                     f"<= {RATIO_GOAL}", _status(r_off <= RATIO_GOAL)))
+    throughput = result.get("throughput")
+    if throughput:
+        table = throughput["samples_per_s"]
+        labels = {"nodes_sensors_off": "nodes alone, sensors off", "nodes_sensors_on": "nodes alone, sensors on",
+                  "runner": "runner (recorder, min_subscribers 2)"}
+        lines += [
+            "**Samples/s against the delay d (samples)**, median of "
+            f"{len(next(iter(table['nodes_sensors_off'].values())))} runs per cell (runs of "
+            + ", ".join(f"{n} samples at d = {d}" for d, n in throughput["samples"].items())
+            + "). Goal: >= 20000 samples/s for d >= 100.",
+            "",
+            "| d | " + " | ".join(labels.values()) + " |",
+            "|---|" + "---|" * len(labels),
+        ]
+        worst: dict[str, float] = {}
+        for d in DELAYS:
+            cells = []
+            for key in labels:
+                values = table[key].get(str(d), [])
+                med = median(values)
+                if d >= 100:
+                    worst[key] = min(worst.get(key, math.inf), med if math.isfinite(med) else -math.inf)
+                cells.append(f"{_f(med, '.0f')} ({', '.join(_f(v, '.0f') for v in values)})")
+            lines.append(f"| {d} | " + " | ".join(cells) + " |")
+        lines.append("")
+        if throughput.get("failures"):
+            lines += ["Runs that did not finish cleanly: " + "; ".join(throughput["failures"]) + ".", ""]
+        w = worst.get("nodes_sensors_off", math.nan)
+        rows.append((number + "b", "stepped graph samples/s, d >= 100 (worst of d = 100, 200, 1000; nodes alone, "
+                     "sensors off | sensors on | runner)",
+                     " / ".join(_f(worst.get(k), '.0f') for k in labels) + " samples/s",
+                     ">= 20000 samples/s", _status(w >= THROUGHPUT_GOAL)))
+    reference = result.get("reference")
+    if reference:
+        if "error" in reference:
+            lines += [f"**Reference check**: {reference['error']}.", ""]
+            rows.append((number + "c", "stepped graph == run_closed_loop", reference["error"], "bit for bit", "MISS"))
+        else:
+            diffs = reference["max_abs_diff"]
+            lines += [
+                f"**Equal to the reference** (d = {reference['delay_samples']}, runner recording, "
+                f"{reference['recorded_rows']} of {reference['expected_rows']} samples recorded): max |graph - "
+                "run_closed_loop| = " + ", ".join(f"{k} {v:.1e}" for k, v in diffs.items()) + ".",
+                "",
+            ]
+            rows.append((number + "c", f"stepped graph vs `run_closed_loop` (d = {reference['delay_samples']})",
+                         "bit for bit" if reference["bit_identical"] else
+                         "max diff " + ", ".join(f"{k} {v:.1e}" for k, v in diffs.items()),
+                         "equal", _status(bool(reference["bit_identical"]))))
+    realtime = result.get("realtime")
+    if realtime:
+        lines += [
+            f"**Real time at 1 kHz**, paper_experiment (17 ms injected delay), {realtime['duration_s']:g} s. "
+            "On time = tick started <= one period after its deadline (lateness <= h); jitter = |period - h| between "
+            "consecutive ticks; added loop delay = beam execution lag (when the actuator executed a sample minus its "
+            "nominal time stamp + time_from_start, i.e. over the injected delay); information age = MSD compute time "
+            "minus the source time of the force it used (includes the 17 ms). Machine load: 1-min load average at "
+            "start/end, busy fraction of all CPUs (/proc/stat) during the run, and the share of it used by the "
+            "processes of the run.",
+            "",
+            "| set-up | node | on time | overruns | jitter p50 / p99 | lateness p50 / p99 | other |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for setup, label in (("runner", "runner (recorder)"), ("nodes", "nodes alone")):
+            fig = realtime.get(setup, {})
+            msd, transfer, beam = fig.get("msd_node", {}), fig.get("transfer_node", {}), fig.get("beam_node", {})
+            lines.append(
+                f"| {label} | msd_node | {_f(msd.get('on_time_fraction', math.nan) * 100, '.3f')} % | "
+                f"{_f(msd.get('overruns'), '.0f')} | {_f(msd.get('period_jitter_ms.p50'))} / "
+                f"{_f(msd.get('period_jitter_ms.p99'))} ms | {_f(msd.get('lateness_ms.p50'))} / "
+                f"{_f(msd.get('lateness_ms.p99'))} ms | stale forces {_f(msd.get('stale_forces'), '.0f')}; information "
+                f"age p50 {_ms(msd.get('information_age_s.p50'))}, p99 {_ms(msd.get('information_age_s.p99'))} |")
+            lines.append(
+                f"| {label} | transfer_node | {_f(transfer.get('on_time_fraction', math.nan) * 100, '.3f')} % | "
+                f"{_f(transfer.get('overruns'), '.0f')} | {_f(transfer.get('period_jitter_ms.p50'))} / "
+                f"{_f(transfer.get('period_jitter_ms.p99'))} ms | {_f(transfer.get('lateness_ms.p50'))} / "
+                f"{_f(transfer.get('lateness_ms.p99'))} ms | late {_f(transfer.get('late'), '.0f')}; middleware "
+                f"delay p50 {_ms(transfer.get('middleware_delay_s.p50'))}, p99 "
+                f"{_ms(transfer.get('middleware_delay_s.p99'))} |")
+            lines.append(
+                f"| {label} | beam_node | | | | | added loop delay (execution lag) p50 "
+                f"{_ms(beam.get('execution_lag_s.p50'))}, p99 {_ms(beam.get('execution_lag_s.p99'))}, max "
+                f"{_ms(beam.get('execution_lag_s.max'))} |")
+            load = fig.get("load", {})
+            if load:
+                lines.append(
+                    f"| {label} | (machine) | | | | | load average {_f(load.get('loadavg_start'), '.2f')} -> "
+                    f"{_f(load.get('loadavg_end'), '.2f')}; CPUs busy "
+                    f"{_f(load.get('cpu_busy_fraction', math.nan) * 100, '.0f')} %, of which this run "
+                    f"{_f(load.get('our_cpu_fraction', math.nan) * 100, '.0f')} % "
+                    f"(of {_f(load.get('cpus'), '.0f')} CPUs) |")
+            if not fig.get("ok"):
+                lines.append(f"| {label} | (run) | | | | | did not finish cleanly: {fig.get('error', 'see logs')} |")
+        lines.append("")
+        fig = realtime.get("runner", {})
+        msd, transfer, beam = fig.get("msd_node", {}), fig.get("transfer_node", {}), fig.get("beam_node", {})
+        on_time = min(msd.get("on_time_fraction", math.nan), transfer.get("on_time_fraction", math.nan))
+        lag50 = beam.get("execution_lag_s.p50", math.nan)
+        lag99 = beam.get("execution_lag_s.p99", math.nan)
+        jit50 = max(msd.get("period_jitter_ms.p50", math.nan), transfer.get("period_jitter_ms.p50", math.nan))
+        jit99 = max(msd.get("period_jitter_ms.p99", math.nan), transfer.get("period_jitter_ms.p99", math.nan))
+        alone = realtime.get("nodes", {})
+        alone_on_time = min(alone.get("msd_node", {}).get("on_time_fraction", math.nan),
+                            alone.get("transfer_node", {}).get("on_time_fraction", math.nan))
+        rows.append((number + "d", f"real time 1 kHz, {realtime['duration_s']:g} s (runner): samples on time "
+                     "(worst of msd, transfer); nodes alone", f"{_f(on_time * 100, '.3f')} %; nodes alone "
+                     f"{_f(alone_on_time * 100, '.3f')} %", ">= 99.9 %", _status(on_time >= ON_TIME_GOAL)))
+        rows.append((number + "e", "real time: period jitter p50 / p99 (worst node, runner)",
+                     f"{_f(jit50)} / {_f(jit99)} ms", "(reported)", "-"))
+        rows.append((number + "f", "real time: added loop delay over the injected 17 ms (beam execution lag) "
+                     "p50 / p99 (runner)", f"{_ms(lag50)} / {_ms(lag99)}", "p50 <= 1 ms",
+                     _status(lag50 <= ADDED_DELAY_GOAL_S)))
+    lost = result.get("lost_messages", {})
+    if lost.get("runs"):
+        lines.append(f"Runs of the nodes alone: {lost['runs']}; repeated because msd_node's final status did not "
+                     f"arrive: {lost['msd_status_lost']}; other final statuses missing: {lost['other_status_lost']}; "
+                     f"runs with a node still waiting for the end marker 2 s after msd_node exited: "
+                     f"{lost['hung_after_end']}. Runner runs are repeated on the next domain when not clean "
+                     "(`attempts` in the JSON).")
+    lines.append(f"Graph benchmark wall time: {result.get('elapsed_s', math.nan):.0f} s.")
+    lines.append("")
+    return rows, "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
+    parser.add_argument("--quick", action="store_true", help="short runs (indicative only)")
+    parser.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
+    parser.add_argument("--json", type=Path, help="write the result as JSON")
+    parser.add_argument("--markdown", type=Path, help="write the rendered section as Markdown")
+    parser.add_argument("--work", type=Path, help="folder for logs and recordings (default: a temporary one)")
+    parser.add_argument("--baseline", type=Path, help="ratio part: also run the graph with this folder first on "
+                        "PYTHONPATH (e.g. a copy of rtds_common with the previous codec), interleaved")
+    args = parser.parse_args(argv)
+    parts = [p for p in args.parts.split(",") if p]
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown:
+        parser.error(f"unknown parts {unknown}")
+    if not (INSTALL / "rtds_bringup").is_dir():
+        print("bench_graph: error: ros2_ws/install missing; run scripts/setup.sh", file=sys.stderr)
+        return 2
+    settings = Settings.make(args.quick)
+    global BASELINE
+    BASELINE = args.baseline
+    with contextlib.ExitStack() as stack:
+        work = args.work or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="rtds_bench_graph_")))
+        result = run(settings, parts, work)
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1))
+    rows, text = render(result)
+    if args.markdown:
+        args.markdown.write_text(text)
+    print(text)
+    for row in rows:
+        print(" | ".join(row), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
