@@ -81,6 +81,21 @@ class Recording:
     statuses: dict[str, dict[str, str]] = field(default_factory=dict)
 
 
+def _shm_files_in_use() -> set[str]:
+    """Names of /dev/shm files that a live process has mapped or open (other graphs on this host)."""
+    names: set[str] = set()
+    for pid in (p for p in os.listdir("/proc") if p.isdigit()):
+        with contextlib.suppress(OSError), open(f"/proc/{pid}/maps", encoding="utf-8", errors="replace") as maps:
+            names.update(line.rsplit("/dev/shm/", 1)[1].strip() for line in maps if "/dev/shm/" in line)
+        with contextlib.suppress(OSError):
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                with contextlib.suppress(OSError):
+                    target = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    if target.startswith("/dev/shm/"):
+                        names.add(target[len("/dev/shm/"):])
+    return names
+
+
 def _decode_all(messages: list[bytes]) -> dict[str, np.ndarray]:
     """Concatenate the samples of recorded JointTrajectory batches: execution times (ns) and fields."""
     from rtds_common.trajectory_codec import FIELDS, decode_trajectory
@@ -203,8 +218,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         executor.shutdown()
         node.destroy_node()
         try_shutdown()
+        in_use = _shm_files_in_use()
         for name in set(os.listdir("/dev/shm")) - shm_before if os.path.isdir("/dev/shm") else ():
-            if "fastrtps" in name or "fastdds" in name:
+            if ("fastrtps" in name or "fastdds" in name) and name not in in_use:
                 with contextlib.suppress(OSError):
                     os.unlink(os.path.join("/dev/shm", name))
     return _summarise(recording, processes, logs, out, mode, delay if delay is not None else (

@@ -36,6 +36,7 @@ from rclpy.utilities import try_shutdown
 
 from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
 from rtds_common.topics import DIAGNOSTICS
+from rtds_core.parameters import read_ros_parameter_file
 from rtds_core.validation import ParameterError
 
 RawHandler = Callable[[bytes], None]
@@ -68,7 +69,7 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, 
         try:
             value = node.declare_parameter(spec.name, spec.default, descriptor).value
         except InvalidParameterValueException:
-            override = node.get_parameter_overrides().get(spec.name)  # type: ignore[attr-defined]
+            override = node._parameter_overrides.get(spec.name)  # rclpy has no public accessor
             shown = override.value if override is not None else "?"
             raise ParameterError(
                 f"parameter {spec.name} = {shown!r} is outside [{spec.low:g}, {spec.high:g}]") from None
@@ -158,9 +159,25 @@ class DiagnosticsPublisher:
         return bool(self._publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
 
 
+def _parameter_file_problem(arguments: Sequence[str]) -> str | None:
+    """A --params-file that is missing or not a ROS 2 parameter file, as one line; None if all are fine."""
+    for index, argument in enumerate(arguments[:-1]):
+        if argument == "--params-file":
+            try:
+                read_ros_parameter_file(arguments[index + 1])
+            except ParameterError as error:
+                return str(error).splitlines()[0]
+    return None
+
+
 def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | None = None) -> int:
     """main() of an rtds node: refuse bad parameters in one line (exit 2), run, shut down cleanly."""
-    rclpy.init(args=list(argv) if argv is not None else sys.argv)
+    arguments = list(argv) if argv is not None else sys.argv
+    problem = _parameter_file_problem(arguments)
+    if problem is not None:  # before rclpy.init, which would print rcl's own multi-line error
+        print(f"{program}: error: {problem}", file=sys.stderr, flush=True)
+        return 2
+    rclpy.init(args=arguments)
     node = None
     try:
         try:

@@ -185,6 +185,7 @@ def _one_point_template(message: bytes, point_offset: int, present: tuple[bool, 
 _ENCODE_TEMPLATES: dict[tuple[tuple[bool, bool, bool, bool], str, str], _OnePointTemplate] = {}
 _DECODE_TEMPLATES: dict[int, list[_OnePointTemplate]] = {}
 _MAX_TEMPLATES = 64
+_MAX_TEMPLATES_PER_LENGTH = 4
 
 
 def _encode_template(present: tuple[bool, bool, bool, bool], joint_name: str, frame_id: str) -> _OnePointTemplate:
@@ -343,6 +344,8 @@ def decode_trajectory(data: bytes) -> TrajectoryBatch:
 def _remember_decode_template(data: bytes, point_offset: int, present: tuple[bool, bool, bool, bool],
                               joint_name: str, frame_id: str) -> None:
     """Make the fast path decode messages with exactly the constant bytes of ``data`` (one point)."""
+    if len(_DECODE_TEMPLATES.get(len(data), ())) >= _MAX_TEMPLATES_PER_LENGTH:
+        return  # e.g. a publisher whose padding bytes vary (rclpy leaves them uninitialised): general path only
     if sum(len(t) for t in _DECODE_TEMPLATES.values()) >= _MAX_TEMPLATES:
         _DECODE_TEMPLATES.clear()
     template = _one_point_template(bytes(data), point_offset, present, joint_name, frame_id)
@@ -400,7 +403,7 @@ def _decode_general(data: bytes, remember: bool = False) -> TrajectoryBatch:
         arrays[field] = np.concatenate([first[field], rest[field]]).astype(np.float64) if has else None
     offsets_ns = (np.concatenate([first["sec"], rest["sec"]]).astype(np.int64) * NANOSECONDS_PER_SECOND
                   + np.concatenate([first["nanosec"], rest["nanosec"]]).astype(np.int64))
-    if remember and count == 1 and len(body) == needed:
+    if remember and count == 1:  # any accepted length: trailing bytes are constants of the template too
         _remember_decode_template(data, offset, key, joint_name, frame_id)
     return TrajectoryBatch(stamp_ns, offsets_ns, arrays["positions"], arrays["velocities"],
                            arrays["accelerations"], arrays["effort"], joint_name, frame_id)

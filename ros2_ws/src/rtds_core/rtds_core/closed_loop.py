@@ -306,7 +306,7 @@ def loop_from_equation(
     E I = mass per length = mu, so omega_0 = 1 and the beam's mass is mu = m L / M); it needs the physical
     v = mu* beta_1^4. Raises ValueError if tau is shorter than one sample.
     """
-    _check_delay(params.delay, sample_period, "delay")
+    _check_delay(params.delay, sample_period, "equation.delay")
     msd = MsdStepper(
         1.0, 2.0 * params.zeta, params.kappa**2, params.alpha_star, params.omega / (2.0 * math.pi), sample_period
     )

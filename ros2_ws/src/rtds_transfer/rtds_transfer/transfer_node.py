@@ -32,6 +32,7 @@ from rtds_core.steppers import Command, DelayLine
 class TransferNode(LoopNode):
     def __init__(self) -> None:
         super().__init__("transfer_node")
+        self.setup.loop()  # validates the delay (>= one sample) with the parameter's name
         # extra history: a real-time stall of up to 1 s must not overwrite samples still to be released
         self.delay_line = DelayLine(self.setup.delay, self.setup.sample_period,
                                     extra_history_samples=round(1.0 / self.setup.sample_period))
