@@ -122,7 +122,9 @@ class LoopNode(Node):
             self.failure = "peers not matched within startup_timeout_s"
             self.get_logger().error(self.failure)
         else:
-            time.sleep(0.2)  # let the other side finish matching (reliable delivery from the first sample)
+            # Let the other side finish matching: a volatile reader that matches our writer after a sample
+            # was written may never get it. A start handshake through the ring would make this exact.
+            time.sleep(0.5)
         return ok
 
     # --- reporting ------------------------------------------------------------------------------

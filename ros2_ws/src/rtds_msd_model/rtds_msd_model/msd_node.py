@@ -123,7 +123,7 @@ class MsdNode(LoopNode):
         """Sample k is computed at t_k + f h (f = realtime.force_wait_fraction) with F_k if it has arrived,
         else with the newest force (held, counted as stale). Its command is stamped t_k."""
         h = self.sample_period_ns
-        epoch = (time.time_ns() // h + int(0.1 * NS) // h + 1) * h  # a sample boundary ~0.1 s ahead
+        epoch = (time.time_ns() // h + int(0.5 * NS) // h + 1) * h  # a sample boundary ~0.5 s ahead
         self.realtime_index_offset = epoch // h
         wait_ns = round(float(self.options["realtime.force_wait_fraction"]) * h)
         timer = TickTimer(self, epoch + wait_ns)
