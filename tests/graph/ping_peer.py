@@ -28,12 +28,17 @@ import time
 from collections.abc import Callable
 from types import FrameType
 
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import try_shutdown
-from std_msgs.msg import Float64  # type: ignore[import-untyped]
+_early_signal = threading.Event()
+# A SIGINT/SIGTERM that arrives while rclpy is still being imported must also end the peer cleanly.
+signal.signal(signal.SIGINT, lambda _s, _f: _early_signal.set())
+signal.signal(signal.SIGTERM, lambda _s, _f: _early_signal.set())
+
+import rclpy  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.signals import SignalHandlerOptions  # noqa: E402
+from rclpy.utilities import try_shutdown  # noqa: E402
+from std_msgs.msg import Float64  # type: ignore[import-untyped]  # noqa: E402
 
 _stop = threading.Event()
 
@@ -179,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
+    if _early_signal.is_set():
+        return 0
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node(f"ping_peer_{args.role}")
     executor = SingleThreadedExecutor()
