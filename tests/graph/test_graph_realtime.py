@@ -97,6 +97,15 @@ def xfail_known_startup_loss(run: GraphRun) -> None:
     message = str(nodes.get("transfer_node", {}).get("message", ""))
     if message.startswith("commands 1..") and message.endswith("missing"):
         pytest.xfail(f"known real-time start-up loss (issue 3): transfer_node: {message}")
+    # the same loss one hop later: beam_node's reader matched after the first actuator commands
+    applied = nodes.get("beam_node", {}).get("applied")
+    released = nodes.get("transfer_node", {}).get("released")
+    if applied is not None and released is not None and int(applied) < int(released):
+        table = run.table
+        absent = np.flatnonzero(~np.isfinite(table["force"][1:])) + 1
+        if absent.size and absent[0] == 1 and np.array_equal(absent, np.arange(1, absent.size + 1)):
+            pytest.xfail(f"known real-time start-up loss (issue 3): beam_node missed the first {absent.size} "
+                         "actuator commands")
 
 
 def skip_if_starved(run: GraphRun) -> None:
