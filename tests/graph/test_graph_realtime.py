@@ -84,28 +84,8 @@ def realtime_run(_holder: _OneRun, ros_domain_id: int, tmp_path_factory: pytest.
                                      DELAY_S, DURATION_S, mode="realtime", timeout_s=REALTIME_TIMEOUT_S)
     run = _holder.run
     skip_if_starved(run)
-    xfail_known_startup_loss(run)
     run.check_completed()
     return run
-
-
-def xfail_known_startup_loss(run: GraphRun) -> None:
-    """KNOWN DEFECT (open in issue 3): in real time the transfer node sometimes misses the first commands
-    after sample 0 ("commands 1..N missing"), root cause not found yet. Such a run is reported as an
-    expected failure (visible as 'x' with this reason), not as a pass; any other failure still fails."""
-    nodes = run.summary.get("nodes", {})
-    message = str(nodes.get("transfer_node", {}).get("message", ""))
-    if message.startswith("commands 1..") and message.endswith("missing"):
-        pytest.xfail(f"known real-time start-up loss (issue 3): transfer_node: {message}")
-    # the same loss one hop later: beam_node's reader matched after the first actuator commands
-    applied = nodes.get("beam_node", {}).get("applied")
-    released = nodes.get("transfer_node", {}).get("released")
-    if applied is not None and released is not None and int(applied) < int(released):
-        table = run.table
-        absent = np.flatnonzero(~np.isfinite(table["force"][1:])) + 1
-        if absent.size and absent[0] == 1 and np.array_equal(absent, np.arange(1, absent.size + 1)):
-            pytest.xfail(f"known real-time start-up loss (issue 3): beam_node missed the first {absent.size} "
-                         "actuator commands")
 
 
 def skip_if_starved(run: GraphRun) -> None:

@@ -61,6 +61,7 @@ class BeamNode(LoopNode):
                 raise ParameterError(f"parameter driver: {error}") from None
         self.driver.reset()
         self.publisher = self.raw_publisher(INTERFACE_FORCE)
+        self.probe_forward = self.publisher
         self.sensors = bool(o["publish_sensor_topics"])
         self.load_cell = self.create_publisher(WrenchStamped, LOAD_CELL, LOOP_QOS) if self.sensors else None
         self.encoder = self.create_publisher(JointState, ENCODER, LOOP_QOS) if self.sensors else None

@@ -7,6 +7,11 @@ Time stamps (all as ns; in ``units: equation`` runs one "second" is one equation
   actuator executes the point (JointTrajectory semantics: executed at stamp + time_from_start).
 * An empty JointTrajectory (no points) on a loop topic is the end-of-run marker; each node forwards it
   downstream and finishes.
+* Start handshake: an empty JointTrajectory with ``header.frame_id`` = ``rtds/start_probe`` is a probe
+  (stamp = its number). The transfer and beam nodes forward every probe at once; the MSD node sends one
+  every ``PROBE_INTERVAL_S`` until one comes back and only then publishes sample 0. A probe that made the
+  whole round proves that every reader of the ring has matched its writer and is receiving (reliable from
+  then on), which graph counts cannot prove: each DDS endpoint learns of its peer by its own discovery.
 Stepped mode: sample times start at 0. Real-time mode: sample times are wall-clock (CLOCK_REALTIME) ns,
 so separate hosts need synchronised clocks (NTP/PTP).
 """
@@ -31,6 +36,8 @@ from rtds_common.trajectory_codec import TrajectoryBatch, TrajectoryFormatError,
 from rtds_core.validation import ParameterError
 
 NS = 1_000_000_000
+PROBE_FRAME_ID = "rtds/start_probe"
+PROBE_INTERVAL_S = 0.02
 
 COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
@@ -58,6 +65,8 @@ class LoopNode(Node):
         self.rejected = 0  # malformed loop messages (counted, logged, never used)
         self.end_seen = False  # the upstream end-of-run marker arrived
         self.received = 0  # loop messages taken (any kind)
+        self.probe_forward: Any = None  # publisher that start probes are forwarded to (transfer, beam)
+        self.probes_returned: dict[int, int] = {}  # probe number -> arrival time (ns, monotonic)
 
     # --- topics ---------------------------------------------------------------------------------
     def raw_publisher(self, topic: str) -> Any:
@@ -76,7 +85,10 @@ class LoopNode(Node):
             self.get_logger().warning(f"rejected {topic} message: {error}")
             return None
         if batch.size == 0:
-            self.end_seen = True
+            if batch.frame_id == PROBE_FRAME_ID:
+                self.on_probe(int(batch.stamp_ns))
+            else:
+                self.end_seen = True
             return None
         missing = [name for name in required if getattr(batch, name) is None]
         if missing:
@@ -84,6 +96,37 @@ class LoopNode(Node):
             self.get_logger().warning(f"rejected {topic} message without {missing[0]}")
             return None
         return batch
+
+    def publish_probe(self, publisher: Any, number: int) -> None:
+        publisher.publish(encode_trajectory(number, np.zeros(0, np.int64), JOINT_NAME, frame_id=PROBE_FRAME_ID))
+
+    def on_probe(self, number: int) -> None:
+        """A start probe arrived: forward it (transfer, beam) and note it (the MSD node, its origin)."""
+        if self.probe_forward is not None:
+            self.publish_probe(self.probe_forward, number)
+        self.probes_returned.setdefault(number, time.monotonic_ns())
+
+    def start_handshake(self, publisher: Any) -> dict[str, float] | None:
+        """Origin of the ring (MSD node): send probes on ``publisher`` until one comes back through the ring.
+
+        Returns {probes sent, seconds from the first probe to the first one back}; None (and ``failure``
+        set) if none came back within startup_timeout_s."""
+        deadline = time.monotonic() + float(self.options["startup_timeout_s"])
+        sent: dict[int, int] = {}
+        while time.monotonic() < deadline:
+            number = len(sent) + 1
+            sent[number] = time.monotonic_ns()
+            self.publish_probe(publisher, number)
+            if not self.loop.spin_until(lambda: any(n in sent for n in self.probes_returned), PROBE_INTERVAL_S):
+                if not self.context.ok():
+                    break
+                continue
+            first_back = min(self.probes_returned[n] for n in self.probes_returned if n in sent)
+            self.get_logger().info(f"start probe came back through the ring after {len(sent)} sent")
+            return {"startup_probes": float(len(sent)), "startup_handshake_s": (first_back - sent[1]) / NS}
+        self.failure = self.failure or "start probe did not come back through the ring within startup_timeout_s"
+        self.get_logger().error(self.failure)
+        return None
 
     def publish_end(self, publisher: Any) -> None:
         """The end-of-run marker; waits (<= 2 s) until every subscriber acknowledged it: the node exits next."""
@@ -110,7 +153,7 @@ class LoopNode(Node):
 
         def matched() -> bool:
             return all(p.get_subscription_count() >= need for p in publishers) and all(
-                self.count_publishers(t) >= 1 for t in input_topics)
+                self.count_publishers(t) >= 1 for t in input_topics) and self.loop.inputs_matched()
 
         # Poll the graph without taking messages: an input that arrives now must wait until our own
         # outputs are matched, or what we publish in answer would be lost (volatile topics).
@@ -122,9 +165,8 @@ class LoopNode(Node):
             self.failure = "peers not matched within startup_timeout_s"
             self.get_logger().error(self.failure)
         else:
-            # Let the other side finish matching: a volatile reader that matches our writer after a sample
-            # was written may never get it. A start handshake through the ring would make this exact.
-            time.sleep(0.5)
+            self.get_logger().info("peers matched")
+        # The other ends may still be matching: the start handshake (probes, see module doc) settles it.
         return ok
 
     # --- reporting ------------------------------------------------------------------------------
@@ -171,6 +213,8 @@ class TickTimer:
     def wait(self, k: int) -> int | None:
         """Block until tick k's deadline (serving messages); None if shut down meanwhile."""
         deadline = self.deadline(k)
+        if deadline - time.time_ns() <= 0 and not self.node.loop.spin_once(0.0):
+            return None  # late: still take what has arrived (a late node must not ignore its input)
         while True:
             remaining = deadline - time.time_ns()
             if remaining <= 0:

@@ -2,8 +2,13 @@
 
 Loop topics (interface_command, actuator_command, interface_force): RELIABLE (a lost sample would be
 integrated as if nothing happened), KEEP_LAST with a deep history (the stepped loop has at most a few
-batches in flight; the depth only matters for a slow recorder), VOLATILE (a late joiner must not get old
-samples). Sensor topics (load_cell, encoder) use the same profile so a recorder loses nothing.
+batches in flight; the depth only matters for a slow recorder or a late reader), VOLATILE (a late joiner
+gets no stale samples). The depth also bounds how late a reader may finish matching: the writer keeps only
+the newest ``depth`` samples, so a reader whose match completes more than ``depth`` samples after the first
+one (1 s at 1 kHz; observed here: one node of the ring completes its matching ~2 s after another, Fast DDS
+discovery) loses the oldest ones. This is why the loop nodes start with a handshake through the ring (``LoopNode``:
+start probes), and sample 0 is published only after a probe made the whole round.
+Sensor topics (load_cell, encoder) use the same profile so a recorder loses nothing.
 """
 
 from __future__ import annotations

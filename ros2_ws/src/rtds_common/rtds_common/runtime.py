@@ -31,6 +31,7 @@ from rclpy.exceptions import (
 )
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.utilities import try_shutdown
 
@@ -92,11 +93,15 @@ class LeanLoop:
         self._guard = SignalHandlerGuardCondition(context=node.context)
         self._wait_set: Any = None
 
-    def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler) -> None:
-        """Subscribe with the loop QoS; ``handler`` gets the CDR bytes of each message."""
-        subscription = self._node.create_subscription(msg_type, topic, lambda _msg: None, LOOP_QOS, raw=True)
+    def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS) -> None:
+        """Subscribe (loop QoS unless given); ``handler`` gets the CDR bytes of each message."""
+        subscription = self._node.create_subscription(msg_type, topic, lambda _msg: None, qos, raw=True)
         self._subscriptions.append((subscription, handler))
         self._wait_set = None
+
+    def inputs_matched(self) -> bool:
+        """Every subscription has matched at least one writer (DDS reader-side match, not the graph cache)."""
+        return all(subscription.get_publisher_count() >= 1 for subscription, _ in self._subscriptions)
 
     def spin_once(self, timeout_s: float) -> bool:
         """Wait up to timeout_s; handle every available message. False once shutdown was requested."""

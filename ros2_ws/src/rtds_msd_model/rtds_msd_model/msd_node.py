@@ -6,9 +6,10 @@ the interface per sample), subscribes ``interface_force`` (the load-cell force p
 * stepped: sample k+1 is computed when the force F_{k+1} arrives (it depends on commands up to
   k + 1 - floor(tau/h) only, so the beam answers a batch of up to floor(tau/h) samples at once); the run
   equals ``rtds_core.closed_loop.run_closed_loop`` sample for sample.
-* realtime: deadlines t0 + k h on the wall clock (no drift); at each deadline the latest force is used
-  (held if none arrived), overruns and stale forces are counted, and the loop delay (now minus the source
-  time of the force used) is measured.
+* realtime: deadlines t0 + k h on the wall clock (no drift); at each deadline F_k is used if it has
+  arrived, else the newest F_j with j < k (held; a force that arrived early for a later sample waits);
+  overruns and stale forces are counted, and the loop delay (now minus the source time of the force
+  used) is measured.
 """
 
 from __future__ import annotations
@@ -46,10 +47,12 @@ class MsdNode(LoopNode):
         self.latest_force = 0.0
         self.latest_force_source_ns: int | None = None
         self.latest_force_index = -1
+        self.pending_forces: dict[int, tuple[float, int]] = {}  # realtime: sample index -> (F, source ns)
         self.realtime_index_offset = 0
         self.delay_ns = round(self.setup.delay * NS)
         self.loop_delays_ns: list[int] = []
         self.stale = 0
+        self.startup: dict[str, float] = {}  # start handshake figures
 
     # --- stepped ----------------------------------------------------------------------------
     def _on_force(self, data: bytes) -> None:
@@ -57,12 +60,11 @@ class MsdNode(LoopNode):
         if batch is None:
             return
         assert batch.effort is not None
-        if not self.stepped:
-            index = self._force_index(batch.stamp_ns, int(batch.offsets_ns[-1])) - self.realtime_index_offset
-            if index > self.latest_force_index:
-                self.latest_force = float(batch.effort[-1])
-                self.latest_force_index = index
-                self.latest_force_source_ns = int(batch.stamp_ns) + int(batch.offsets_ns[-1]) - self.delay_ns
+        if not self.stepped:  # kept by sample index until its tick: a force from ahead is not used early
+            first = self._force_index(batch.stamp_ns, int(batch.offsets_ns[0])) - self.realtime_index_offset
+            for i in range(batch.size):
+                source_ns = int(batch.stamp_ns) + int(batch.offsets_ns[i]) - self.delay_ns
+                self.pending_forces[first + i] = (float(batch.effort[i]), source_ns)
             return
         if self.index >= self.sample_count:
             return  # forces the lookahead produced beyond the end of the run
@@ -82,6 +84,18 @@ class MsdNode(LoopNode):
         self.index += count
         self._publish_commands(start, xs, vs, accs)
 
+    def _take_forces_up_to(self, k: int) -> None:
+        """Real time, at tick k: the newest arrived force F_j with j <= k becomes the one used (held after)."""
+        due = [j for j in self.pending_forces if j <= k]
+        if not due:
+            return
+        newest = max(due)
+        if newest > self.latest_force_index:
+            self.latest_force, self.latest_force_source_ns = self.pending_forces[newest]
+            self.latest_force_index = newest
+        for j in due:
+            del self.pending_forces[j]
+
     def _force_index(self, stamp_ns: int, first_offset_ns: int) -> int:
         """Sample index at which point 0 of a force batch is executed (stamp + time_from_start)."""
         return round((stamp_ns + first_offset_ns) / self.sample_period_ns)
@@ -95,6 +109,11 @@ class MsdNode(LoopNode):
         if not self.wait_for_peers([self.publisher], [INTERFACE_FORCE]):
             self.report({})
             return 1
+        handshake = self.start_handshake(self.publisher)
+        if handshake is None:
+            self.report({})
+            return 1
+        self.startup = handshake
         return self._run_stepped() if self.stepped else self._run_realtime()
 
     def _run_stepped(self) -> int:
@@ -116,7 +135,8 @@ class MsdNode(LoopNode):
         self.publish_end(self.publisher)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
         self.report({"samples": self.index, "mode": "stepped", "wall_time_s": elapsed,
-                     "samples_per_s": self.index / elapsed if elapsed > 0 else math.nan, "rejected": self.rejected})
+                     "samples_per_s": self.index / elapsed if elapsed > 0 else math.nan, "rejected": self.rejected,
+                     **self.startup})
         return 0 if self.failure is None else 1
 
     def _run_realtime(self) -> int:
@@ -136,6 +156,7 @@ class MsdNode(LoopNode):
                 if k == 0:
                     command = self.msd.start(0.0)
                 else:
+                    self._take_forces_up_to(k)
                     if self.latest_force_index != k:
                         self.stale += 1
                     if self.latest_force_source_ns is not None:
@@ -151,7 +172,8 @@ class MsdNode(LoopNode):
         self.publish_end(self.publisher)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
         values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": epoch,
-                                  "stale_forces": self.stale, "rejected": self.rejected, **timer.summary()}
+                                  "stale_forces": self.stale, "rejected": self.rejected, **timer.summary(),
+                                  **self.startup}
         for name, value in percentiles(self.loop_delays_ns, 1e-9).items():
             values[f"information_age_s.{name}"] = value
         self.report(values)

@@ -9,6 +9,7 @@ velocity and acceleration at both ends (exact for polynomials of degree <= 5).
   batch (the lookahead the delay allows).
 * realtime: each sample k is released at its wall-clock deadline t0 + k h (t0 = the stamp of the MSD's
   sample 0); a command that has not arrived by then is late: the previous output is held and counted.
+  At the end marker, samples up to the MSD's last one that are still due are released before stopping.
 Measured and reported: the injected delay, the middleware delay of the incoming commands (arrival time
 minus stamp), late, missing (gaps) and out-of-order samples.
 """
@@ -38,6 +39,7 @@ class TransferNode(LoopNode):
                                     extra_history_samples=round(1.0 / self.setup.sample_period))
         self.delay_ns = round(self.setup.delay * 1e9)
         self.publisher = self.raw_publisher(ACTUATOR_COMMAND)
+        self.probe_forward = self.publisher
         self.loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, self._on_command)
         self.pushed = -1  # index of the newest command in the delay line
         self.released = 0  # samples 1..released have been sent
@@ -115,15 +117,17 @@ class TransferNode(LoopNode):
 
     def _run_realtime(self) -> dict[str, Any]:
         while self.epoch_ns is None:
-            if not self.loop.spin_once(0.1) or self.end_seen:
-                return {}
+            if not self.loop.spin_once(0.1) or (self.end_seen and self.epoch_ns is None):
+                return {}  # shut down, or the run ended before its first command
         timer = TickTimer(self, self.epoch_ns)
         held = Command(0.0, 0.0, 0.0, 0.0)
         k = 1
         gc.disable()  # no collector pauses inside the deadline loop
         idle_ticks = round(float(self.options["idle_timeout_s"]) / self.setup.sample_period)
         last_received, last_input_tick = self.received, 0
-        while not self.end_seen and self.failure is None:
+        # After the end marker, the samples up to the MSD's last one that are still due (the node ran late)
+        # are released too, each at its deadline or at once if that has passed.
+        while self.failure is None and not (self.end_seen and k > self.pushed):
             if timer.wait(k) is None:
                 break
             if self.received != last_received:
