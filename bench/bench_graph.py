@@ -17,7 +17,8 @@ Figures:
   publish_sensor_topics false / true) and the runner (``rtds_experiment``: a 4th process records the loop
   topics, min_subscribers 2, sensor topics on).
 * **reference**: one runner recording compared sample for sample with ``rtds_core.closed_loop.run_closed_loop``.
-* **realtime** (paper_experiment, 17 ms, 1 kHz, 60 s; through the runner): on-time fraction (goal >= 99.9 %),
+* **realtime** (paper_experiment, 17 ms, 1 kHz, 60 s; through the runner with its default SCHED_FIFO 20, then
+  the same with normal scheduling, then the nodes alone): on-time fraction (goal >= 99.9 %),
   period jitter p50/p99, lateness, the added loop delay over the injected one (beam execution lag, goal
   p50 <= 1 ms) and the MSD's information age, with the machine load during the run.
 
@@ -381,12 +382,13 @@ def nodes_stepped(delay_samples: int, samples: int, sensors: bool, logdir: Path,
 # --- through the runner (recorder = 4th process) ----------------------------------------------------------
 
 
-def run_runner(preset: str, delay: float, mode: str, duration: float, out: Path, timeout_s: float) -> dict[str, Any]:
+def run_runner(preset: str, delay: float, mode: str, duration: float, out: Path, timeout_s: float,
+               extra: Sequence[str] = ()) -> dict[str, Any]:
     domain = next_domain()
     env = ros_env(domain)
     runner = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
     argv = [str(runner), "--preset", preset, "--delay", repr(delay), "--mode", mode, "--duration", repr(duration),
-            "--domain-id", str(domain), "--out", str(out), "--timeout", str(timeout_s), "--json"]
+            "--domain-id", str(domain), "--out", str(out), "--timeout", str(timeout_s), "--json", *extra]
     load = Load()
     with shm_cleanup(), Processes() as procs:
         process = procs.start("runner", argv, env, stdout_pipe=True)
@@ -535,15 +537,17 @@ REALTIME_KEYS = {
 def part_realtime(settings: Settings, work: Path) -> dict[str, Any]:
     duration = settings.realtime_s
     results: dict[str, Any] = {"duration_s": duration}
-    for attempt in range(2):  # once more on the next domain if it did not finish cleanly
-        runner = run_runner("paper_experiment", 0.017, "realtime", duration, work / f"realtime_runner{attempt}",
-                            timeout_s=90.0 + 2.0 * duration)
-        if runner.get("ok"):
-            break
-    results["runner"] = _realtime_figures(runner)
-    results["runner"]["attempts"] = attempt + 1
+    # rtds_experiment's default (SCHED_FIFO 20), then the same with normal scheduling, one after the other
+    for setup, extra in (("runner", ()), ("runner_normal", ("--rt-priority", "0"))):
+        for attempt in range(2):  # once more on the next domain if it did not finish cleanly
+            runner = run_runner("paper_experiment", 0.017, "realtime", duration, work / f"realtime_{setup}{attempt}",
+                                timeout_s=90.0 + 2.0 * duration, extra=extra)
+            if runner.get("ok"):
+                break
+        results[setup] = _realtime_figures(runner)
+        results[setup]["attempts"] = attempt + 1
     overrides = ["-p", "mode:=realtime", "-p", f"duration_s:={duration!r}", "-p", "min_subscribers:=1",
-                 "-p", "transfer.delay_s:=0.017"]
+                 "-p", "transfer.delay_s:=0.017", "-p", "realtime.sched_priority:=20"]
     alone = run_nodes("paper_experiment", overrides, timeout_s=60.0 + 2.0 * duration, logdir=work / "realtime_nodes")
     results["nodes"] = _realtime_figures(alone)
     return results
@@ -762,7 +766,9 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
             "| set-up | node | on time | overruns | jitter p50 / p99 | lateness p50 / p99 | other |",
             "|---|---|---|---|---|---|---|",
         ]
-        for setup, label in (("runner", "runner (recorder)"), ("nodes", "nodes alone")):
+        for setup, label in (("runner", "runner (recorder), SCHED_FIFO 20"),
+                             ("runner_normal", "runner (recorder), normal scheduling"),
+                             ("nodes", "nodes alone, SCHED_FIFO 20")):
             fig = realtime.get(setup, {})
             msd, transfer, beam = fig.get("msd_node", {}), fig.get("transfer_node", {}), fig.get("beam_node", {})
             lines.append(
@@ -803,8 +809,12 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         alone = realtime.get("nodes", {})
         alone_on_time = min(alone.get("msd_node", {}).get("on_time_fraction", math.nan),
                             alone.get("transfer_node", {}).get("on_time_fraction", math.nan))
-        rows.append((number + "d", f"real time 1 kHz, {realtime['duration_s']:g} s (runner): samples on time "
-                     "(worst of msd, transfer); nodes alone", f"{_f(on_time * 100, '.3f')} %; nodes alone "
+        normal = realtime.get("runner_normal", {})
+        normal_on_time = min(normal.get("msd_node", {}).get("on_time_fraction", math.nan),
+                             normal.get("transfer_node", {}).get("on_time_fraction", math.nan))
+        rows.append((number + "d", f"real time 1 kHz, {realtime['duration_s']:g} s (runner, SCHED_FIFO 20): samples "
+                     "on time (worst of msd, transfer); normal scheduling; nodes alone",
+                     f"{_f(on_time * 100, '.3f')} %; normal {_f(normal_on_time * 100, '.3f')} %; nodes alone "
                      f"{_f(alone_on_time * 100, '.3f')} %", ">= 99.9 %", _status(on_time >= ON_TIME_GOAL)))
         rows.append((number + "e", "real time: period jitter p50 / p99 (worst node, runner)",
                      f"{_f(jit50)} / {_f(jit99)} ms", "(reported)", "-"))

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import copy
 import itertools
+import os
 
 import numpy as np
 import pytest
@@ -122,6 +123,10 @@ def test_realtime_run_completes_with_every_sample(realtime_run: GraphRun) -> Non
     for node in ("msd_node", "transfer_node"):
         fraction = float(summary["nodes"][node]["on_time_fraction"])
         assert 0.0 <= fraction <= 1.0, (node, fraction)
+    # rtds_experiment asks for SCHED_FIFO 20 in real time; as root (CI) it is granted to every node
+    expected = "fifo 20" if os.geteuid() == 0 else "other"
+    assert {n: summary["nodes"][n].get("scheduling") for n in ("msd_node", "transfer_node", "beam_node")} == {
+        n: expected for n in ("msd_node", "transfer_node", "beam_node")}
     print("on_time_fraction", {n: summary["nodes"][n]["on_time_fraction"] for n in ("msd_node", "transfer_node")},
           "stale forces", summary["nodes"]["msd_node"].get("stale_forces"), "late", summary["transfer"]["late"])
 

@@ -10,6 +10,7 @@ arrives. The driver interface is documented in rtds_beam_emulator/driver.py.
 
 from __future__ import annotations
 
+import copy
 import sys
 import time
 from typing import Any
@@ -110,13 +111,17 @@ class BeamNode(LoopNode):
         if not self.wait_for_peers(publishers[:1], [ACTUATOR_COMMAND]):
             self.report({})
             return 1
+        if not self.stepped:  # a lab driver is never exercised: only the emulated beam, on a copy
+            emulated = isinstance(self.driver, EmulatedBeamDriver)
+            self.warm_up((lambda: copy.deepcopy(self.driver).apply(0.0, 0.0, 0.0)) if emulated else None)
+        scheduling = self.enter_realtime_scheduling() if not self.stepped else "other"
         started = time.perf_counter()
         self.serve_until_end()
         self.driver.stop()
         self.publish_end(self.publisher)
         values: dict[str, Any] = {"mode": self.options["mode"], "applied": self.applied, "rejected": self.rejected,
                                   "out_of_order": self.out_of_order, "driver": self.options["driver"],
-                                  "beam_model": self.options["beam_model"],
+                                  "beam_model": self.options["beam_model"], "scheduling": scheduling,
                                   "wall_time_s": time.perf_counter() - started}
         for name, value in percentiles(self.execution_lags_ns, 1e-9).items():
             values[f"execution_lag_s.{name}"] = value

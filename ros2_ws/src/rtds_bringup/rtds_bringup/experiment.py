@@ -125,7 +125,7 @@ def _on_sample_grid(samples: dict[str, np.ndarray], t0_ns: int, period_ns: int, 
 
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
-              timeout_s: float | None = None, attach: bool = False) -> dict[str, Any]:
+              timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0) -> dict[str, Any]:
     """Run the three nodes as processes, record, and return the summary (also written to out/).
 
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
@@ -133,10 +133,12 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
     from rclpy.utilities import try_shutdown
     from trajectory_msgs.msg import JointTrajectory
 
-    from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
+    from rtds_common.qos import DIAGNOSTICS_QOS
+    from rtds_common.runtime import LeanLoop
     from rtds_common.topics import ACTUATOR_COMMAND, DIAGNOSTICS, INTERFACE_COMMAND, INTERFACE_FORCE
 
     params = load_parameters(preset)
@@ -154,6 +156,8 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         overrides += ["-p", f"{delay_key}:={float(delay)!r}"]
     if sample_period is not None:
         overrides += ["-p", f"sample_period_s:={float(sample_period)!r}"]
+    if mode == "realtime" and rt_priority:
+        overrides += ["-p", f"realtime.sched_priority:={int(rt_priority)}"]
     overrides += extra or []
     out.mkdir(parents=True, exist_ok=True)
     shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
@@ -164,11 +168,15 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     rclpy.init(args=[])
     node = rclpy.create_node("rtds_experiment_recorder")
     recording = Recording()
-    node.create_subscription(JointTrajectory, INTERFACE_COMMAND, recording.commands.append, LOOP_QOS, raw=True)
-    node.create_subscription(JointTrajectory, ACTUATOR_COMMAND, recording.actuator.append, LOOP_QOS, raw=True)
-    node.create_subscription(JointTrajectory, INTERFACE_FORCE, recording.forces.append, LOOP_QOS, raw=True)
+    # The lean loop (one wait set, raw takes): rclpy's executor would cost this process ~0.1 ms of CPU per
+    # message, taken from the real-time nodes on a small machine.
+    loop = LeanLoop(node)
+    loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, recording.commands.append)
+    loop.subscribe_raw(JointTrajectory, ACTUATOR_COMMAND, recording.actuator.append)
+    loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, recording.forces.append)
 
-    def on_diagnostics(message: DiagnosticArray) -> None:
+    def on_diagnostics(data: bytes) -> None:
+        message = deserialize_message(data, DiagnosticArray)
         for status in message.status:
             name = status.name.rsplit("/", 1)[-1]
             level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
@@ -176,9 +184,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 recording.statuses[name] = {"level": str(level), "message": status.message,
                                             **{kv.key: kv.value for kv in status.values}}
 
-    node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
-    executor = rclpy.executors.SingleThreadedExecutor()
-    executor.add_node(node)
+    loop.subscribe_raw(DiagnosticArray, DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
     processes: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     started = time.monotonic()
@@ -190,21 +196,25 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 processes[name] = subprocess.Popen(
                     [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides],
                     env=env, stdout=log, stderr=subprocess.STDOUT)
+        interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
         while len(recording.statuses) < len(NODES) and time.monotonic() - started < limit:
-            executor.spin_once(timeout_sec=0.05)
+            if not loop.spin_once(0.05):
+                interrupted = True
+                break
             if any(p.poll() not in (None, 0) for p in processes.values()):
                 failed = [n for n, p in processes.items() if p.poll() not in (None, 0)]
                 if all(n in recording.statuses for n in failed):
                     continue
                 # give the others a moment to report, then stop
                 end = time.monotonic() + 2.0
-                while time.monotonic() < end:
-                    executor.spin_once(timeout_sec=0.05)
+                while time.monotonic() < end and loop.spin_once(0.05):
+                    pass
                 break
         # the nodes exit by themselves after their final status; give them the time to do so
         end = time.monotonic() + 10.0
-        while any(p.poll() is None for p in processes.values()) and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.02)
+        while not interrupted and any(p.poll() is None for p in processes.values()) and time.monotonic() < end:
+            if not loop.spin_once(0.02):
+                break
     finally:
         for process in processes.values():
             if process.poll() is None:
@@ -215,7 +225,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
-        executor.shutdown()
+        loop.close()
         node.destroy_node()
         try_shutdown()
         in_use = _shm_files_in_use()
@@ -285,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--attach", action="store_true",
                         help="start no nodes: record a graph started elsewhere (current ROS_DOMAIN_ID)")
     parser.add_argument("--timeout", type=float, help="give up after this many seconds (wall clock)")
+    parser.add_argument("--rt-priority", type=int, default=20,
+                        help="realtime: SCHED_FIFO priority of the nodes (0 = normal scheduling; default 20)")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
@@ -292,11 +304,13 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError("--duration must be > 0")
         if args.delay is not None and not (args.delay > 0):
             raise UsageError("--delay must be > 0")
+        if not 0 <= args.rt_priority <= 98:
+            raise UsageError("--rt-priority must be in 0..98")
         root = install_root()
         preset = resolve_preset(root, args.preset)
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
-                            attach=args.attach)
+                            attach=args.attach, rt_priority=args.rt_priority)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2

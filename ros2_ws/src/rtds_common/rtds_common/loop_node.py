@@ -18,8 +18,10 @@ so separate hosts need synchronised clocks (NTP/PTP).
 
 from __future__ import annotations
 
+import gc
+import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -43,6 +45,9 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
     ParameterSpec("min_subscribers", 1, "wait for this many subscribers on each output topic before starting", 1, 16),
     ParameterSpec("startup_timeout_s", 30.0, "give up if peers are not matched within this time (s)", 0.1, 3600.0),
+    ParameterSpec("realtime.sched_priority", 0,
+                  "realtime: SCHED_FIFO priority (1-98) of all the node's threads, 0 = normal scheduling; "
+                  "needs CAP_SYS_NICE (else a warning and normal scheduling)", 0, 98),
     ParameterSpec("idle_timeout_s", 10.0, "finish with an error after this long without input from the peer (s)",
                   0.1, 3600.0),
 )
@@ -67,6 +72,35 @@ class LoopNode(Node):
         self.received = 0  # loop messages taken (any kind)
         self.probe_forward: Any = None  # publisher that start probes are forwarded to (transfer, beam)
         self.probes_returned: dict[int, int] = {}  # probe number -> arrival time (ns, monotonic)
+
+    def enter_realtime_scheduling(self) -> str:
+        """Give every thread of this process (the loop and the DDS threads it waits on) SCHED_FIFO at
+        ``realtime.sched_priority``; returns the policy in effect ("fifo N" or "other")."""
+        priority = int(self.options["realtime.sched_priority"])
+        if priority == 0:
+            return "other"
+        try:
+            for tid in os.listdir("/proc/self/task"):
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as error:  # PermissionError without CAP_SYS_NICE / an RT budget
+            self.get_logger().warning(f"SCHED_FIFO {priority} refused ({error}): normal scheduling")
+            return "other"
+        return f"fifo {priority}"
+
+    @staticmethod
+    def warm_up(exercise: Callable[[], object] | None = None) -> None:
+        """First-call work before the deadline loop instead of at its first ticks (measured: 5-15 ms late
+        first ticks without it): the codec's layouts and templates for the loop's one-point messages, and
+        ``exercise`` (the node's own steppers, run on a copy: numba loads each kernel on its first call).
+        Then the objects made so far are frozen out of the collector's reach."""
+        if exercise is not None:
+            exercise()
+        one, at = np.zeros(1), np.zeros(1, np.int64)
+        for _ in range(2):  # the second decode of a layout is the one that takes the template path
+            decode_trajectory(encode_trajectory(0, at, JOINT_NAME, positions=one, velocities=one, accelerations=one))
+            decode_trajectory(encode_trajectory(0, at, JOINT_NAME, positions=one, effort=one))
+        gc.collect()
+        gc.freeze()
 
     # --- topics ---------------------------------------------------------------------------------
     def raw_publisher(self, topic: str) -> Any:

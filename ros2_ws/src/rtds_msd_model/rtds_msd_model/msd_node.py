@@ -14,6 +14,7 @@ the interface per sample), subscribes ``interface_force`` (the load-cell force p
 
 from __future__ import annotations
 
+import copy
 import gc
 import math
 import sys
@@ -84,6 +85,11 @@ class MsdNode(LoopNode):
         self.index += count
         self._publish_commands(start, xs, vs, accs)
 
+    def _exercise_msd(self) -> None:
+        msd = copy.deepcopy(self.msd)
+        msd.start(0.0)
+        msd.advance(0.0)
+
     def _take_forces_up_to(self, k: int) -> None:
         """Real time, at tick k: the newest arrived force F_j with j <= k becomes the one used (held after)."""
         due = [j for j in self.pending_forces if j <= k]
@@ -146,6 +152,8 @@ class MsdNode(LoopNode):
         epoch = (time.time_ns() // h + int(0.5 * NS) // h + 1) * h  # a sample boundary ~0.5 s ahead
         self.realtime_index_offset = epoch // h
         wait_ns = round(float(self.options["realtime.force_wait_fraction"]) * h)
+        self.warm_up(self._exercise_msd)
+        scheduling = self.enter_realtime_scheduling()
         timer = TickTimer(self, epoch + wait_ns)
         gc.disable()  # no collector pauses inside the deadline loop
         try:
@@ -173,6 +181,7 @@ class MsdNode(LoopNode):
         self.loop.spin_until(lambda: self.end_seen, 2.0)
         values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": epoch,
                                   "stale_forces": self.stale, "rejected": self.rejected, **timer.summary(),
+                                  "scheduling": scheduling,
                                   **self.startup}
         for name, value in percentiles(self.loop_delays_ns, 1e-9).items():
             values[f"information_age_s.{name}"] = value

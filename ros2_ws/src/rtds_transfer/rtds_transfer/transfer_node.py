@@ -16,6 +16,7 @@ minus stamp), late, missing (gaps) and out-of-order samples.
 
 from __future__ import annotations
 
+import copy
 import gc
 import sys
 import time
@@ -115,7 +116,16 @@ class TransferNode(LoopNode):
         self.report(values)
         return 0 if self.failure is None else 1
 
+    def _exercise_delay_line(self) -> None:
+        line = copy.deepcopy(self.delay_line)
+        line.reset()
+        for k in range(line.whole_samples + 3):
+            line.push(Command(k * self.setup.sample_period, 0.0, 0.0, 0.0))
+        line.delayed_at(line.whole_samples + 2)
+
     def _run_realtime(self) -> dict[str, Any]:
+        self.warm_up(self._exercise_delay_line)
+        scheduling = self.enter_realtime_scheduling()
         while self.epoch_ns is None:
             if not self.loop.spin_once(0.1) or (self.end_seen and self.epoch_ns is None):
                 return {}  # shut down, or the run ended before its first command
@@ -146,7 +156,7 @@ class TransferNode(LoopNode):
             self.released = k
             k += 1
         gc.enable()
-        return dict(timer.summary())
+        return {**timer.summary(), "scheduling": scheduling}
 
 
 def main(argv: list[str] | None = None) -> int:
