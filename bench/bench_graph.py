@@ -224,12 +224,13 @@ class Load:
 # --- the ring -----------------------------------------------------------------------------------------
 
 
-def run_ring(round_trips: int, warmup: int = 200, codec: bool = False, timeout_s: float = 90.0) -> dict[str, Any]:
+def run_ring(round_trips: int, warmup: int = 200, codec: bool = False, timeout_s: float = 90.0,
+             work_us: float = 0.0) -> dict[str, Any]:
     domain = next_domain()
     env = ros_env(domain)
     token = secrets.token_hex(3)
     topics = [f"rtds_bench_ring_{token}_{k}" for k in "abc"]
-    extra = ["--codec"] if codec else []
+    extra = (["--codec"] if codec else []) + (["--work-us", repr(work_us)] if work_us else [])
     deadline = time.monotonic() + timeout_s
     with shm_cleanup(), Processes() as procs:
         for k in (0, 1):
@@ -434,6 +435,11 @@ def median(values: Sequence[float]) -> float:
 # --- parts ----------------------------------------------------------------------------------------------
 
 
+#: per-hop busy wait of the "ring with work" experiment: about the graph nodes' own per-hop handler time
+#: measured in a hot loop in one process (decode, stepper, encode: 15-23 us per node)
+RING_WORK_US = 18.0
+
+
 def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
     """Ring and graph (d = 1), alternating: ring, graph without sensor topics, graph with them."""
     rings: list[dict[str, Any]] = []
@@ -442,8 +448,10 @@ def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
     if BASELINE is not None:
         graphs["baseline_sensors_off"] = []
         variants.append(("baseline_sensors_off", False, BASELINE))
+    worked: list[dict[str, Any]] = []
     for pair in range(settings.ratio_pairs):
         rings.append(run_ring(settings.ring_round_trips))
+        worked.append(run_ring(settings.ring_round_trips, work_us=RING_WORK_US))
         for key, sensors, path in variants:
             graphs[key].append(nodes_stepped(1, settings.ratio_samples, sensors, work / f"ratio_{key}_{pair}",
                                              pythonpath=path))
@@ -454,7 +462,9 @@ def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
               file=sys.stderr, flush=True)
     ring_mean = [float(r.get("mean_round_trip_us", math.nan)) for r in rings]
     ring_p50 = [float(r.get("rtt_us", {}).get("p50", math.nan)) for r in rings]
+    worked_mean = [float(r.get("mean_round_trip_us", math.nan)) for r in worked]
     result: dict[str, Any] = {"ring_mean_round_trip_us": ring_mean, "ring_rtt_p50_us": ring_p50,
+                              "ring_work_us": RING_WORK_US, "ring_with_work_mean_round_trip_us": worked_mean,
                               "ring_runs": rings, "graph_runs": graphs, "round_trips": settings.ring_round_trips,
                               "samples": settings.ratio_samples}
     for key, runs in graphs.items():
@@ -700,6 +710,18 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                          f"{_f(a / mean, '.2f')} | {_f(b, '.0f')} us | {_f(b / mean, '.2f')} |")
         lines += [f"| median | {_f(ring, '.0f')} us | {_f(ring_p50, '.0f')} us | {_f(off, '.0f')} us | "
                   f"{_f(r_off, '.2f')} | {_f(on, '.0f')} us | {_f(r_on, '.2f')} |", ""]
+        if ratio.get("ring_with_work_mean_round_trip_us"):
+            worked = median(ratio["ring_with_work_mean_round_trip_us"])
+            added = worked - ring
+            lines += [
+                f"Why the gap: the same ring with a busy wait of {ratio['ring_work_us']:g} us at every hop (about the "
+                "graph nodes' own handler time per hop, decode + stepper + encode, measured in a hot loop) has a "
+                f"round trip of {_f(worked, '.0f')} us (median; runs: "
+                + ", ".join(f"{v:.0f}" for v in ratio["ring_with_work_mean_round_trip_us"])
+                + f" us): {_f(added, '.0f')} us more for {3 * ratio['ring_work_us']:g} us of work per round trip. "
+                "On this 2-CPU machine per-hop CPU work in the three processes shows up in the round trip at "
+                "least 1:1, so the 1.25 goal needs the nodes' Python work per sample cut to a few microseconds "
+                "(a compiled decode-step-encode path), which is not done.", ""]
         rows.append((number, "stepped graph, d = 1 sample: sample period / bare-ring round trip (nodes alone, "
                      "sensor topics off; on)", f"{off:.0f} us / {ring:.0f} us = {r_off:.2f}; sensors on {r_on:.2f}",
                      f"<= {RATIO_GOAL}", _status(r_off <= RATIO_GOAL)))

@@ -39,6 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--warmup", type=int, default=200, help="origin: untimed round trips first")
     parser.add_argument("--min-subscribers", type=int, default=1, help="subscribers to wait for on --output")
     parser.add_argument("--codec", action="store_true", help="decode + re-encode at every hop")
+    parser.add_argument("--work-us", type=float, default=0.0,
+                        help="experiment: busy-wait this long at every hop (how per-hop CPU work shows in the RTT)")
     parser.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
     args = parser.parse_args(argv)
 
@@ -72,6 +74,10 @@ def main(argv: list[str] | None = None) -> int:
                 publisher.publish(data)
             return
         state["received"] += 1
+        if args.work_us > 0.0:
+            until = time.perf_counter() + args.work_us * 1e-6
+            while time.perf_counter() < until:
+                pass
         if args.role == "relay":
             publisher.publish(reencode(data) if args.codec else data)
 
