@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job (README command 1), run after scripts/setup.sh by `make demo`.
-# Until the node graph exists (issue 3), the main job is the stability report of the paper's
-# section-5 case (plus the section-6 rig), computed by the installed rtds_theory executable.
+# The stability reports of the paper's section-5 case and the section-6 rig (rtds_theory), a stepped
+# graph run, and the emulated experiment: real time, recorded to a bag, analysed by rtds_analyze.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 out="${1:-$repo/out/demo}"
@@ -18,8 +18,14 @@ echo "[demo] critical delays of section 5:"
 echo "[demo] rightmost roots of section 5 at delay 0.9:"
 "$theory" roots --params "$presets/paper_section5.yaml" --delay 0.9 --count 3
 experiment="$repo/ros2_ws/install/rtds_bringup/lib/rtds_bringup/rtds_experiment"
+analyze="$repo/ros2_ws/install/rtds_analysis/lib/rtds_analysis/rtds_analyze"
 echo "[demo] node graph, stepped (three processes): section 5 at delay 0.9, 20 time units"
 "$experiment" --preset paper_section5 --delay 0.9 --mode stepped --duration 20 --out "$out/graph_stepped"
-echo "[demo] node graph, real time at 1 kHz: section-6 rig at 17 ms, 10 s"
-"$experiment" --preset paper_experiment --mode realtime --duration 10 --out "$out/graph_realtime"
-echo "[demo] reports: $out/section5/report.md and $out/section6/report.md; graph runs: $out/graph_*/summary.json"
+echo "[demo] the emulated experiment: section-6 rig in real time at 1 kHz (17 ms), 20 s, recorded to a bag"
+"$experiment" --preset paper_experiment --mode realtime --duration 20 --out "$out/experiment" --json \
+  > "$out/experiment.json"
+bag="$("$repo/.venv/bin/python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["bag"])' "$out/experiment.json")"
+echo "[demo] bag: $bag"
+echo "[demo] analysis of the bag (rtds_analyze):"
+"$analyze" "$bag" --out "$out/experiment/analysis"
+echo "[demo] reports: $out/section5/report.md, $out/section6/report.md, $out/experiment/analysis/report.md"

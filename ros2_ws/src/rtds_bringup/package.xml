@@ -7,6 +7,7 @@
   <maintainer email="rtds@example.org">rtds developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rtds_core</exec_depend>
+  <exec_depend>rtds_analysis</exec_depend>
   <exec_depend>rtds_common</exec_depend>
   <exec_depend>rtds_msd_model</exec_depend>
   <exec_depend>rtds_transfer</exec_depend>

@@ -21,13 +21,14 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
-from rtds_core.parameters import EquationParameters, ParameterError, load_parameters
+from rtds_core.parameters import EquationParameters, ParameterError, load_parameters, read_ros_parameter_file
 
 PROGRAM = "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
@@ -123,9 +124,21 @@ def _on_sample_grid(samples: dict[str, np.ndarray], t0_ns: int, period_ns: int, 
     return grid
 
 
+def _new_bag_path(out: Path) -> Path:
+    """out/bag_YYYYmmdd_HHMMSS (like ros2 bag record's default name), with _2, _3 ... if taken: a bag is
+    never overwritten."""
+    base = out / time.strftime("bag_%Y%m%d_%H%M%S")
+    path, n = base, 1
+    while path.exists():
+        n += 1
+        path = base.with_name(f"{base.name}_{n}")
+    return path
+
+
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
-              timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0) -> dict[str, Any]:
+              timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
+              bag: bool = True) -> dict[str, Any]:
     """Run the three nodes as processes, record, and return the summary (also written to out/).
 
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
@@ -133,13 +146,23 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
     from rclpy.serialization import deserialize_message
     from rclpy.utilities import try_shutdown
+    from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
-    from rtds_common.qos import DIAGNOSTICS_QOS
+    from rtds_analysis.bag import BagWriter, reliable_keep_last_qos
+    from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
     from rtds_common.runtime import LeanLoop
-    from rtds_common.topics import ACTUATOR_COMMAND, DIAGNOSTICS, INTERFACE_COMMAND, INTERFACE_FORCE
+    from rtds_common.topics import (
+        ACTUATOR_COMMAND,
+        DIAGNOSTICS,
+        ENCODER,
+        INTERFACE_COMMAND,
+        INTERFACE_FORCE,
+        LOAD_CELL,
+    )
 
     params = load_parameters(preset)
     equation_units = isinstance(params, EquationParameters)
@@ -171,11 +194,42 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     # The lean loop (one wait set, raw takes): rclpy's executor would cost this process ~0.1 ms of CPU per
     # message, taken from the real-time nodes on a small machine.
     loop = LeanLoop(node)
-    loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, recording.commands.append)
-    loop.subscribe_raw(JointTrajectory, ACTUATOR_COMMAND, recording.actuator.append)
-    loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, recording.forces.append)
+    # The bag (rtds_analysis.bag, MCAP): every loop and sensor message and /diagnostics, raw, as received.
+    writer = BagWriter(_new_bag_path(out)) if bag else None
+    if writer is not None:  # what rtds_analyze needs to compute the theory next to the data
+        flat = read_ros_parameter_file(preset)
+        if delay is not None:
+            flat[delay_key] = float(delay)
+        if sample_period is not None:
+            flat["sample_period_s"] = float(sample_period)
+        writer.set_custom_data("rtds.parameters", json.dumps(flat))
+        writer.set_custom_data("rtds.mode", mode)
+        writer.set_custom_data("rtds.beam_model", beam)
+
+    def recorded(topic: str, msgtype: str, keep: list[bytes] | None) -> Callable[[bytes], None]:
+        if writer is not None:
+            writer.add_topic("/" + topic.lstrip("/"), msgtype,
+                             reliable_keep_last_qos(LOOP_QOS.depth if topic != DIAGNOSTICS else DIAGNOSTICS_QOS.depth))
+        name = "/" + topic.lstrip("/")
+
+        def handler(data: bytes) -> None:
+            if keep is not None:
+                keep.append(data)
+            if writer is not None:
+                writer.write(name, time.time_ns(), data)
+        return handler
+
+    trajectory = "trajectory_msgs/msg/JointTrajectory"
+    loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, recorded(INTERFACE_COMMAND, trajectory, recording.commands))
+    loop.subscribe_raw(JointTrajectory, ACTUATOR_COMMAND, recorded(ACTUATOR_COMMAND, trajectory, recording.actuator))
+    loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, recorded(INTERFACE_FORCE, trajectory, recording.forces))
+    if writer is not None:
+        loop.subscribe_raw(WrenchStamped, LOAD_CELL, recorded(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None))
+        loop.subscribe_raw(JointState, ENCODER, recorded(ENCODER, "sensor_msgs/msg/JointState", None))
+    bag_diagnostics = recorded(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", None)
 
     def on_diagnostics(data: bytes) -> None:
+        bag_diagnostics(data)
         message = deserialize_message(data, DiagnosticArray)
         for status in message.status:
             name = status.name.rsplit("/", 1)[-1]
@@ -227,14 +281,21 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 process.wait()
         loop.close()
         node.destroy_node()
+        if writer is not None:
+            writer.close()
         try_shutdown()
         in_use = _shm_files_in_use()
         for name in set(os.listdir("/dev/shm")) - shm_before if os.path.isdir("/dev/shm") else ():
             if ("fastrtps" in name or "fastdds" in name) and name not in in_use:
                 with contextlib.suppress(OSError):
                     os.unlink(os.path.join("/dev/shm", name))
-    return _summarise(recording, processes, logs, out, mode, delay if delay is not None else (
+    summary = _summarise(recording, processes, logs, out, mode, delay if delay is not None else (
         params.delay if equation_units else params.delay_s), equation_units)  # type: ignore[union-attr]
+    if writer is not None:
+        summary["bag"] = str(writer.path)
+        summary["bag_counts"] = dict(writer.counts)
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
 
 
 def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, Path], out: Path, mode: str,
@@ -297,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--timeout", type=float, help="give up after this many seconds (wall clock)")
     parser.add_argument("--rt-priority", type=int, default=20,
                         help="realtime: SCHED_FIFO priority of the nodes (0 = normal scheduling; default 20)")
+    parser.add_argument("--no-bag", action="store_true", help="do not record a bag (only trajectory.csv)")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
@@ -310,7 +372,7 @@ def main(argv: list[str] | None = None) -> int:
         preset = resolve_preset(root, args.preset)
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
-                            attach=args.attach, rt_priority=args.rt_priority)
+                            attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2
@@ -318,7 +380,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(summary))
     else:
         print(f"{summary['samples']} samples, mode {summary['mode']}, delay {summary['delay']}, "
-              f"measured loop delay {summary['measured_loop_delay']}; wrote {summary['csv']}")
+              f"measured loop delay {summary['measured_loop_delay']}; wrote {summary['csv']}"
+              + (f" and the bag {summary['bag']}" if "bag" in summary else ""))
     return 0 if summary["ok"] else 1
 
 

@@ -1,0 +1,218 @@
+"""rosbag2 bags of raw CDR messages (rosbags, pure Python; no ROS import): write, recover, read.
+
+``BagWriter`` writes the serialized bytes it is given (no decode/encode) into a rosbag2 bag, MCAP storage by
+default (sqlite3 optional), with the message definitions of ROS 2 Jazzy's standard messages (rosbags'
+typestore) so that ``ros2 bag info/play`` and the ``mcap`` tools can read it. The bag folder must not
+exist: nothing is ever overwritten.
+
+Crash bound (MCAP): rosbags buffers messages in a chunk in memory; ``BagWriter`` closes the chunk and
+flushes the file at least every ``flush_period_s`` (and at 1 MiB), so a killed process (SIGKILL) loses at
+most the messages of the last ``flush_period_s``. A killed bag has no ``metadata.yaml`` and no MCAP summary:
+``recover_bag`` (``rtds_bag_recover BAG``) reads every complete chunk of it sequentially and writes a new,
+complete bag next to it. On a clean close (also SIGINT/SIGTERM in recorder_node) the bag is complete.
+sqlite3 storage commits at close only (rosbags): prefer MCAP where a crash is possible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.errors import ReaderError, WriterError
+from rosbags.typesys import Stores, get_typestore
+
+STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
+MCAP_FILE = "{name}_0.mcap"
+
+
+class BagError(Exception):
+    """A bag that cannot be written or read, with a one-line reason."""
+
+
+def typestore() -> Any:
+    """The message definitions of ROS 2 Jazzy (standard messages: common_interfaces)."""
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def reliable_keep_last_qos(depth: int, transient_local: bool = False) -> Qos:
+    """The offered QoS profile as rosbag2 stores it (for ``ros2 bag play`` to re-offer)."""
+    infinite = QosTime(sec=2147483647, nsec=4294967295)
+    return Qos(history=QosHistory.KEEP_LAST, depth=depth, reliability=QosReliability.RELIABLE,
+               durability=QosDurability.TRANSIENT_LOCAL if transient_local else QosDurability.VOLATILE,
+               deadline=infinite, lifespan=infinite, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=infinite, avoid_ros_namespace_conventions=False)
+
+
+class BagWriter:
+    """Writes raw CDR messages of known topics into a new rosbag2 bag.
+
+    ``path``: the bag folder (must not exist). ``storage``: "mcap" (default) or "sqlite3".
+    ``flush_period_s``: MCAP only, how often the pending chunk is written out (the crash bound).
+    Timestamps are ns (rosbag2 records the receive time).
+    """
+
+    def __init__(self, path: Path | str, storage: str = "mcap", flush_period_s: float = 1.0) -> None:
+        if storage not in STORAGES:
+            raise BagError(f"storage must be one of {sorted(STORAGES)}, got {storage!r}")
+        if not flush_period_s > 0.0:
+            raise BagError(f"flush_period_s must be > 0, got {flush_period_s!r}")
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"{self.path} exists already: a bag is never overwritten")
+        self.storage = storage
+        self.flush_period_ns = round(flush_period_s * 1e9)
+        self._types = typestore()
+        try:
+            self._writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
+            self._writer.open()
+        except (WriterError, OSError) as error:
+            raise BagError(f"cannot create bag {self.path}: {error}") from None
+        self._connections: dict[str, Any] = {}
+        self.counts: dict[str, int] = {}
+        self._last_flush_ns = time.monotonic_ns()
+        self.closed = False
+
+    def add_topic(self, topic: str, msgtype: str, qos: Qos | None = None) -> None:
+        """Register a topic; ``msgtype`` like "trajectory_msgs/msg/JointTrajectory"."""
+        if msgtype not in self._types.fielddefs:
+            raise BagError(f"unknown message type {msgtype!r} for {topic} (not a ROS 2 Jazzy standard message)")
+        self._connections[topic] = self._writer.add_connection(
+            topic, msgtype, typestore=self._types, offered_qos_profiles=[qos] if qos is not None else [])
+        self.counts[topic] = 0
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A string in metadata.yaml's custom_data (rosbag2 bag format >= 6), e.g. the run's parameters."""
+        self._writer.set_custom_data(key, value)
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        self._writer.write(self._connections[topic], int(timestamp_ns), data)
+        self.counts[topic] += 1
+        self.flush_if_due()
+
+    def flush_if_due(self) -> None:
+        """Flush when the last flush is flush_period_s old (call it also while no message arrives)."""
+        if time.monotonic_ns() - self._last_flush_ns >= self.flush_period_ns:
+            self.flush()
+
+    def flush(self) -> None:
+        """MCAP: write the pending chunk and flush the file (everything written so far survives a kill)."""
+        self._last_flush_ns = time.monotonic_ns()
+        storage = self._writer.storage
+        if self.storage != "mcap" or storage is None:
+            return
+        # rosbags (pinned 0.11.9) keeps the open chunk in memory; close it the way its own close() does
+        if storage.chunk.bio.tell():  # type: ignore[attr-defined]
+            storage.close_chunk()  # type: ignore[attr-defined]
+        storage.bio.flush()  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        """Write everything, the MCAP summary and metadata.yaml."""
+        if not self.closed:
+            self.closed = True
+            self._writer.close()
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    topic: str
+    msgtype: str
+    timestamp_ns: int
+    data: bytes
+
+
+def _mcap_file(path: Path) -> Path:
+    files = sorted(path.glob("*.mcap")) if path.is_dir() else []
+    if len(files) != 1:
+        raise BagError(f"{path}: expected one .mcap file in the bag folder, found {len(files)}")
+    return files[0]
+
+
+def iter_raw_mcap(mcap_path: Path) -> Iterator[BagMessage]:
+    """Messages of an MCAP file read sequentially, stopping at a truncated end (a killed writer)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    with mcap_path.open("rb") as stream:
+        try:  # record by record, in file order (the library's NonSeekingReader buffers to the end first)
+            for record in StreamReader(stream, skip_magic=False, emit_chunks=False, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    topic, msgtype = channels[record.channel_id]
+                    yield BagMessage(topic, msgtype, record.log_time, bytes(record.data))
+        except (McapError, EOFError, ValueError):
+            return  # the incomplete tail after the last complete record of a killed writer
+
+
+def recover_bag(path: Path | str, out: Path | str | None = None) -> tuple[Path, dict[str, int]]:
+    """Rewrite the complete records of a killed MCAP bag (no metadata.yaml) into a new complete bag.
+
+    Returns (new bag path, messages per topic). The original is left untouched."""
+    path = Path(path)
+    target = Path(out) if out is not None else path.with_name(path.name + "_recovered")
+    source = _mcap_file(path)
+    writer = BagWriter(target)
+    try:
+        for message in iter_raw_mcap(source):
+            if message.topic not in writer.counts:
+                writer.add_topic(message.topic, message.msgtype)
+            writer.write(message.topic, message.timestamp_ns, message.data)
+    finally:
+        writer.close()
+    return target, dict(writer.counts)
+
+
+def open_reader(path: Path | str) -> Reader:
+    """A rosbags Reader of a complete bag (folder with metadata.yaml), or BagError with the reason."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    if path.is_dir() and not (path / "metadata.yaml").exists():
+        hint = " (an unclosed bag of a killed recorder? run rtds_bag_recover on it)" if any(path.glob("*.mcap")) else ""
+        raise BagError(f"{path}: not a rosbag2 bag, metadata.yaml missing{hint}")
+    try:
+        reader = Reader(path)
+        reader.open()
+    except (ReaderError, OSError, ValueError, KeyError) as error:
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise BagError(f"{path}: cannot read bag: {reason}") from None
+    return reader
+
+
+def custom_data(path: Path | str) -> dict[str, str]:
+    """metadata.yaml's custom_data of a bag folder ({} if none)."""
+    import yaml
+
+    try:
+        info = yaml.safe_load((Path(path) / "metadata.yaml").read_text(encoding="utf-8"))
+        data = info["rosbag2_bagfile_information"].get("custom_data") or {}
+    except (OSError, KeyError, TypeError, yaml.YAMLError):
+        return {}
+    return {str(k): str(v) for k, v in data.items()}
+
+
+def recover_main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="rtds_bag_recover", description=recover_bag.__doc__)
+    parser.add_argument("bag", type=Path)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args(argv)
+    try:
+        target, counts = recover_bag(args.bag, args.out)
+    except BagError as error:
+        print(f"rtds_bag_recover: error: {error}", file=sys.stderr)
+        return 2
+    print(f"recovered {sum(counts.values())} messages ({', '.join(f'{t}: {n}' for t, n in counts.items())}) "
+          f"into {target}")
+    return 0

@@ -1,0 +1,205 @@
+"""Signal analysis of a run (no ROS): spectrum and peaks, Hopf frequency, envelope growth, regime, the
+identified dominant root (matrix pencil) and the RTHS-benchmark tracking criteria J1-J3.
+
+Conventions: signals are 1-D float arrays sampled uniformly at ``sample_rate`` (samples per time unit: Hz
+for dimensional runs); frequencies are in cycles per time unit, growth rates and root real parts in 1/time
+unit, root imaginary parts in rad/time unit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import signal as sps
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class AnalysisError(ValueError):
+    """Input that cannot be analysed (too short, not finite, ...), with a one-line reason."""
+
+
+@dataclass(frozen=True)
+class Peak:
+    frequency: float  # cycles per time unit
+    amplitude: float  # amplitude of the sinusoid (same unit as the signal)
+
+
+def _checked(x: npt.ArrayLike, name: str, minimum: int = 16) -> FloatArray:
+    data = np.asarray(x, dtype=np.float64)
+    if data.ndim != 1 or data.size < minimum:
+        raise AnalysisError(f"{name}: need a 1-D signal of at least {minimum} samples, got shape {data.shape}")
+    if not np.all(np.isfinite(data)):
+        raise AnalysisError(f"{name}: {int(np.sum(~np.isfinite(data)))} samples are not finite")
+    return data
+
+
+def amplitude_spectrum(x: npt.ArrayLike, sample_rate: float, window: str = "hann") -> tuple[FloatArray, FloatArray]:
+    """Single-sided amplitude spectrum: (frequencies, amplitudes), shapes (n//2+1,).
+
+    The mean is removed and the window's coherent gain divided out, so a sinusoid of amplitude A on a bin
+    shows a peak of A."""
+    data = _checked(x, "signal")
+    taper = sps.get_window(window, data.size, fftbins=True)
+    spectrum = np.fft.rfft((data - data.mean()) * taper)
+    amplitudes = np.asarray(2.0 * np.abs(spectrum) / taper.sum(), dtype=np.float64)
+    return np.asarray(np.fft.rfftfreq(data.size, 1.0 / sample_rate), dtype=np.float64), amplitudes
+
+
+def spectral_peaks(frequencies: FloatArray, amplitudes: FloatArray, relative_threshold: float = 0.02,
+                   count: int = 8) -> list[Peak]:
+    """The ``count`` largest local maxima above ``relative_threshold`` x the largest, refined by a parabola
+    through the log amplitudes of the three bins around each (frequency and amplitude), strongest first."""
+    if amplitudes.size < 3 or amplitudes.max() <= 0.0:
+        return []
+    indices, _ = sps.find_peaks(amplitudes, height=relative_threshold * amplitudes.max())
+    peaks = []
+    step = frequencies[1] - frequencies[0]
+    for i in indices:
+        a, b, c = np.log(np.maximum(amplitudes[i - 1:i + 2], 1e-300))
+        denominator = a - 2.0 * b + c
+        shift = 0.5 * (a - c) / denominator if denominator != 0.0 else 0.0
+        peaks.append(Peak(float(frequencies[i] + shift * step), float(np.exp(b - 0.25 * (a - c) * shift))))
+    peaks.sort(key=lambda p: -p.amplitude)
+    return peaks[:count]
+
+
+def is_harmonic(frequency: float, forcing_frequency: float, tolerance: float) -> bool:
+    """Whether ``frequency`` is within ``tolerance`` of k x forcing_frequency for some k >= 1."""
+    if forcing_frequency <= 0.0:
+        return False
+    k = max(1, round(frequency / forcing_frequency))
+    return abs(frequency - k * forcing_frequency) <= tolerance
+
+
+def hopf_peak(peaks: list[Peak], forcing_frequency: float, tolerance: float, relative_to_strongest: float = 0.05
+              ) -> Peak | None:
+    """The strongest peak that is not the forcing frequency or one of its harmonics (None if there is none
+    above ``relative_to_strongest`` of the strongest peak)."""
+    if not peaks:
+        return None
+    strongest = max(p.amplitude for p in peaks)
+    for peak in peaks:
+        if peak.frequency > tolerance and not is_harmonic(peak.frequency, forcing_frequency, tolerance) \
+                and peak.amplitude >= relative_to_strongest * strongest:
+            return peak
+    return None
+
+
+def envelope_growth_rate(x: npt.ArrayLike, sample_rate: float, longest_period: float | None = None) -> float:
+    """Growth rate (1/time unit) of the envelope of a signal oscillating about zero: least-squares line
+    through log(height) of the crests of |x| against their times, weighted by sqrt(height / highest) (low
+    crests carry the noise). Crests lower than 1e-6 of the highest are left out; with ``longest_period``
+    (the slowest oscillation) crests closer than 0.4 of it are merged (the higher kept; |x| has two crests
+    per period). No mean is removed: the mean of a growing oscillation over a window is not its offset.
+    Exact for A exp(rate t) sin(w t + phi) up to the sampling of the crests."""
+    data = _checked(x, "signal", minimum=16)
+    centred = np.abs(data)
+    distance = max(1, int(0.4 * longest_period * sample_rate)) if longest_period else 1
+    crests, _ = sps.find_peaks(centred, distance=distance)
+    if crests.size < 3:
+        return 0.0
+    heights = centred[crests]
+    keep = heights >= 1e-6 * heights.max()
+    crests, heights = crests[keep], heights[keep]
+    if crests.size < 3:
+        return 0.0
+    slope, _ = np.polyfit(crests / sample_rate, np.log(heights), 1, w=np.sqrt(heights / heights.max()))
+    return float(slope)
+
+
+def classify_regime(growth_rate: float, duration: float, hopf: Peak | None) -> str:
+    """'growing' when the envelope grows by more than 20 % over the window, else 'quasi-periodic' when a
+    Hopf peak is present, else 'periodic'."""
+    if growth_rate * duration > np.log(1.2):
+        return "growing"
+    return "quasi-periodic" if hopf is not None else "periodic"
+
+
+def forced_component(t: FloatArray, x: FloatArray, forcing_frequency: float) -> tuple[float, FloatArray]:
+    """Least-squares fit of A sin(2 pi f t) + B cos(2 pi f t) + c: (amplitude sqrt(A^2+B^2), the fit)."""
+    w = 2.0 * np.pi * forcing_frequency
+    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+    coefficients, *_ = np.linalg.lstsq(basis, x, rcond=None)
+    return float(np.hypot(coefficients[0], coefficients[1])), basis @ coefficients
+
+
+def matrix_pencil_poles(x: npt.ArrayLike, sample_period: float, order: int) -> tuple[npt.NDArray[np.complex128],
+                                                                                   npt.NDArray[np.complex128]]:
+    """Matrix pencil (Hua & Sarkar 1990): poles s_i (1/time unit, complex) and complex amplitudes of the
+    model x_k = sum_i r_i exp(s_i k dt), ``order`` poles, from uniformly sampled data (n >= 3 order)."""
+    data = _checked(x, "signal", minimum=3 * order)
+    n = data.size
+    pencil = n // 3
+    hankel = np.lib.stride_tricks.sliding_window_view(data, pencil + 1)  # (n - pencil, pencil + 1)
+    _, _, vh = np.linalg.svd(hankel, full_matrices=False)
+    v = vh[:order].conj().T  # (pencil + 1, order): the signal subspace
+    z = np.linalg.eigvals(np.linalg.pinv(v[:-1]) @ v[1:])
+    vandermonde = z[np.newaxis, :] ** np.arange(n)[:, np.newaxis]
+    residues, *_ = np.linalg.lstsq(vandermonde, data.astype(np.complex128), rcond=None)
+    return (np.asarray(np.log(z.astype(np.complex128)) / sample_period, dtype=np.complex128),
+            np.asarray(residues, dtype=np.complex128))
+
+
+def dominant_root(t: FloatArray, x: FloatArray, forcing_frequency: float, sample_rate: float,
+                  order: int = 6, max_samples: int = 1500) -> complex | None:
+    """The identified dominant free root (real part 1/time unit, imaginary part rad/time unit, >= 0): the
+    forced sinusoid is fitted and removed, the remainder (decimated to <= max_samples) is fitted by a
+    matrix pencil of ``order`` poles, and the pole with the largest contribution (|residue| x the RMS of
+    exp(s t) over the window) is returned. None when nothing is left above the noise."""
+    _, fit = forced_component(t, x, forcing_frequency)
+    remainder = x - fit
+    if np.sqrt(np.mean(remainder ** 2)) <= 1e-9 * max(np.sqrt(np.mean(x ** 2)), 1e-300):
+        return None
+    step = max(1, int(np.ceil(remainder.size / max_samples)))
+    decimated = remainder[::step]
+    poles, residues = matrix_pencil_poles(decimated, step / sample_rate, order)
+    span = decimated.size * step / sample_rate
+    weights = []
+    for s, r in zip(poles, residues, strict=True):
+        growth = 2.0 * s.real * span
+        mean_square = (np.expm1(growth) / growth) if abs(growth) > 1e-12 else 1.0
+        weights.append(abs(r) * np.sqrt(max(mean_square, 0.0)))
+    best = int(np.argmax(weights))
+    root = complex(poles[best])
+    return complex(root.real, abs(root.imag))
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """RTHS benchmark tracking criteria (Silva et al. 2020): J1 delay (time units; ms for SI runs in the
+    report), J2 normalised RMS error (%), J3 peak error (%), measured against commanded displacement."""
+
+    delay: float
+    rms_error_percent: float
+    peak_error_percent: float
+
+
+def tracking_criteria(commanded: npt.ArrayLike, measured: npt.ArrayLike, sample_rate: float,
+                      max_lag_s: float | None = None) -> Tracking:
+    """J1: the lag (>= 0) maximising the cross-correlation of measured with commanded, refined by a parabola
+    (sub-sample); J2 = RMS(measured - commanded) / RMS(commanded) x 100; J3 = max|measured - commanded| /
+    max|commanded| x 100 (no delay compensation: the error the substructure sees)."""
+    c = _checked(commanded, "commanded")
+    m = _checked(measured, "measured")
+    if c.size != m.size:
+        raise AnalysisError(f"commanded and measured differ in length ({c.size} vs {m.size})")
+    max_lag = c.size // 4 if max_lag_s is None else min(c.size - 2, max(2, round(max_lag_s * sample_rate)))
+    cc = c - c.mean()
+    mc = m - m.mean()
+    lags = np.arange(0, max_lag + 1)
+    length = c.size - max_lag  # the same number of products at every lag: no bias towards small lags
+    weighted = cc[:length] * sps.get_window("hann", length, fftbins=False) ** 2  # no edge terms
+    correlation = np.array([np.dot(mc[lag:lag + length], weighted) for lag in lags])
+    best = int(np.argmax(correlation))
+    shift = 0.0
+    if 0 < best < lags.size - 1:
+        a, b, d = correlation[best - 1:best + 2]
+        denominator = a - 2.0 * b + d
+        shift = 0.5 * (a - d) / denominator if denominator != 0.0 else 0.0
+    error = m - c
+    return Tracking(delay=float((best + shift) / sample_rate),
+                    rms_error_percent=float(100.0 * np.sqrt(np.mean(error ** 2)) / np.sqrt(np.mean(c ** 2))),
+                    peak_error_percent=float(100.0 * np.max(np.abs(error)) / np.max(np.abs(c))))

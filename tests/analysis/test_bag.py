@@ -1,0 +1,184 @@
+"""rtds_analysis.bag: raw CDR in, a standard rosbag2 bag out; read back by three independent readers.
+
+* rosbags' Reader (the library the writer uses) and the ``mcap`` library with ``mcap-ros2-support``'s
+  decoder (independent of rosbags: its own MCAP parser and its own CDR decoder working from the
+  message definitions stored in the bag) must both give back every message, bytes and values.
+  (rosbags' own CDR *decoder* rejects rclpy's serialisation of JointTrajectory, whose end Fast CDR pads
+  to 8 bytes; the recorder stores the bytes as received, so values are decoded with mcap_ros2.)
+* metadata.yaml has what ``ros2 bag info`` reads (version 9, storage, counts per topic, QoS).
+* A killed writer (SIGKILL of a child process) loses at most ``flush_period_s`` of messages, and
+  ``recover_bag`` turns what is left into a complete bag whose messages are an exact prefix of those written.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_typestore
+
+from rtds_analysis.bag import BagError, BagWriter, iter_raw_mcap, open_reader, recover_bag, reliable_keep_last_qos
+from rtds_common.topics import JOINT_NAME
+from rtds_common.trajectory_codec import decode_trajectory, encode_trajectory
+
+TYPES = get_typestore(Stores.ROS2_JAZZY)
+TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+WRENCH = "geometry_msgs/msg/WrenchStamped"
+
+
+def wrench_bytes(i: int) -> bytes:
+    Wrench = TYPES.types[WRENCH]
+    Header = TYPES.types["std_msgs/msg/Header"]
+    Time = TYPES.types["builtin_interfaces/msg/Time"]
+    Vector3 = TYPES.types["geometry_msgs/msg/Vector3"]
+    WrenchBody = TYPES.types["geometry_msgs/msg/Wrench"]
+    message = Wrench(header=Header(stamp=Time(sec=i, nanosec=7), frame_id="load_cell"),
+                     wrench=WrenchBody(force=Vector3(x=0.0, y=0.0, z=0.5 * i), torque=Vector3(x=0.0, y=0.0, z=0.0)))
+    return bytes(TYPES.serialize_cdr(message, WRENCH))
+
+
+def command_bytes(i: int) -> bytes:
+    return encode_trajectory(i * 1_000_000, np.zeros(1, np.int64), JOINT_NAME, positions=np.array([0.001 * i]),
+                             velocities=np.array([0.1 * i]), accelerations=np.array([-1.0 * i]))
+
+
+def write_bag(path: Path, n: int, storage: str = "mcap") -> dict[str, list[bytes]]:
+    written: dict[str, list[bytes]] = {"/interface_command": [], "/load_cell": []}
+    bag = BagWriter(path, storage, flush_period_s=0.05)
+    bag.add_topic("/interface_command", TRAJECTORY, reliable_keep_last_qos(1000))
+    bag.add_topic("/load_cell", WRENCH, reliable_keep_last_qos(1000))
+    for i in range(n):
+        for topic, data in (("/interface_command", command_bytes(i)), ("/load_cell", wrench_bytes(i))):
+            bag.write(topic, 1_000_000_000 + i * 1_000_000, data)
+            written[topic].append(data)
+    bag.close()
+    return written
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_rosbags_reads_back_every_message_byte_for_byte(tmp_path: Path, storage: str) -> None:
+    written = write_bag(tmp_path / "bag", 3000, storage)
+    with Reader(tmp_path / "bag") as reader:
+        assert reader.message_count == 6000
+        read: dict[str, list[bytes]] = {t: [] for t in written}
+        for connection, _, data in reader.messages():
+            read[connection.topic].append(bytes(data))
+        assert {c.topic: c.msgtype for c in reader.connections} == {"/interface_command": TRAJECTORY,
+                                                                   "/load_cell": WRENCH}
+    assert read == written
+    # values: rosbags' CDR decoder for the WrenchStamped; the JointTrajectory bytes are rclpy's own
+    # serialisation (Fast CDR pads the end to 8 bytes), which rosbags' decoder rejects ("CDR message size
+    # mismatch", checked here against rclpy.serialization): the next test decodes them with mcap_ros2.
+    assert TYPES.deserialize_cdr(read["/load_cell"][5], WRENCH).wrench.force.z == 2.5
+
+
+def test_mcap_library_and_its_ros2_decoder_read_the_bag(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    written = write_bag(tmp_path / "bag", 2000)
+    mcap_files = list((tmp_path / "bag").glob("*.mcap"))
+    assert len(mcap_files) == 1
+    with mcap_files[0].open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == 4000
+        forces, positions = [], []
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert schema is not None and schema.encoding == "ros2msg"
+            if channel.topic == "/load_cell":
+                forces.append(decoded.wrench.force.z)
+            else:
+                positions.append(decoded.points[0].positions[0])
+                assert bytes(message.data) == written["/interface_command"][len(positions) - 1]
+    np.testing.assert_array_equal(forces, 0.5 * np.arange(2000))
+    np.testing.assert_array_equal(positions, [decode_trajectory(d).positions[0] for d in written["/interface_command"]])
+
+
+def test_metadata_yaml_has_what_ros2_bag_info_reads(tmp_path: Path) -> None:
+    write_bag(tmp_path / "bag", 100)
+    info = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == 9 and info["storage_identifier"] == "mcap" and info["message_count"] == 200
+    assert len(info["relative_file_paths"]) == 1 and (tmp_path / "bag" / info["relative_file_paths"][0]).is_file()
+    topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
+    assert {name: t["message_count"] for name, t in topics.items()} == {"/interface_command": 100, "/load_cell": 100}
+    command = topics["/interface_command"]["topic_metadata"]
+    assert command["type"] == TRAJECTORY and command["serialization_format"] == "cdr"
+    qos = command["offered_qos_profiles"]
+    qos = yaml.safe_load(qos) if isinstance(qos, str) else qos
+    assert (qos[0]["reliability"], qos[0]["history"], qos[0]["depth"]) == ("reliable", "keep_last", 1000)
+
+
+def test_an_existing_path_is_never_overwritten(tmp_path: Path) -> None:
+    (tmp_path / "bag").mkdir()
+    (tmp_path / "bag" / "keep.txt").write_text("precious")
+    with pytest.raises(BagError, match="exists already"):
+        BagWriter(tmp_path / "bag")
+    assert (tmp_path / "bag" / "keep.txt").read_text() == "precious"
+
+
+def test_bad_bags_are_refused_in_one_line(tmp_path: Path) -> None:
+    with pytest.raises(BagError, match="no such bag"):
+        open_reader(tmp_path / "nothing")
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(BagError, match=r"metadata\.yaml missing"):
+        open_reader(tmp_path / "folder")
+    (tmp_path / "file.txt").write_text("not a bag")
+    with pytest.raises(BagError):
+        open_reader(tmp_path / "file.txt")
+
+
+CHILD = textwrap.dedent("""
+    import os, signal, sys, time
+    import numpy as np
+    from rtds_analysis.bag import BagWriter
+    from rtds_common.topics import JOINT_NAME
+    from rtds_common.trajectory_codec import encode_trajectory
+    path, flush, kill_after = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+    bag = BagWriter(path, "mcap", flush_period_s=flush)
+    bag.add_topic("/interface_command", "trajectory_msgs/msg/JointTrajectory")
+    start = time.monotonic_ns()
+    i = 0
+    while True:
+        now = time.monotonic_ns() - start
+        data = encode_trajectory(i, np.zeros(1, np.int64), JOINT_NAME, positions=np.array([float(i)]))
+        bag.write("/interface_command", now, data)  # timestamp = when it was written (ns since start)
+        i += 1
+        if now >= kill_after * 1e9:
+            print(i, now, flush=True)
+            os.kill(os.getpid(), signal.SIGKILL)
+        time.sleep(0.0002)
+""")
+
+
+def test_a_killed_writer_loses_at_most_the_flush_period(tmp_path: Path) -> None:
+    flush, kill_after = 0.2, 1.5
+    result = subprocess.run([sys.executable, "-c", CHILD, str(tmp_path / "bag"), repr(flush), repr(kill_after)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == -signal.SIGKILL, result.stderr
+    written, killed_at_ns = (int(v) for v in result.stdout.split())
+    assert not (tmp_path / "bag" / "metadata.yaml").exists()
+    with pytest.raises(BagError, match="rtds_bag_recover"):
+        open_reader(tmp_path / "bag")
+    survivors = list(iter_raw_mcap(next((tmp_path / "bag").glob("*.mcap"))))
+    target, counts = recover_bag(tmp_path / "bag")
+    assert counts == {"/interface_command": len(survivors)}
+    with Reader(target) as reader:
+        recovered = [(t, bytes(d)) for _, t, d in reader.messages()]
+    # an exact prefix of what was written: message i carries i
+    assert [decode_trajectory(d).stamp_ns for _, d in recovered] == list(range(len(recovered)))
+    assert 0 < len(recovered) <= written
+    last_time = recovered[-1][0]
+    print(f"\nwritten {written} in {killed_at_ns / 1e9:.2f} s, recovered {len(recovered)}; lost the last "
+          f"{(killed_at_ns - last_time) / 1e9:.3f} s (flush period {flush} s)")
+    assert killed_at_ns - last_time <= flush * 1e9 + 0.05e9  # one period (+ the time to write one chunk)
+    assert os.path.isdir(tmp_path / "bag")  # the original is left as it was

@@ -1,0 +1,88 @@
+"""rtds_analysis.signals against signals whose answers are known in closed form."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rtds_analysis.signals import (
+    AnalysisError,
+    amplitude_spectrum,
+    classify_regime,
+    dominant_root,
+    envelope_growth_rate,
+    hopf_peak,
+    matrix_pencil_poles,
+    spectral_peaks,
+    tracking_criteria,
+)
+
+FS = 1000.0  # samples per second
+
+
+def test_a_sinusoid_on_a_bin_shows_its_amplitude() -> None:
+    t = np.arange(10000) / FS  # 10 s: 0.1 Hz bins, 2 Hz on a bin
+    f, a = amplitude_spectrum(1.5 * np.sin(2 * np.pi * 2.0 * t) + 0.3, FS)
+    i = int(np.argmax(a))
+    assert f[i] == pytest.approx(2.0) and a[i] == pytest.approx(1.5, rel=1e-12)
+
+
+def test_peaks_between_bins_are_refined_and_the_hopf_peak_is_not_a_harmonic() -> None:
+    t = np.arange(8000) / FS  # 0.125 Hz bins; 4.59 Hz falls between two
+    x = 1.0 * np.sin(2 * np.pi * 2.0 * t) + 0.2 * np.sin(2 * np.pi * 4.0 * t) + 0.4 * np.sin(2 * np.pi * 4.59 * t + 1)
+    peaks = spectral_peaks(*amplitude_spectrum(x, FS))
+    assert [round(p.frequency, 2) for p in peaks[:3]] == [2.0, 4.59, 4.0]
+    assert abs(peaks[1].frequency - 4.59) < 0.01 and peaks[1].amplitude == pytest.approx(0.4, rel=0.03)
+    hopf = hopf_peak(peaks, 2.0, tolerance=0.25)
+    assert hopf is not None and abs(hopf.frequency - 4.59) < 0.01  # 4.0 Hz is the 2nd harmonic: skipped
+    assert hopf_peak(spectral_peaks(*amplitude_spectrum(np.sin(2 * np.pi * 2.0 * t), FS)), 2.0, 0.25) is None
+
+
+@pytest.mark.parametrize("rate", [-0.8, 0.0, 0.35])
+def test_envelope_growth_rate_and_regime(rate: float) -> None:
+    t = np.arange(20000) / FS
+    x = np.exp(rate * t) * np.sin(2 * np.pi * 3.3 * t)
+    measured = envelope_growth_rate(x, FS)
+    assert measured == pytest.approx(rate, abs=0.005)
+    regime = classify_regime(measured, t[-1], None)
+    assert regime == ("growing" if rate > 0 else "periodic")
+
+
+def test_matrix_pencil_finds_the_poles_of_a_sum_of_damped_sinusoids() -> None:
+    dt = 0.01
+    k = np.arange(600)
+    s1, s2 = complex(-0.3, 2 * np.pi * 1.7), complex(0.05, 2 * np.pi * 0.4)
+    x = (2.0 * np.exp(s1 * k * dt) + 0.7j * np.exp(s2 * k * dt)).real
+    poles, _ = matrix_pencil_poles(x, dt, 4)
+    upper = sorted((p for p in poles if p.imag > 0), key=lambda p: p.imag)
+    np.testing.assert_allclose(upper, [s2, s1], rtol=1e-8)
+
+
+def test_dominant_root_of_a_forced_response_with_a_transient() -> None:
+    t = np.arange(30000) / FS
+    root = complex(-0.12, 2 * np.pi * 4.59)
+    x = 1e-3 * np.sin(2 * np.pi * 2.0 * t + 0.4) + 3e-4 * np.exp(root.real * t) * np.cos(root.imag * t + 1.0)
+    found = dominant_root(t, x, 2.0, FS)
+    assert found is not None
+    assert abs(found.real - root.real) < 1e-3 and abs(found.imag - root.imag) < 1e-3
+
+
+def test_tracking_criteria_of_a_delayed_sinusoid() -> None:
+    t = np.arange(20000) / FS
+    w, delay = 2 * np.pi * 2.0, 0.0175  # 17.5 samples
+    commanded = np.sin(w * t)
+    measured = np.sin(w * (t - delay))
+    j = tracking_criteria(commanded, measured, FS, max_lag_s=0.1)
+    assert j.delay == pytest.approx(delay, abs=2e-5)
+    exact = 100.0 * 2.0 * np.sin(w * delay / 2.0)  # |e^{-i w tau} - 1| for a unit sinusoid
+    assert j.rms_error_percent == pytest.approx(exact, rel=1e-3)
+    assert j.peak_error_percent == pytest.approx(exact, rel=1e-3)
+
+
+def test_bad_signals_are_refused_with_a_reason() -> None:
+    with pytest.raises(AnalysisError, match="at least"):
+        amplitude_spectrum(np.zeros(3), FS)
+    with pytest.raises(AnalysisError, match="not finite"):
+        envelope_growth_rate(np.r_[np.zeros(100), np.nan], FS)
+    with pytest.raises(AnalysisError, match="differ in length"):
+        tracking_criteria(np.zeros(100), np.zeros(99), FS)
