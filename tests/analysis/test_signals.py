@@ -86,3 +86,16 @@ def test_bad_signals_are_refused_with_a_reason() -> None:
         envelope_growth_rate(np.r_[np.zeros(100), np.nan], FS)
     with pytest.raises(AnalysisError, match="differ in length"):
         tracking_criteria(np.zeros(100), np.zeros(99), FS)
+
+
+def test_regime_sustained_versus_dying_non_harmonic_content() -> None:
+    t = np.arange(10000) / FS
+    forced = np.sin(2 * np.pi * 2.0 * t)
+    for rate, expected in ((0.0, "quasi-periodic"), (-0.15, "periodic")):  # -0.15: down to 22 % in 10 s
+        free = 0.3 * np.exp(rate * t) * np.sin(2 * np.pi * 4.59 * t)
+        x = forced + free
+        hopf = hopf_peak(spectral_peaks(*amplitude_spectrum(x, FS)), 2.0, tolerance=0.1)
+        assert hopf is not None and abs(hopf.frequency - 4.59) < 0.02
+        free_rate = envelope_growth_rate(free, FS, 1 / 4.59)
+        assert free_rate == pytest.approx(rate, abs=0.01)
+        assert classify_regime(envelope_growth_rate(x, FS, 0.5), t[-1], hopf, free_rate) == expected

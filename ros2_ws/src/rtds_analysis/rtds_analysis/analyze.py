@@ -226,12 +226,15 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
     if forcing is not None and forcing < 2.0 * resolution:
         raise AnalysisError(f"spectrum window {ts[-1] - ts[0]:.3g} too short to resolve the forcing frequency "
                             f"{forcing:.3g} (resolution {resolution:.3g})")
-    tolerance = 2.5 * resolution
+    tolerance = resolution  # peaks are refined to a fraction of a bin; a Hann main lobe is +-2 bins
     hopf = hopf_peak(peaks, forcing or 0.0, tolerance)
     candidates = [p.frequency for p in peaks if p.frequency > resolution] + ([forcing] if forcing else [])
     slowest = min(candidates, default=0.0)
     growth = envelope_growth_rate(us, rate, 1.0 / slowest if slowest > 0 else None)
-    regime = classify_regime(growth, ts[-1] - ts[0], hopf)
+    free_growth = None
+    if forcing is not None and hopf is not None:
+        free_growth = envelope_growth_rate(us - forced_component(ts, us, forcing)[1], rate, 1.0 / hopf.frequency)
+    regime = classify_regime(growth, ts[-1] - ts[0], hopf, free_growth)
     steady = forced_component(ts, us, forcing)[0] if (forcing is not None and regime != "growing") else None
     tracking = tracking_criteria(u, y, rate, max_lag_s=min(0.5 * (t[-1] - t[0]), 1.0))
     injected = _float(data.statuses.get("transfer_node", {}).get("injected_delay_s"))
@@ -249,6 +252,7 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
         "forcing_frequency": forcing,
         "hopf_frequency": hopf.frequency if hopf is not None else None,
         "growth_rate": growth,
+        "free_growth_rate": free_growth,
         "steady_amplitude": steady,
         "loop_delay": loop_delay,
         "loop_delay_source": delay_source,

@@ -110,12 +110,19 @@ def envelope_growth_rate(x: npt.ArrayLike, sample_rate: float, longest_period: f
     return float(slope)
 
 
-def classify_regime(growth_rate: float, duration: float, hopf: Peak | None) -> str:
-    """'growing' when the envelope grows by more than 20 % over the window, else 'quasi-periodic' when a
-    Hopf peak is present, else 'periodic'."""
+def classify_regime(growth_rate: float, duration: float, hopf: Peak | None,
+                    free_growth_rate: float | None = None) -> str:
+    """'growing' when the envelope grows by more than 20 % over the window; else 'quasi-periodic' when a
+    Hopf peak is present and the free (non-forced) part of the response is sustained, i.e. does not decay
+    to less than half over the window (``free_growth_rate``: envelope growth of the response minus its
+    forced sinusoid; None = not known, taken as sustained); else 'periodic' (also when the only
+    non-harmonic content is a transient still dying out)."""
     if growth_rate * duration > np.log(1.2):
         return "growing"
-    return "quasi-periodic" if hopf is not None else "periodic"
+    if hopf is None:
+        return "periodic"
+    decaying = free_growth_rate is not None and free_growth_rate * duration < -np.log(2.0)
+    return "periodic" if decaying else "quasi-periodic"
 
 
 def forced_component(t: FloatArray, x: FloatArray, forcing_frequency: float) -> tuple[float, FloatArray]:
