@@ -20,6 +20,7 @@ setup(
     license="Apache-2.0",
     entry_points={"console_scripts": [
         "recorder_node = rtds_analysis.recorder_node:main",
+        "analysis_node = rtds_analysis.analysis_node:main",
         "rtds_bag_recover = rtds_analysis.bag:recover_main",
         "rtds_analyze = rtds_analysis.analyze:main",
     ]},

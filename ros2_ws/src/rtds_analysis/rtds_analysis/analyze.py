@@ -203,6 +203,43 @@ def _finite_span(data: RunData, start: float | None, end: float | None) -> slice
     return slice(lo, hi)
 
 
+def forcing_frequency(params: ExperimentParameters | EquationParameters | None) -> float | None:
+    """Cycles per time unit (Hz for SI runs); None without parameters."""
+    if params is None:
+        return None
+    if isinstance(params, ExperimentParameters):
+        return params.forcing_frequency_hz
+    return params.omega / (2.0 * math.pi)
+
+
+def spectral_summary(t: FloatArray, x: FloatArray, rate: float, forcing: float | None,
+                     window: str = "hann", relative_threshold: float = 0.02, count: int = 8) -> dict[str, Any]:
+    """The window quantities shared by rtds_analyze and analysis_node: spectrum and peaks, forcing (the
+    strongest peak when not given), Hopf peak, envelope growth, free growth, regime, steady amplitude.
+    AnalysisError when the window cannot resolve the forcing frequency."""
+    frequencies, amplitudes = amplitude_spectrum(x, rate, window)
+    resolution = float(frequencies[1])
+    peaks = spectral_peaks(frequencies, amplitudes, relative_threshold, count)
+    if forcing is None and peaks:
+        forcing = peaks[0].frequency
+    if forcing is not None and forcing < 2.0 * resolution:
+        raise AnalysisError(f"spectrum window {t[-1] - t[0]:.3g} too short to resolve the forcing frequency "
+                            f"{forcing:.3g} (resolution {resolution:.3g})")
+    tolerance = resolution  # peaks are refined to a fraction of a bin; a Hann main lobe is +-2 bins
+    hopf = hopf_peak(peaks, forcing or 0.0, tolerance)
+    candidates = [p.frequency for p in peaks if p.frequency > resolution] + ([forcing] if forcing else [])
+    slowest = min(candidates, default=0.0)
+    growth = envelope_growth_rate(x, rate, 1.0 / slowest if slowest > 0 else None)
+    free_growth = None
+    if forcing is not None and hopf is not None:
+        free_growth = envelope_growth_rate(x - forced_component(t, x, forcing)[1], rate, 1.0 / hopf.frequency)
+    regime = classify_regime(growth, t[-1] - t[0], hopf, free_growth)
+    steady = forced_component(t, x, forcing)[0] if (forcing is not None and regime != "growing") else None
+    return {"frequencies": frequencies, "amplitudes": amplitudes, "peaks_list": peaks, "forcing_frequency": forcing,
+            "hopf": hopf, "growth_rate": growth, "free_growth_rate": free_growth, "regime": regime,
+            "steady_amplitude": steady, "resolution": resolution}
+
+
 def analyse(data: RunData, params: ExperimentParameters | EquationParameters | None, start: float | None = None,
             end: float | None = None) -> dict[str, Any]:
     """Every quantity of the module doc, as one JSON-ready dict (plus arrays under "_arrays")."""
@@ -214,28 +251,11 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
     rate = 1.0 / data.sample_period
     half = slice(t.size // 2 if start is None else 0, t.size)
     ts, us = t[half], u[half]
-    frequencies, amplitudes = amplitude_spectrum(us, rate)
-    resolution = float(frequencies[1])
-    peaks = spectral_peaks(frequencies, amplitudes)
-    forcing = None
-    if params is not None:
-        forcing = (params.forcing_frequency_hz if isinstance(params, ExperimentParameters)
-                   else params.omega / (2.0 * math.pi))
-    elif peaks:
-        forcing = peaks[0].frequency
-    if forcing is not None and forcing < 2.0 * resolution:
-        raise AnalysisError(f"spectrum window {ts[-1] - ts[0]:.3g} too short to resolve the forcing frequency "
-                            f"{forcing:.3g} (resolution {resolution:.3g})")
-    tolerance = resolution  # peaks are refined to a fraction of a bin; a Hann main lobe is +-2 bins
-    hopf = hopf_peak(peaks, forcing or 0.0, tolerance)
-    candidates = [p.frequency for p in peaks if p.frequency > resolution] + ([forcing] if forcing else [])
-    slowest = min(candidates, default=0.0)
-    growth = envelope_growth_rate(us, rate, 1.0 / slowest if slowest > 0 else None)
-    free_growth = None
-    if forcing is not None and hopf is not None:
-        free_growth = envelope_growth_rate(us - forced_component(ts, us, forcing)[1], rate, 1.0 / hopf.frequency)
-    regime = classify_regime(growth, ts[-1] - ts[0], hopf, free_growth)
-    steady = forced_component(ts, us, forcing)[0] if (forcing is not None and regime != "growing") else None
+    window = spectral_summary(ts, us, rate, forcing_frequency(params))
+    forcing, peaks, hopf = window["forcing_frequency"], window["peaks_list"], window["hopf"]
+    frequencies, amplitudes = window["frequencies"], window["amplitudes"]
+    growth, free_growth, regime, steady = (window["growth_rate"], window["free_growth_rate"], window["regime"],
+                                           window["steady_amplitude"])
     tracking = tracking_criteria(u, y, rate, max_lag_s=min(0.5 * (t[-1] - t[0]), 1.0))
     injected = _float(data.statuses.get("transfer_node", {}).get("injected_delay_s"))
     lag = _float(data.statuses.get("beam_node", {}).get("execution_lag_s.p50"))

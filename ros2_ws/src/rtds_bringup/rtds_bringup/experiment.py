@@ -32,6 +32,7 @@ from rtds_core.parameters import EquationParameters, ParameterError, load_parame
 
 PROGRAM = "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
+ANALYSIS_NODE = ("rtds_analysis", "analysis_node")
 PRESETS = ("paper_section5", "paper_experiment")
 
 
@@ -138,7 +139,7 @@ def _new_bag_path(out: Path) -> Path:
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
               timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
-              bag: bool = True) -> dict[str, Any]:
+              bag: bool = True, online_analysis: bool = False) -> dict[str, Any]:
     """Run the three nodes as processes, record, and return the summary (also written to out/).
 
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
@@ -226,6 +227,11 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     if writer is not None:
         loop.subscribe_raw(WrenchStamped, LOAD_CELL, recorded(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None))
         loop.subscribe_raw(JointState, ENCODER, recorded(ENCODER, "sensor_msgs/msg/JointState", None))
+    if writer is not None and online_analysis:
+        from std_msgs.msg import Float64MultiArray
+
+        loop.subscribe_raw(Float64MultiArray, "tip_spectrum",
+                           recorded("tip_spectrum", "std_msgs/msg/Float64MultiArray", None))
     bag_diagnostics = recorded(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", None)
 
     def on_diagnostics(data: bytes) -> None:
@@ -244,14 +250,16 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     started = time.monotonic()
     limit = timeout_s if timeout_s is not None else 60.0 + (3.0 * duration if mode == "realtime" else 600.0)
     try:
-        for package, name in NODES if not attach else ():
+        started_nodes = (NODES + ((ANALYSIS_NODE,) if online_analysis else ())) if not attach else ()
+        for package, name in started_nodes:
             logs[name] = out / f"{name}.log"
             with logs[name].open("wb") as log:
                 processes[name] = subprocess.Popen(
                     [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides],
                     env=env, stdout=log, stderr=subprocess.STDOUT)
         interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
-        while len(recording.statuses) < len(NODES) and time.monotonic() - started < limit:
+        expected = len(NODES) + int(online_analysis)
+        while len(recording.statuses) < expected and time.monotonic() - started < limit:
             if not loop.spin_once(0.05):
                 interrupted = True
                 break
@@ -336,7 +344,7 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
         "logs": {k: str(v) for k, v in logs.items()},
         "transfer": {k: transfer.get(k) for k in ("late", "missing", "out_of_order", "middleware_delay_s.p50",
                                                    "middleware_delay_s.p99") if k in transfer},
-        "ok": all(p.returncode == 0 for p in processes.values()) and len(recording.statuses) == len(NODES)
+        "ok": all(p.returncode == 0 for p in processes.values()) and all(n in recording.statuses for _, n in NODES)
         and all(s.get("message") == "finished" for s in recording.statuses.values()),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -359,6 +367,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rt-priority", type=int, default=20,
                         help="realtime: SCHED_FIFO priority of the nodes (0 = normal scheduling; default 20)")
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag (only trajectory.csv)")
+    parser.add_argument("--online-analysis", action="store_true",
+                        help="also start analysis_node (its spectra and statuses go into the bag)")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
@@ -372,7 +382,8 @@ def main(argv: list[str] | None = None) -> int:
         preset = resolve_preset(root, args.preset)
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
-                            attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag)
+                            attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag,
+                            online_analysis=args.online_analysis)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2

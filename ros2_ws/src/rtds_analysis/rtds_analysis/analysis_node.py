@@ -1,0 +1,198 @@
+"""analysis_node: online spectra, Hopf frequency, regime and the theory at the measured loop delay.
+
+    ros2 run rtds_analysis analysis_node --ros-args --params-file PRESET [-p window_s:=10.0]
+
+Subscribes ``encoder`` (sensor_msgs/JointState: tip displacement), ``load_cell`` (geometry_msgs/
+WrenchStamped: force.z) and ``interface_force`` (the loop's force messages, for the loop delay from their
+stamps). Keeps the last ``window_s`` of both signals; every ``publish_period_s`` it publishes
+
+* ``tip_spectrum`` (std_msgs/Float64MultiArray): the single-sided amplitude spectrum of the tip
+  displacement over the window. Layout: ``data = [f_0 .. f_{n-1}, A_0 .. A_{n-1}]``, two dims:
+  ``dim[0]`` label "frequency_then_amplitude" size 2 stride 2n, ``dim[1]`` label "bin" size n stride n;
+  frequencies in cycles per time unit (Hz for SI runs), amplitudes in m (sinusoid amplitude);
+* a DiagnosticStatus on /diagnostics (name analysis_node) with the dominant frequencies and amplitudes of
+  the tip and of the force, the forcing frequency, the Hopf frequency (strongest non-harmonic peak, or
+  "none"), the envelope growth rate, the regime, the loop delay measured from the stamps (the delay the
+  transfer applied, time_from_start of point 0, plus the median lateness of the force messages on arrival
+  here: an upper bound of the actuator's lag by one hop), and the theory from rtds_core at that delay
+  (rightmost root real part 1/time unit and imaginary part rad/time unit, stable or not, forced amplitude).
+
+The analysis is rtds_analysis.analyze.spectral_summary, the same as rtds_analyze's. A ``window_s`` too
+short to resolve the forcing frequency (fewer than 2 cycles) is refused at start (exit 2, one line).
+Stops on SIGINT/SIGTERM or at the loop's end marker (final status "finished").
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory
+
+from rtds_analysis.analyze import forcing_frequency, spectral_summary, theory
+from rtds_analysis.signals import AnalysisError
+from rtds_common.experiment import declare_experiment
+from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
+from rtds_common.topics import ENCODER, INTERFACE_FORCE, LOAD_CELL
+from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
+from rtds_core.validation import ParameterError
+
+TIP_SPECTRUM = "tip_spectrum"
+SPECS = (
+    ParameterSpec("mode", "realtime", "'stepped' or 'realtime' (only then is the arrival lateness measured)"),
+    ParameterSpec("window_s", 10.0, "sliding window length (s, or equation time units)", 0.01, 1e5),
+    ParameterSpec("publish_period_s", 1.0, "how often spectrum and status are published (wall-clock s)", 0.05, 3600.0),
+    ParameterSpec("window_function", "hann", "spectral window (scipy.signal.get_window name)"),
+    ParameterSpec("peak_threshold", 0.02, "peaks below this fraction of the largest are ignored", 1e-6, 1.0),
+    ParameterSpec("peak_count", 5, "dominant peaks reported", 1, 50),
+)
+
+
+class AnalysisNode(Node):
+    def __init__(self) -> None:
+        super().__init__("analysis_node")
+        self.setup = declare_experiment(self)
+        self.options: dict[str, Any] = declare_parameters(self, SPECS)
+        if self.options["mode"] not in ("stepped", "realtime"):
+            raise ParameterError(f"parameter mode must be 'stepped' or 'realtime', got {self.options['mode']!r}")
+        self.forcing = forcing_frequency(self.setup.parameters)
+        window = float(self.options["window_s"])
+        if self.forcing is not None and self.forcing > 0 and window * self.forcing < 2.0:
+            raise ParameterError(f"parameter window_s = {window:g} is too short to resolve the forcing frequency "
+                                 f"{self.forcing:g} (needs >= {2.0 / self.forcing:g}: two cycles)")
+        try:
+            from scipy.signal import get_window
+
+            get_window(self.options["window_function"], 8)
+        except ValueError as error:
+            raise ParameterError(f"parameter window_function: {error}") from None
+        size = max(16, round(window / self.setup.sample_period))
+        self.tip: deque[tuple[int, float]] = deque(maxlen=size)
+        self.force: deque[tuple[int, float]] = deque(maxlen=size)
+        self.delays: deque[float] = deque(maxlen=size)
+        self.lateness: deque[float] = deque(maxlen=size)
+        self.loop = LeanLoop(self)
+        self.loop.subscribe_raw(JointState, ENCODER, self._on_encoder)
+        self.loop.subscribe_raw(WrenchStamped, LOAD_CELL, self._on_load_cell)
+        self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
+        self.spectrum_publisher = self.create_publisher(Float64MultiArray, TIP_SPECTRUM, 10)
+        self.diagnostics = DiagnosticsPublisher(self, "analysis_node")
+        self.end_seen = False
+        self.published = 0
+        self.last: dict[str, Any] = {}
+
+    def _on_encoder(self, data: bytes) -> None:
+        message = deserialize_message(data, JointState)
+        stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        if message.position:
+            self.tip.append((stamp, float(message.position[0])))
+
+    def _on_load_cell(self, data: bytes) -> None:
+        message = deserialize_message(data, WrenchStamped)
+        self.force.append((message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec,
+                           float(message.wrench.force.z)))
+
+    def _on_force(self, data: bytes) -> None:
+        try:
+            batch = decode_trajectory(data)
+        except TrajectoryFormatError:
+            return
+        if batch.size == 0:
+            self.end_seen = self.end_seen or batch.frame_id == ""  # probes carry a frame id
+            return
+        self.delays.append(int(batch.offsets_ns[0]) * 1e-9)
+        if self.options["mode"] == "realtime":
+            self.lateness.append((time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1])) * 1e-9)
+
+    def _series(self, samples: deque[tuple[int, float]]) -> tuple[np.ndarray, np.ndarray] | None:
+        if len(samples) < 64:
+            return None
+        stamps = np.array([s for s, _ in samples], dtype=np.int64)
+        values = np.array([v for _, v in samples])
+        order = np.argsort(stamps, kind="stable")
+        return (stamps[order] - stamps[order][0]) * 1e-9, values[order]
+
+    def analyse(self) -> dict[str, Any]:
+        """The status values of the current window ({} when the window is still too short)."""
+        tip = self._series(self.tip)
+        if tip is None:
+            return {}
+        t, x = tip
+        rate = 1.0 / self.setup.sample_period
+        values: dict[str, Any] = {"window_samples": int(t.size)}
+        try:
+            summary = spectral_summary(t, x, rate, self.forcing, self.options["window_function"],
+                                       float(self.options["peak_threshold"]), int(self.options["peak_count"]))
+        except AnalysisError as error:
+            return {"window_samples": int(t.size), "analysis": str(error)}
+        self._publish_spectrum(summary["frequencies"], summary["amplitudes"])
+        for i, peak in enumerate(summary["peaks_list"]):
+            values[f"tip_peak_{i}.frequency"] = peak.frequency
+            values[f"tip_peak_{i}.amplitude"] = peak.amplitude
+        force = self._series(self.force)
+        if force is not None:
+            try:
+                force_summary = spectral_summary(force[0], force[1], rate, self.forcing)
+                for i, peak in enumerate(force_summary["peaks_list"][:3]):
+                    values[f"force_peak_{i}.frequency"] = peak.frequency
+                    values[f"force_peak_{i}.amplitude"] = peak.amplitude
+            except AnalysisError:
+                pass
+        hopf = summary["hopf"]
+        values.update({"forcing_frequency": summary["forcing_frequency"],
+                       "hopf_frequency": hopf.frequency if hopf is not None else "none",
+                       "growth_rate": summary["growth_rate"], "regime": summary["regime"]})
+        if self.delays:
+            lag = float(np.median(self.lateness)) if self.lateness else 0.0
+            delay = float(np.median(self.delays)) + max(lag, 0.0)
+            predicted = theory(self.setup.parameters, delay)
+            values.update({"loop_delay": delay, "theory_root.real": predicted["root"].real,
+                           "theory_root.imag": predicted["root"].imag,
+                           "theory_stable": predicted["stable"],
+                           "theory_steady_amplitude": predicted["steady_amplitude"]})
+        return values
+
+    def _publish_spectrum(self, frequencies: np.ndarray, amplitudes: np.ndarray) -> None:
+        n = int(frequencies.size)
+        message = Float64MultiArray()
+        message.layout.dim = [MultiArrayDimension(label="frequency_then_amplitude", size=2, stride=2 * n),
+                              MultiArrayDimension(label="bin", size=n, stride=n)]
+        message.data = np.concatenate([frequencies, amplitudes]).tolist()
+        self.spectrum_publisher.publish(message)
+
+    def run(self) -> int:
+        period = float(self.options["publish_period_s"])
+        next_publish = time.monotonic() + period
+        while not self.end_seen:
+            if not self.loop.spin_once(min(0.05, max(0.0, next_publish - time.monotonic()))):
+                break
+            if time.monotonic() >= next_publish:
+                next_publish += period
+                self.last = self.analyse()
+                if self.last:
+                    self.published += 1
+                    self.diagnostics.publish(DiagnosticStatus.OK, "running", self.last)
+        self.last = self.analyse() or self.last
+        self.diagnostics.publish(DiagnosticStatus.OK, "finished", {**self.last, "statuses_published": self.published})
+        self.diagnostics.wait_for_all_acked(2.0)
+        return 0
+
+    def close(self) -> None:
+        self.loop.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node("analysis_node", AnalysisNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

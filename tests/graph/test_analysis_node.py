@@ -1,0 +1,66 @@
+"""analysis_node online, next to the graph in real time (``rtds_experiment --online-analysis``).
+
+Its statuses and ``tip_spectrum`` messages are recorded in the run's bag. Checked: the final status has
+the forcing peak at 2 Hz with the amplitude of rtds_core's exact forced response at the delay it measured
+(within 1 %), the regime, a plausible loop delay; the spectrum messages have the documented layout and
+their peak is the forcing frequency. A window too short for the forcing frequency is refused in one line.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from test_graph_stepped import CONFIG, EXPERIMENT, INSTALL, run_isolated
+
+from rtds_analysis.analyze import theory
+from rtds_core.parameters import load_parameters
+
+ANALYSIS_NODE = INSTALL / "rtds_analysis" / "lib" / "rtds_analysis" / "analysis_node"
+
+
+def test_online_analysis_of_a_realtime_run(tmp_path: Path, ros_domain_id: int) -> None:
+    out = tmp_path / "run"
+    argv = [str(EXPERIMENT), "--preset", "paper_experiment", "--mode", "realtime", "--duration", "12",
+            "--online-analysis", "--domain-id", str(ros_domain_id), "--out", str(out), "--json", "--timeout", "90"]
+    result = run_isolated(argv, 150.0, listing=tmp_path / "shm_after.txt")
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    status = summary["nodes"]["analysis_node"]
+    assert status["message"] == "finished" and summary["exit_codes"]["analysis_node"] == 0
+    assert float(status["forcing_frequency"]) == 2.0
+    assert float(status["tip_peak_0.frequency"]) == pytest.approx(2.0, abs=0.01)
+    delay = float(status["loop_delay"])
+    assert 0.017 <= delay < 0.03, delay
+    expected = theory(load_parameters(CONFIG / "paper_experiment.yaml"), delay)
+    assert float(status["tip_peak_0.amplitude"]) == pytest.approx(expected["steady_amplitude"], rel=0.01)
+    assert status["theory_stable"] == "True" and status["regime"] in ("periodic", "quasi-periodic")
+    assert int(status["statuses_published"]) >= 5
+    spectra = 0
+    with next(Path(summary["bag"]).glob("*.mcap")).open("rb") as stream:
+        for _, channel, _, message in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if channel.topic != "/tip_spectrum":
+                continue
+            spectra += 1
+            labels = [d.label for d in message.layout.dim]
+            n = message.layout.dim[1].size
+            assert labels == ["frequency_then_amplitude", "bin"] and len(message.data) == 2 * n
+            frequencies, amplitudes = np.asarray(message.data[:n]), np.asarray(message.data[n:])
+            assert frequencies[0] == 0.0 and np.all(np.diff(frequencies) > 0)
+            if n > 1000:  # once the window holds more than 2 s
+                assert frequencies[np.argmax(amplitudes)] == pytest.approx(2.0, abs=0.2)
+    assert spectra >= 5
+
+
+def test_a_window_too_short_for_the_forcing_frequency_is_refused(ros_domain_id: int) -> None:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    result = run_isolated([str(ANALYSIS_NODE), "--ros-args", "--params-file", str(CONFIG / "paper_experiment.yaml"),
+                           "-p", "window_s:=0.5"], 60.0, env=env)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "window_s" in lines[0] and "too short" in lines[0], lines
