@@ -14,7 +14,9 @@ Figures (goals from the issue):
 6. the node graph (three processes on this host, ``bench/bench_graph.py`` in a subprocess; ``--no-graph`` skips
    it): stepped sample period at a one-sample delay against a bare three-process ring (<= 1.25x), samples/s
    against the delay (>= 20000/s for d >= 100), equality with the reference loop, real time at 1 kHz for 60 s
-   (on time >= 99.9 %, jitter, added loop delay p50 <= 1 ms), and the one-point codec.
+   (on time >= 99.9 %, jitter, added loop delay p50 <= 1 ms), and the one-point codec;
+7. recording and offline analysis (``bench/bench_analysis.py``, also skipped by ``--no-graph``): recorder_node
+   messages/s with zero loss (>= 30000/s), rtds_analyze on a 1-hour 1 kHz three-topic bag (<= 30 s, peak RSS).
 
 The machine is assumed noisy: every time is a median of repeated runs, and every ratio comes from runs
 interleaved in the same process. The workspace sources (ros2_ws/src/rtds_core) are imported, not the
@@ -791,6 +793,35 @@ def bench_node_graph(settings: Settings, report: Report) -> None:
     report.details.append(section)
 
 
+# --- 7. recording and offline analysis ----------------------------------------------------------------
+
+
+def bench_analysis(settings: Settings, report: Report) -> None:
+    """Run bench/bench_analysis.py in a subprocess (recorder_node, rtds_analyze) and add its rows and section."""
+    here = Path(__file__).resolve().parent
+    if str(here) not in sys.path:
+        sys.path.insert(0, str(here))
+    import bench_analysis
+
+    with tempfile.TemporaryDirectory(prefix="rtds_bench_analysis_") as folder:
+        result_file = Path(folder) / "analysis.json"
+        argv = [sys.executable, str(here / "bench_analysis.py"), "--json", str(result_file)]
+        if settings.quick:
+            argv.append("--quick")
+        try:
+            done = subprocess.run(argv, stdout=subprocess.DEVNULL, timeout=3600.0, check=False, cwd=REPO)
+            failure = None if done.returncode == 0 and result_file.exists() else f"exit status {done.returncode}"
+        except subprocess.TimeoutExpired:
+            failure = "timed out after 3600 s"
+        if failure is not None:
+            report.unavailable.append(f"recording/analysis: bench/bench_analysis.py failed ({failure})")
+            return
+        result = json.loads(result_file.read_text())
+    rows, section = bench_analysis.render(result, number="7")
+    report.rows += [Row(*row) for row in rows]
+    report.details.append(section)
+
+
 # --- output ---------------------------------------------------------------------------------------
 
 
@@ -850,6 +881,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.graph:
         print("[bench] 6 node graph (bench/bench_graph.py) ...", file=sys.stderr, flush=True)
         bench_node_graph(settings, report)
+        print("[bench] 7 recording and offline analysis (bench/bench_analysis.py) ...", file=sys.stderr, flush=True)
+        bench_analysis(settings, report)
     elapsed = time.perf_counter() - start
     text = render(report, settings, machine_facts(), elapsed)
     print(text)

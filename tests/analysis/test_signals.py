@@ -99,3 +99,13 @@ def test_regime_sustained_versus_dying_non_harmonic_content() -> None:
         free_rate = envelope_growth_rate(free, FS, 1 / 4.59)
         assert free_rate == pytest.approx(rate, abs=0.01)
         assert classify_regime(envelope_growth_rate(x, FS, 0.5), t[-1], hopf, free_rate) == expected
+
+
+def test_dominant_root_of_a_long_run_is_not_aliased_by_the_decimation() -> None:
+    # 360 s at 1 kHz: decimating to 1500 samples would sample every 0.24 s, far below the Nyquist rate of a
+    # 26.4 rad/s transient; the decimation keeps 4 samples per period of max_frequency instead
+    t = np.arange(360_000) / FS
+    x = 2e-3 * np.sin(2 * np.pi * 2.0 * t) + 2e-4 * np.exp(-0.1 * t) * np.sin(26.4 * t)
+    found = dominant_root(t, x, 2.0, FS, max_frequency=1.5 * 26.4 / (2 * np.pi))
+    assert found is not None
+    assert abs(found.real + 0.1) < 1e-6 and abs(found.imag - 26.4) < 1e-6

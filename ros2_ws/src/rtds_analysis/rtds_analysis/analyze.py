@@ -81,6 +81,38 @@ class RunData:
     messages_by_topic: dict[str, int]
 
 
+class _Column:
+    """(time ns, value) samples in preallocated numpy buffers that double when full: memory is two arrays
+    of the run's length, not one Python object per message."""
+
+    def __init__(self, capacity: int) -> None:
+        self.times = np.empty(max(capacity, 16), dtype=np.int64)
+        self.values = np.empty(max(capacity, 16), dtype=np.float64)
+        self.size = 0
+
+    def extend(self, times: npt.ArrayLike, values: npt.ArrayLike) -> None:
+        t, v = np.atleast_1d(times), np.atleast_1d(values)
+        end = self.size + t.size
+        if end > self.times.size:
+            grown = max(end, 2 * self.times.size)
+            self.times = np.resize(self.times, grown)
+            self.values = np.resize(self.values, grown)
+        self.times[self.size:end] = t
+        self.values[self.size:end] = v
+        self.size = end
+
+    def append(self, time_ns: int, value: float) -> None:
+        if self.size == self.times.size:
+            self.times = np.resize(self.times, 2 * self.size)
+            self.values = np.resize(self.values, 2 * self.size)
+        self.times[self.size] = time_ns
+        self.values[self.size] = value
+        self.size += 1
+
+    def arrays(self) -> tuple[npt.NDArray[np.int64], FloatArray]:
+        return self.times[:self.size], self.values[:self.size]
+
+
 def _topic(connections: list[Any], suffix: str) -> Any | None:
     matches = [c for c in connections if c.topic.rstrip("/").split("/")[-1] == suffix]
     return matches[0] if matches else None
@@ -106,7 +138,8 @@ def read_run(path: Path, progress: bool = True) -> RunData:
             raise BagError(f"{path}: no measured displacement: topics interface_force and encoder both missing")
         wanted = [c for c in (command, force if force is not None else encoder, diagnostics) if c is not None]
         types = get_typestore(Stores.ROS2_JAZZY)
-        columns: dict[str, list[tuple[int, float]]] = {"commanded": [], "measured": []}
+        measured_source: Any = force if force is not None else encoder
+        columns = {"commanded": _Column(command.msgcount), "measured": _Column(measured_source.msgcount)}
         statuses: dict[str, dict[str, str]] = {}
         total = sum(c.msgcount for c in wanted)
         bar = None
@@ -132,13 +165,16 @@ def read_run(path: Path, progress: bool = True) -> RunData:
                 if force is None and connection.id != command.id:  # measured: encoder (JointState)
                     state: Any = types.deserialize_cdr(bytes(data), connection.msgtype)
                     stamp = state.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
-                    columns["measured"].append((stamp, float(state.position[0])))
+                    columns["measured"].append(stamp, float(state.position[0]))
                     continue
                 batch = decode_trajectory(bytes(data))
                 if batch.size == 0 or batch.positions is None:
                     continue  # start probes and end markers
                 key = "commanded" if connection.id == command.id else "measured"
-                columns[key].extend(zip(batch.sample_times_ns().tolist(), batch.positions.tolist(), strict=True))
+                if batch.size == 1:
+                    columns[key].append(int(batch.stamp_ns) + int(batch.offsets_ns[0]), float(batch.positions[0]))
+                else:
+                    columns[key].extend(batch.sample_times_ns(), batch.positions)
         except TrajectoryFormatError as error:
             raise BagError(f"{path}: malformed loop message: {error}") from None
         except (ValueError, KeyError, OSError) as error:  # truncated / corrupt storage
@@ -149,22 +185,20 @@ def read_run(path: Path, progress: bool = True) -> RunData:
         custom = custom_data(path)
     finally:
         reader.close()
-    if len(columns["commanded"]) < 16:
-        raise BagError(f"{path}: only {len(columns['commanded'])} interface_command samples (empty run?)")
-    command_ns = np.array([t for t, _ in columns["commanded"]], dtype=np.int64)
+    if columns["commanded"].size < 16:
+        raise BagError(f"{path}: only {columns['commanded'].size} interface_command samples (empty run?)")
+    command_ns, _ = columns["commanded"].arrays()
     period_ns = int(np.median(np.diff(np.sort(command_ns))))
     if period_ns <= 0:
         raise BagError(f"{path}: interface_command stamps do not advance")
     t0 = int(command_ns.min())
     n = round((int(command_ns.max()) - t0) / period_ns) + 1
     grid = {k: np.full(n, np.nan) for k in columns}
-    for key, values in columns.items():
-        if not values:
-            continue
-        stamps = np.array([t for t, _ in values], dtype=np.int64)
+    for key, column in columns.items():
+        stamps, values = column.arrays()
         index = np.rint((stamps - t0) / period_ns).astype(np.int64)
         keep = (index >= 0) & (index < n)
-        grid[key][index[keep]] = np.array([v for _, v in values])[keep]
+        grid[key][index[keep]] = values[keep]
     scale = 1e-9  # stamps are ns of the run's time unit (s, or one equation time unit)
     return RunData(np.arange(n, dtype=np.float64) * (period_ns * scale), grid["commanded"], grid["measured"],
                    period_ns * scale, statuses, custom, count, by_topic)
@@ -265,7 +299,11 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
             "diagnostics (injected delay + median execution lag)"
     else:
         loop_delay, delay_source = tracking.delay, "J1 (no diagnostics in the bag)"
-    identified = dominant_root(t, u, forcing, rate) if forcing is not None else None
+    # the highest frequency in the whole slice (a transient may be gone from the spectrum window)
+    whole = spectral_peaks(*amplitude_spectrum(u, rate), relative_threshold=1e-3)
+    highest = max([p.frequency for p in whole] + ([forcing] if forcing else []), default=None)
+    identified = (dominant_root(t, u, forcing, rate, max_frequency=1.5 * highest if highest else None)
+                  if forcing is not None else None)
     predicted = theory(params, loop_delay) if params is not None else None
     return {
         "regime": regime,

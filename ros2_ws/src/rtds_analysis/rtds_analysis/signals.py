@@ -151,17 +151,26 @@ def matrix_pencil_poles(x: npt.ArrayLike, sample_period: float, order: int) -> t
 
 
 def dominant_root(t: FloatArray, x: FloatArray, forcing_frequency: float, sample_rate: float,
-                  order: int = 6, max_samples: int = 1500) -> complex | None:
+                  order: int = 6, max_samples: int = 1500, max_frequency: float | None = None) -> complex | None:
     """The identified dominant free root (real part 1/time unit, imaginary part rad/time unit, >= 0): the
-    forced sinusoid is fitted and removed, the remainder (decimated to <= max_samples) is fitted by a
-    matrix pencil of ``order`` poles, and the pole with the largest contribution (|residue| x the RMS of
-    exp(s t) over the window) is returned. None when nothing is left above the noise."""
+    forced sinusoid is fitted and removed; the remainder is decimated by a step that keeps 4 samples per
+    period of ``max_frequency`` (cycles per time unit; default: no decimation limit) and cut to
+    ``max_samples`` after decimation: its first part when the remainder decays, its last when it grows
+    (where the free motion is largest); that is fitted by a matrix pencil of ``order`` poles, and the pole
+    with the largest contribution (|residue| x the RMS of exp(s t) over the fit) is returned. None when
+    nothing is left above the noise."""
     _, fit = forced_component(t, x, forcing_frequency)
     remainder = x - fit
     if np.sqrt(np.mean(remainder ** 2)) <= 1e-9 * max(np.sqrt(np.mean(x ** 2)), 1e-300):
         return None
     step = max(1, int(np.ceil(remainder.size / max_samples)))
+    if max_frequency is not None and max_frequency > 0:
+        step = max(1, min(step, int(sample_rate / (4.0 * max_frequency))))
     decimated = remainder[::step]
+    if decimated.size > max_samples:
+        half = decimated.size // 2
+        growing = np.sum(decimated[half:] ** 2) > np.sum(decimated[:half] ** 2)
+        decimated = decimated[-max_samples:] if growing else decimated[:max_samples]
     poles, residues = matrix_pencil_poles(decimated, step / sample_rate, order)
     span = decimated.size * step / sample_rate
     weights = []
