@@ -263,7 +263,10 @@ def test_nodes_on_separate_hosts_stepped_equals_reference(
     for column, expected in pairs.items():
         got = recorded[column]
         first = 1 if column.startswith("actuator_") else 0  # sample 0 has no actuator sample
-        assert np.all(np.isfinite(got[first:])), f"{column}: samples missing in the recording"
+        missing = np.flatnonzero(~np.isfinite(got[first:])) + first
+        assert missing.size == 0, (
+            f"{column}: {missing.size} samples missing in the recording, first {missing[:3].tolist()}, "
+            f"last {missing[-3:].tolist()}\n" + run.explain())
         amplitude = float(np.max(np.abs(expected)))
         assert amplitude > 0.0, column
         worst[column] = float(np.max(np.abs(got[first:] - expected[first:]))) / amplitude

@@ -22,21 +22,19 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
 from rtds_analysis.bag import STORAGES, BagError, BagWriter, reliable_keep_last_qos
+from rtds_common.loop_node import END_MARKER
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
-from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
-from rtds_common.trajectory_codec import encode_trajectory
+from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
 from rtds_core.validation import ParameterError
 
 LOOP_TOPICS = (INTERFACE_COMMAND, ACTUATOR_COMMAND, INTERFACE_FORCE)
 DEFAULT_TOPICS = [*LOOP_TOPICS, LOAD_CELL, ENCODER]
 END_GRACE_S = 0.3  # after the stop condition: record until nothing arrived for this long
-END_MARKER = encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME)  # what LoopNode.publish_end sends
 SPECS = (
     ParameterSpec("bag_path", "", "folder of the new bag (must not exist)"),
     ParameterSpec("storage", "mcap", "rosbag2 storage: 'mcap' (default) or 'sqlite3'"),

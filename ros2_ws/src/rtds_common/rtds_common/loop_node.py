@@ -12,6 +12,8 @@ Time stamps (all as ns; in ``units: equation`` runs one "second" is one equation
   every ``PROBE_INTERVAL_S`` until one comes back and only then publishes sample 0. A probe that made the
   whole round proves that every reader of the ring has matched its writer and is receiving (reliable from
   then on), which graph counts cannot prove: each DDS endpoint learns of its peer by its own discovery.
+  Each node also waits, after its first probe, until every reader matched to its output (ring and
+  observers such as a recorder on another host) has acknowledged it (``await_acknowledged``).
 Stepped mode: sample times start at 0. Real-time mode: sample times are wall-clock (CLOCK_REALTIME) ns,
 so separate hosts need synchronised clocks (NTP/PTP).
 """
@@ -39,6 +41,8 @@ from rtds_core.validation import ParameterError
 
 NS = 1_000_000_000
 PROBE_FRAME_ID = "rtds/start_probe"
+#: the serialized end-of-run marker (an empty JointTrajectory): observers compare received bytes with it
+END_MARKER = bytes(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
 PROBE_INTERVAL_S = 0.02
 
 COMMON_SPECS: tuple[ParameterSpec, ...] = (
@@ -138,7 +142,24 @@ class LoopNode(Node):
         """A start probe arrived: forward it (transfer, beam) and note it (the MSD node, its origin)."""
         if self.probe_forward is not None:
             self.publish_probe(self.probe_forward, number)
+            if not self.probes_returned:
+                self.await_acknowledged(self.probe_forward)
         self.probes_returned.setdefault(number, time.monotonic_ns())
+
+    def await_acknowledged(self, publisher: Any) -> bool:
+        """Wait until every reader matched to ``publisher`` has acknowledged what it sent (the probes).
+
+        A writer can match a reader (and so count it in min_subscribers) before that reader has matched
+        the writer: what is sent meanwhile is lost to a volatile reader (e.g. a recorder on another host).
+        A reliable reader acknowledges only once it has matched the writer, so after this every reader
+        counted receives every sample that follows. Samples queue upstream while this waits."""
+        timeout_s = float(self.options["startup_timeout_s"])
+        if publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * NS))):
+            return True
+        self.failure = self.failure or (f"readers of {publisher.topic_name} did not acknowledge the start probes "
+                                        "within startup_timeout_s")
+        self.get_logger().error(self.failure)
+        return False
 
     def start_handshake(self, publisher: Any) -> dict[str, float] | None:
         """Origin of the ring (MSD node): send probes on ``publisher`` until one comes back through the ring.
@@ -157,6 +178,8 @@ class LoopNode(Node):
                 continue
             first_back = min(self.probes_returned[n] for n in self.probes_returned if n in sent)
             self.get_logger().info(f"start probe came back through the ring after {len(sent)} sent")
+            if not self.await_acknowledged(publisher):
+                return None
             return {"startup_probes": float(len(sent)), "startup_handshake_s": (first_back - sent[1]) / NS}
         self.failure = self.failure or "start probe did not come back through the ring within startup_timeout_s"
         self.get_logger().error(self.failure)
@@ -164,7 +187,7 @@ class LoopNode(Node):
 
     def publish_end(self, publisher: Any) -> None:
         """The end-of-run marker; waits (<= 2 s) until every subscriber acknowledged it: the node exits next."""
-        publisher.publish(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
+        publisher.publish(END_MARKER)
         publisher.wait_for_all_acked(Duration(seconds=2))
 
     def serve_until_end(self) -> None:

@@ -153,15 +153,28 @@ class DiagnosticsPublisher:
         self._hardware_id = hardware_id
         self._publisher = node.create_publisher(DiagnosticArray, DIAGNOSTICS, DIAGNOSTICS_QOS)
 
-    def publish(self, level: bytes, message: str, values: dict[str, Any]) -> None:
+    def publish(self, level: bytes, message: str, values: dict[str, Any]) -> bool:
+        """Publish; False (nothing sent) once SIGINT/SIGTERM has shut the context down: a final report
+        must not turn a clean stop into a crash (the node's log line still carries it)."""
         status = DiagnosticStatus(level=level, name=self._node.get_fully_qualified_name(), message=message,
                                   hardware_id=self._hardware_id, values=key_values(values))
         array = DiagnosticArray(status=[status])
         array.header.stamp = self._node.get_clock().now().to_msg()
-        self._publisher.publish(array)
+        if not self._node.context.ok():
+            return False
+        try:
+            self._publisher.publish(array)
+        except _rclpy.RCLError:  # the context was shut down between the check and the call
+            return False
+        return True
 
     def wait_for_all_acked(self, timeout_s: float) -> bool:
-        return bool(self._publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
+        if not self._node.context.ok():
+            return False
+        try:
+            return bool(self._publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
+        except _rclpy.RCLError:
+            return False
 
 
 def _parameter_file_problem(arguments: Sequence[str]) -> str | None:
