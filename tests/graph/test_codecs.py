@@ -27,7 +27,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder
+from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder, decode_joint_state_position
 from rtds_common.trajectory_codec import (
     FIELDS,
     TrajectoryBatch,
@@ -345,3 +345,31 @@ def test_joint_state_encoder_deserializes_to_the_intended_message(joint_name: st
         assert got == expected
         assert list(got.effort) == []
         assert len(data) == len(serialize_message(expected))
+
+
+@pytest.mark.parametrize(("names", "frame_id", "velocities", "efforts"), [
+    (["interface"], "", 1, 0), (["a", "bc", "def"], "encoder", 0, 0), (["x=0.1000m"], "tip", 3, 3), ([], "f", 0, 2)])
+def test_joint_state_position_decoder_reads_what_rclpy_serializes(names: list[str], frame_id: str, velocities: int,
+                                                                  efforts: int) -> None:
+    rng = np.random.default_rng(len(names) + 5 * velocities)
+    state = JointState()
+    state.header.frame_id = frame_id
+    state.header.stamp.sec, state.header.stamp.nanosec = 12345, 678901234
+    state.name = names
+    state.position = [float(v) for v in rng.normal(size=max(1, len(names)))]
+    state.velocity = [float(v) for v in rng.normal(size=velocities)]
+    state.effort = [float(v) for v in rng.normal(size=efforts)]
+    stamp, position = decode_joint_state_position(serialize_message(state))
+    assert stamp == 12345 * NS + 678901234 and position == state.position[0]
+    assert decode_joint_state_position(JointStateEncoder("interface", "e").encode(7 * NS + 3, 0.25, -1.0)) == (
+        7 * NS + 3, 0.25)
+    empty = JointState()
+    empty.name = ["interface"]
+    with pytest.raises(ValueError, match="without a position"):
+        decode_joint_state_position(serialize_message(empty))
+    data = serialize_message(state)
+    end = data.find(struct.pack("<d", state.position[0])) + 8
+    assert end > 8
+    for cut in range(end):  # every truncation before the end of position[0] is refused
+        with pytest.raises(ValueError):
+            decode_joint_state_position(data[:cut])

@@ -6,13 +6,26 @@ the command it answers) and, when ``publish_sensor_topics`` is true, one ``load_
 (geometry_msgs/WrenchStamped, force.z) and one ``encoder`` (sensor_msgs/JointState) message per sample
 stamped with the execution time. Event driven in both modes: a sample is applied when its command
 arrives. The driver interface is documented in rtds_beam_emulator/driver.py.
+
+Deflection profile (``beam_model: fe``, or a lab driver with ``profile()``; nothing with the single-mode
+beam): every ``d = round(1 / (profile_rate_hz h))`` samples (the samples whose index k, execution time / h,
+is a multiple of d; ``profile_rate_hz: 0`` = off) one ``beam_profile`` message, sensor_msgs/JointState:
+header.stamp = the execution time of sample k (the time base of the other loop stamps), header.frame_id
+empty, one joint per FE node 1 .. n (clamp excluded, tip last) named ``x=<position>m`` (SI: m from the
+clamp, e.g. ``x=0.1000m``; ``units: equation``: ``x=<position>`` in beam lengths, no unit), position =
+deflection (m, or equation length units) after sample k, velocity = transverse velocity (empty when the
+driver has none), effort empty. Published raw (a CDR template filled from numpy) right after the driver
+call of sample k; in real time a batch is one sample, so at most one profile per received batch; a
+stepped lookahead batch of B samples carries about B / d of them.
 """
 
 from __future__ import annotations
 
 import copy
+import math
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -20,13 +33,13 @@ from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver
+from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver, profile_function
 from rtds_common.experiment import BEAM_MODEL_SPECS
 from rtds_common.loop_node import LoopNode, percentiles
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import ParameterSpec, run_node
-from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder
-from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
+from rtds_common.sensor_codec import JointStateArrayEncoder, JointStateEncoder, WrenchStampedEncoder
+from rtds_common.topics import ACTUATOR_COMMAND, BEAM_PROFILE, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
 from rtds_core.validation import ParameterError
 
 SPECS: tuple[ParameterSpec, ...] = (
@@ -38,7 +51,22 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("sensor.encoder_noise_m", 0.0, "emulated encoder noise, standard deviation (m)", 0.0, 10.0),
     ParameterSpec("sensor.encoder_resolution_m", 0.0, "emulated encoder quantisation step (m), 0 = off", 0.0, 10.0),
     ParameterSpec("sensor.seed", 0, "seed of the emulated sensor noise", 0, 2**31 - 1),
+    ParameterSpec("profile_rate_hz", 50.0,
+                  "FE beam (or a driver with profile()): rate of the deflection profile on beam_profile "
+                  "(1/s, or per equation time unit; every round(1/(rate h)) samples); 0 = off; the single-mode "
+                  "beam publishes nothing", 0.0, 1000.0),
 )
+
+
+def profile_joint_names(positions: np.ndarray, si_units: bool) -> list[str]:
+    """``x=0.1000m`` per node (``x=0.1000`` in equation units): at least 4 decimals, enough for the spacing."""
+    x = np.asarray(positions, dtype=np.float64)
+    if x.ndim != 1 or x.size == 0 or not np.all(np.isfinite(x)) or np.any(np.diff(x) <= 0.0):
+        raise ValueError(f"profile positions must be a non-empty increasing 1-D array, got {x!r}")
+    spacing = float(np.min(np.diff(x))) if x.size > 1 else abs(float(x[0])) or 1.0
+    decimals = max(4, math.ceil(-math.log10(spacing)) + 2)
+    unit = "m" if si_units else ""
+    return [f"x={value:.{decimals}f}{unit}" for value in x.tolist()]
 
 
 class BeamNode(LoopNode):
@@ -68,11 +96,39 @@ class BeamNode(LoopNode):
         self.encoder = self.create_publisher(JointState, ENCODER, LOOP_QOS) if self.sensors else None
         self.wrench_bytes = WrenchStampedEncoder("load_cell")
         self.joint_state_bytes = JointStateEncoder(JOINT_NAME)
+        self._setup_profile(float(o["profile_rate_hz"]))
         self.loop.subscribe_raw(JointTrajectory, ACTUATOR_COMMAND, self._on_command)
         self.applied = 0
         self.next_index = 1
         self.out_of_order = 0
         self.execution_lags_ns: list[int] = []
+
+    def _setup_profile(self, rate: float) -> None:
+        """beam_profile publisher and encoder when the driver has a profile and the rate is > 0 (module doc)."""
+        self.profile: Callable[[], Any] | None = profile_function(self.driver) if rate > 0.0 else None
+        self.profile_every = max(1, round(1.0 / (rate * self.setup.sample_period))) if rate > 0.0 else 0
+        self.profiles = 0
+        self.profile_publisher: Any = None
+        if self.profile is None:
+            return
+        first = self.profile()
+        try:
+            names = profile_joint_names(first.positions_m, self.setup.values["units"] == "SI")
+        except ValueError as error:
+            raise ParameterError(f"parameter driver: profile(): {error}") from None
+        self.profile_bytes = JointStateArrayEncoder(names, with_velocity=first.velocity_m_per_s is not None)
+        self.profile_publisher = self.create_publisher(JointState, BEAM_PROFILE, LOOP_QOS)
+
+    def _publish_profile(self, stamp_ns: int) -> None:
+        assert self.profile is not None
+        profile = self.profile()
+        try:
+            data = self.profile_bytes.encode(stamp_ns, profile.deflection_m, profile.velocity_m_per_s)
+        except ValueError as error:
+            self.failure = self.failure or f"driver profile() changed its layout: {error}"
+            return
+        self.profile_publisher.publish(data)
+        self.profiles += 1
 
     def _on_command(self, data: bytes) -> None:
         batch = self.take_batch(data, ACTUATOR_COMMAND, ("positions", "velocities", "accelerations"))
@@ -89,10 +145,17 @@ class BeamNode(LoopNode):
             return
         forces = np.empty(batch.size)
         positions = np.empty(batch.size)
+        due = -1  # position in the batch of the next profile sample: index a multiple of d (-1: none)
+        if self.profile is not None:
+            due = -(-first // self.profile_every) * self.profile_every - first
+            due = due if due < batch.size else -1
         for i in range(batch.size):
             measured = self.driver.apply(float(batch.positions[i]), float(batch.velocities[i]),
                                          float(batch.accelerations[i]))
             forces[i], positions[i] = measured.force_n, measured.tip_displacement_m
+            if i == due:
+                self._publish_profile(int(batch.stamp_ns) + int(batch.offsets_ns[i]))
+                due = due + self.profile_every if due + self.profile_every < batch.size else -1
         self.applied += batch.size
         self.next_index = first + batch.size
         self.publish_batch(self.publisher, int(batch.stamp_ns), batch.offsets_ns, positions=positions, effort=forces)
@@ -122,7 +185,8 @@ class BeamNode(LoopNode):
         values: dict[str, Any] = {"mode": self.options["mode"], "applied": self.applied, "rejected": self.rejected,
                                   "out_of_order": self.out_of_order, "driver": self.options["driver"],
                                   "beam_model": self.options["beam_model"], "scheduling": scheduling,
-                                  "wall_time_s": time.perf_counter() - started}
+                                  "wall_time_s": time.perf_counter() - started, "profiles": self.profiles,
+                                  "profile_every_samples": self.profile_every if self.profile is not None else 0}
         for name, value in percentiles(self.execution_lags_ns, 1e-9).items():
             values[f"execution_lag_s.{name}"] = value
         self.report(values)

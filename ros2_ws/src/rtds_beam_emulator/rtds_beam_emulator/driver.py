@@ -14,16 +14,25 @@ displacement) and the measured tip displacement (m, encoder). It must return wit
 real-time mode. A physical rig plugs in with the ROS parameter ``driver: "my_package.my_module:MyDriver"``;
 the class is constructed as ``MyDriver(parameters, sample_period_s)`` where ``parameters`` are the node's
 parameters under ``driver_parameters.`` (prefix removed).
+
+Optional: ``profile()`` -> the beam's current deflection along its length after the last ``apply`` (at rest
+after ``reset``), an object with ``positions_m`` (shape (n,), m from the clamp, the same in every call),
+``deflection_m`` (shape (n,), m; the last entry is the tip) and ``velocity_m_per_s`` (shape (n,) in m/s, or
+None), like ``rtds_core.fe_beam.BeamProfile``. A rig with a row of displacement sensors can provide it; beam_node
+then publishes it on ``beam_profile`` (every ``profile_rate_hz``). It is called at most once per published
+profile, never on the other samples. The emulated driver provides it for the FE beam (the model's exact nodal
+state: sensor noise and quantisation are not applied), not for the single-mode beam.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from rtds_core.fe_beam import BeamProfile, PrescribedTipBeamStepper
 from rtds_core.steppers import BeamStepper
 
 
@@ -76,6 +85,25 @@ class EmulatedBeamDriver:
 
     def stop(self) -> None:
         """Nothing to move: an emulator is always safe."""
+
+    @property
+    def provides_profile(self) -> bool:
+        """Whether ``profile()`` has something to give: the FE beam (not the single-mode beam)."""
+        return isinstance(self.stepper, PrescribedTipBeamStepper)
+
+    def profile(self) -> BeamProfile:
+        """The FE stepper's exact nodal deflection and velocity (``PrescribedTipBeamStepper.nodal_profile``)."""
+        if not isinstance(self.stepper, PrescribedTipBeamStepper):
+            raise TypeError("the single-mode beam has no deflection profile")
+        return self.stepper.nodal_profile()
+
+
+def profile_function(driver: BeamDriver) -> Callable[[], Any] | None:
+    """The driver's optional ``profile`` method (see the module doc), or None when it has none."""
+    if isinstance(driver, EmulatedBeamDriver):
+        return driver.profile if driver.provides_profile else None
+    method = getattr(driver, "profile", None)
+    return method if callable(method) else None
 
 
 def load_driver_class(spec: str) -> type[Any]:

@@ -103,6 +103,17 @@ class FiniteElementBeam:
         return self.dof_count - 2
 
     @property
+    def deflection_indices(self) -> npt.NDArray[np.intp]:
+        """Indices of the nodal deflection DOFs of nodes 1 .. n (0, 2, .., 2n - 2; the last is the tip), shape (n,)."""
+        return np.arange(0, self.dof_count, 2)
+
+    @cached_property
+    def node_positions_m(self) -> FloatArray:
+        """Positions of the nodes 1 .. n in m from the clamp (i L / n; the clamp node 0 excluded), shape (n,),
+        read-only. The last one is the tip, x = L."""
+        return _read_only(np.arange(1, self.element_count + 1, dtype=np.float64) * self.element_length_m)
+
+    @property
     def free_indices(self) -> npt.NDArray[np.intp]:
         """Indices of the DOFs left free when the tip deflection is prescribed, shape (2n - 1,)."""
         return np.delete(np.arange(self.dof_count), self.tip_displacement_index)
@@ -231,6 +242,22 @@ class FiniteElementBeam:
 
 
 @dataclass(frozen=True)
+class BeamProfile:
+    """Transverse deflection of the beam along its length at ``time_s``; arrays of shape (n,), one per FE node.
+
+    ``positions_m``: the nodes 1 .. n in m from the clamp, increasing (the clamp, where the deflection is
+    always 0, is not included; shared read-only array). ``deflection_m`` (m) and ``velocity_m_per_s`` (m/s):
+    the nodal deflection DOFs and their rates, new arrays. The last entry is the tip: the prescribed actuator
+    state of the last step.
+    """
+
+    time_s: float
+    positions_m: FloatArray
+    deflection_m: FloatArray
+    velocity_m_per_s: FloatArray
+
+
+@dataclass(frozen=True)
 class BeamState:
     """Snapshot of the stepper state at ``time_s``; global DOF vectors of shape (2n,), tip DOF included.
 
@@ -335,6 +362,9 @@ class PrescribedTipBeamStepper:
         self._output = np.concatenate([k[p, free], c[p, free], m[p, free], [k[p, p], c[p, p], m[p, p]]])
         self._free = free
         self._nf = nf
+        # where the nodal deflections and their velocities sit in z = [u_f, v_f, a_f, u_p, v_p, a_p]
+        inner = np.searchsorted(free, beam.deflection_indices[:-1])
+        self._profile_index = np.concatenate([inner, [3 * nf], nf + inner, [3 * nf + 1]]).astype(np.intp)
         self._z = np.zeros(3 * nf + 3)
         self._next = np.zeros(3 * nf)
         self._step_count = 0
@@ -416,3 +446,13 @@ class PrescribedTipBeamStepper:
     def deflection_m(self, positions_m: npt.ArrayLike) -> FloatArray:
         """Current deflection (m) at ``positions_m`` (m from the clamp, in [0, L]), shape like the input."""
         return self._beam.deflection_m(self._global(0), positions_m)
+
+    def nodal_profile(self) -> BeamProfile:
+        """The current transverse deflection (m) and velocity (m/s) at the FE nodes 1 .. n (``BeamProfile``).
+
+        The tip entry is exactly the prescribed tip displacement and velocity of the last ``step`` (0 at rest).
+        Cost: one gather of 2n values (about a microsecond); nothing else is allocated.
+        """
+        values = self._z[self._profile_index]
+        n = self._beam.element_count
+        return BeamProfile(self.time_s, self._beam.node_positions_m, values[:n], values[n:])

@@ -1,0 +1,201 @@
+"""The beam's deflection profile from a bag: arrays w[t, x] and the space-time figure (the paper's figure 7).
+
+Input: the ``beam_profile`` topic (sensor_msgs/JointState, published by beam_node with the FE beam): one
+message per profile sample, header.stamp = its sample time (ns, the time base of the loop topics), one joint
+per point along the beam named ``x=<position>m`` (m from the clamp; ``x=<position>`` without a unit in
+equation units: beam lengths), ``position`` = deflection (m, or equation length units), ``velocity`` = the
+transverse velocity or empty. Every message must have the same names; positions must increase.
+
+Output (``profile_outputs``, called by rtds_analyze when the bag has profile messages): ``space_time.png``
+(colour map of the deflection over time (horizontal) and position along the beam (vertical), mm for SI
+runs, diverging colour map centred on 0, colour bar, titled with the loop delay) and
+``profile_snapshots.png`` (profiles at 8 instants over the last forcing period), plus
+``{"profile_samples": count}`` for the JSON result. Times are relative to the run's sample 0 (the first
+interface_command sample; the first profile when the bag has no interface_command), like rtds_analyze's.
+No ROS import here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import struct
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from rtds_analysis.bag import BagError, open_reader
+
+FloatArray = npt.NDArray[np.float64]
+TOPIC = "beam_profile"
+#: at most this many profiles (columns) in the space-time figure: a longer run shows its last part
+MAX_COLUMNS = 4000
+SNAPSHOTS = 8
+_NAME = re.compile(r"^x=([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)(m?)$")
+
+
+class ProfileError(BagError):
+    """A beam_profile topic whose messages do not have the documented layout (one-line reason)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ProfileData:
+    """Profiles of a run: ``time`` (m,) in time units from the run's sample 0, ``stamps_ns`` (m,),
+    ``positions`` (n,) along the beam (m, or beam lengths when ``si_units`` is False), ``deflection`` (m, n)
+    and ``velocity`` (m, n) or None."""
+
+    time: FloatArray
+    stamps_ns: npt.NDArray[np.int64]
+    positions: FloatArray
+    deflection: FloatArray
+    velocity: FloatArray | None
+    si_units: bool
+    names: tuple[str, ...]
+
+
+def parse_names(names: list[str] | tuple[str, ...]) -> tuple[FloatArray, bool]:
+    """Joint names ``x=<position>m`` (or all without the unit) -> (positions, si_units); ProfileError otherwise."""
+    if not names:
+        raise ProfileError(f"{TOPIC}: a message has no joints")
+    matches = [_NAME.match(name) for name in names]
+    bad = [name for name, match in zip(names, matches, strict=True) if match is None]
+    if bad:
+        raise ProfileError(f"{TOPIC}: joint name {bad[0]!r} is not 'x=<position>m'")
+    units = {match.group(2) for match in matches if match is not None}
+    if len(units) != 1:
+        raise ProfileError(f"{TOPIC}: joint names mix positions with and without the unit 'm'")
+    positions = np.array([float(match.group(1)) for match in matches if match is not None])
+    if np.any(np.diff(positions) <= 0.0):
+        raise ProfileError(f"{TOPIC}: joint positions do not increase along the beam: {list(names)}")
+    return positions, units == {"m"}
+
+
+def _run_origin_ns(reader: Any, connections: list[Any]) -> int | None:
+    """Time (ns) of the run's sample 0: the first sample of the first non-empty interface_command batch."""
+    from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
+
+    command = [c for c in connections if c.topic.rstrip("/").split("/")[-1] == "interface_command"]
+    if not command:
+        return None
+    for _, _, data in reader.messages(connections=command[:1]):
+        try:
+            batch = decode_trajectory(bytes(data))
+        except TrajectoryFormatError:
+            continue
+        if batch.size:  # start probes and end markers are empty; sample 0 is the first batch with samples
+            return int(batch.stamp_ns) + int(batch.offsets_ns[0])
+    return None
+
+
+def read_profile(path: Path | str) -> ProfileData | None:
+    """The beam_profile messages of a bag as arrays; None when the bag has no (or an empty) beam_profile topic.
+
+    BagError/ProfileError with a one-line reason for unreadable bags and messages that break the layout
+    (names that differ between messages or do not parse, position/velocity counts that differ from the
+    number of names)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(path)
+    reader = open_reader(path)
+    try:
+        connections = list(reader.connections)
+        topic = [c for c in connections if c.topic.rstrip("/").split("/")[-1] == TOPIC]
+        if not topic or sum(c.msgcount for c in topic) == 0:
+            return None
+        types = get_typestore(Stores.ROS2_JAZZY)
+        names: tuple[str, ...] | None = None
+        stamps: list[int] = []
+        rows: list[FloatArray] = []
+        velocities: list[FloatArray] = []
+        try:
+            for count, (connection, _, data) in enumerate(reader.messages(connections=topic)):
+                message: Any = types.deserialize_cdr(bytes(data), connection.msgtype)
+                if names is None:
+                    names = tuple(message.name)
+                elif tuple(message.name) != names:
+                    raise ProfileError(f"{path}: {TOPIC} message {count}: joint names differ from the first message's")
+                n = len(names)
+                position, velocity = np.asarray(message.position), np.asarray(message.velocity)
+                if position.size != n:
+                    raise ProfileError(f"{path}: {TOPIC} message {count}: {position.size} positions for {n} names")
+                if velocity.size not in (0, n):
+                    raise ProfileError(f"{path}: {TOPIC} message {count}: {velocity.size} velocities for {n} names")
+                stamps.append(message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec)
+                rows.append(position)
+                velocities.append(velocity)
+        except (ValueError, KeyError, OSError, IndexError, struct.error) as error:  # truncated or corrupt
+            raise BagError(f"{path}: cannot read {TOPIC}: {str(error).splitlines()[0] or type(error).__name__}") \
+                from None
+        origin = _run_origin_ns(reader, connections)
+    finally:
+        reader.close()
+    assert names is not None
+    positions, si_units = parse_names(names)
+    stamp_array = np.asarray(stamps, dtype=np.int64)
+    order = np.argsort(stamp_array, kind="stable")
+    stamp_array = stamp_array[order]
+    deflection: FloatArray = np.asarray(rows, dtype=np.float64)[order]
+    rates: FloatArray | None = None
+    if all(v.size for v in velocities):
+        rates = np.asarray(velocities, dtype=np.float64)[order]
+    origin_ns = origin if origin is not None else int(stamp_array[0])
+    time = np.asarray((stamp_array - origin_ns) * 1e-9, dtype=np.float64)  # stamps: ns of the run's time unit
+    return ProfileData(time, stamp_array, positions, deflection, rates, si_units, names)
+
+
+def write_profile_figures(data: ProfileData, out: Path, delay: float | None, time_unit: str,
+                          forcing_frequency: float | None = None) -> list[Path]:
+    """space_time.png and profile_snapshots.png in ``out`` (module doc); returns their paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scale, unit = (1e3, "mm") if data.si_units else (1.0, "length units")
+    where = "position along the beam x (m)" if data.si_units else "position along the beam x / L"
+    shown = slice(max(0, data.time.size - MAX_COLUMNS), data.time.size)
+    t, w = data.time[shown], data.deflection[shown] * scale
+    limit = float(np.max(np.abs(w))) or 1.0
+    delay_text = f"tau = {delay:.4g} {time_unit}" if delay is not None else "delay unknown"
+    part = "" if shown.start == 0 else f" (last {t.size} of {data.time.size} profiles)"
+    paths = []
+    fig, ax = plt.subplots(figsize=(9, 4))
+    mesh = ax.pcolormesh(t, data.positions, w.T, shading="nearest", cmap="RdBu_r", vmin=-limit, vmax=limit,
+                         rasterized=True)
+    fig.colorbar(mesh, ax=ax, label=f"deflection w ({unit})")
+    ax.set_xlabel(f"time t ({time_unit})")
+    ax.set_ylabel(where)
+    ax.set_title(f"spatio-temporal dynamics of the beam w(x, t), {delay_text}{part}")
+    paths.append(out / "space_time.png")
+    fig.tight_layout()
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    span = 1.0 / forcing_frequency if forcing_frequency else 0.1 * (t[-1] - t[0])
+    picks = np.unique(np.searchsorted(t, np.linspace(max(t[0], t[-1] - span), t[-1], SNAPSHOTS)).clip(0, t.size - 1))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    colours = plt.get_cmap("viridis")(np.linspace(0.0, 1.0, picks.size))
+    for index, colour in zip(picks.tolist(), colours, strict=True):
+        ax.plot(data.positions, w[index], marker=".", lw=1.0, color=colour, label=f"t = {t[index]:.4g}")
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel(where)
+    ax.set_ylabel(f"deflection w ({unit})")
+    ax.set_title(f"deflection profiles over the last {'forcing period' if forcing_frequency else 'tenth'}, "
+                 f"{delay_text}")
+    ax.legend(fontsize=7, loc="upper left")
+    paths.append(out / "profile_snapshots.png")
+    fig.tight_layout()
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+    return paths
+
+
+def profile_outputs(bag: Path, out: Path, result: dict[str, Any], time_unit: str) -> tuple[list[Path], dict[str, Any]]:
+    """rtds_analyze's hook: (figures, {"profile_samples": count}); ([], {}) without profile messages."""
+    data = read_profile(bag)
+    if data is None:
+        return [], {}
+    figures = write_profile_figures(data, out, result.get("loop_delay"), time_unit, result.get("forcing_frequency"))
+    return figures, {"profile_samples": int(data.time.size)}
