@@ -18,8 +18,11 @@ part rad/time unit):
 * loop delay: injected delay + the beam's median execution lag (from /diagnostics; J1 if absent), and the
   theory (rtds_core rightmost root and exact forced amplitude) at that delay.
 Writes report.md and PNG figures (time series, phase portrait (u(t), u(t - tau)), spectrum with the peaks
-labelled, synchronisation subspace) into --out (default: BAG_analysis next to the bag).
+labelled, synchronisation subspace) into --out (default: BAG_analysis next to the bag). With profile messages
+on ``beam_profile`` (FE beam) also ``space_time.png`` and ``profile_snapshots.png`` and ``profile_samples`` in
+the JSON (rtds_analysis/profile.py); without them nothing changes.
 Bad input (not a bag, missing topics, empty or truncated bag) is one line on stderr, exit 2.
+``rtds_analyze SWEEP_DIR`` analyses a sweep instead (see rtds_analysis.sweep): amplitude response figure.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rtds_analysis.bag import BagError, custom_data, open_reader
+from rtds_analysis.profile import profile_outputs
 from rtds_analysis.signals import (
     AnalysisError,
     amplitude_spectrum,
@@ -47,6 +51,7 @@ from rtds_analysis.signals import (
     spectral_peaks,
     tracking_criteria,
 )
+from rtds_common.sensor_codec import decode_joint_state_position
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.parameters import (
     TIP_VALUE_1,
@@ -55,7 +60,7 @@ from rtds_core.parameters import (
     load_parameters,
     parameters_from_mapping,
 )
-from rtds_core.response import exact_steady_response
+from rtds_core.response import exact_steady_response, multiple_scales_response
 from rtds_core.stability import rightmost_roots
 from rtds_core.validation import ParameterError
 
@@ -118,12 +123,16 @@ def _topic(connections: list[Any], suffix: str) -> Any | None:
     return matches[0] if matches else None
 
 
-def read_run(path: Path, progress: bool = True) -> RunData:
-    """Decode the loop topics and final statuses of a bag; BagError/AnalysisError with the reason."""
-    from rosbags.typesys import Stores, get_typestore
+#: read_run shows a progress bar (stderr) on bags with more loop and diagnostics messages than this
+PROGRESS_MIN_MESSAGES = 200_000
 
-    from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
 
+def read_run(path: Path, progress: bool = True, fast: bool = True) -> RunData:
+    """Decode the loop topics and final statuses of a bag; BagError/AnalysisError with the reason.
+
+    ``fast``: a one-file MCAP bag is read chunk by chunk with numpy (``_read_mcap``); anything that path does
+    not cover (sqlite3, split or compressed-file bags, MCAP without chunk indexes, messages of a topic not in
+    log-time order) goes through rosbags' reader (``_read_rosbags``). Both give the same arrays."""
     reader = open_reader(path)
     try:
         connections = list(reader.connections)
@@ -136,52 +145,24 @@ def read_run(path: Path, progress: bool = True) -> RunData:
                            f"{', '.join(sorted(c.topic for c in connections)) or 'none'})")
         if force is None and encoder is None:
             raise BagError(f"{path}: no measured displacement: topics interface_force and encoder both missing")
-        wanted = [c for c in (command, force if force is not None else encoder, diagnostics) if c is not None]
-        types = get_typestore(Stores.ROS2_JAZZY)
         measured_source: Any = force if force is not None else encoder
-        columns = {"commanded": _Column(command.msgcount), "measured": _Column(measured_source.msgcount)}
-        statuses: dict[str, dict[str, str]] = {}
-        total = sum(c.msgcount for c in wanted)
+        loop = _LoopTopics(command, force, measured_source, diagnostics)
+        total = sum(c.msgcount for c in loop.wanted)
         bar = None
-        if progress and total > 200_000:
+        if progress and total > PROGRESS_MIN_MESSAGES:
             from tqdm import tqdm
 
             bar = tqdm(total=total, desc="reading bag", unit="msg", file=sys.stderr)
-        count = 0
-        by_topic: dict[str, int] = {}
         try:
-            for connection, _, data in reader.messages(connections=wanted):
-                count += 1
-                by_topic[connection.topic] = by_topic.get(connection.topic, 0) + 1
-                if bar is not None and count % 10000 == 0:
-                    bar.update(10000)
-                if diagnostics is not None and connection.id == diagnostics.id:
-                    message: Any = types.deserialize_cdr(bytes(data), connection.msgtype)
-                    for status in message.status:
-                        if status.message == "finished" or status.level >= 2:
-                            statuses[status.name.rsplit("/", 1)[-1]] = {
-                                "message": status.message, **{kv.key: kv.value for kv in status.values}}
-                    continue
-                if force is None and connection.id != command.id:  # measured: encoder (JointState)
-                    state: Any = types.deserialize_cdr(bytes(data), connection.msgtype)
-                    stamp = state.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
-                    columns["measured"].append(stamp, float(state.position[0]))
-                    continue
-                batch = decode_trajectory(bytes(data))
-                if batch.size == 0 or batch.positions is None:
-                    continue  # start probes and end markers
-                key = "commanded" if connection.id == command.id else "measured"
-                if batch.size == 1:
-                    columns[key].append(int(batch.stamp_ns) + int(batch.offsets_ns[0]), float(batch.positions[0]))
-                else:
-                    columns[key].extend(batch.sample_times_ns(), batch.positions)
-        except TrajectoryFormatError as error:
-            raise BagError(f"{path}: malformed loop message: {error}") from None
-        except (ValueError, KeyError, OSError) as error:  # truncated / corrupt storage
-            raise BagError(f"{path}: cannot read messages: {str(error).splitlines()[0]}") from None
+            read = _read_mcap(path, reader, loop, bar) if fast else None
+            if read is None:
+                if bar is not None:
+                    bar.reset()
+                read = _read_rosbags(path, reader, loop, bar)
         finally:
             if bar is not None:
                 bar.close()
+        columns, statuses, count, by_topic = read
         custom = custom_data(path)
     finally:
         reader.close()
@@ -193,15 +174,318 @@ def read_run(path: Path, progress: bool = True) -> RunData:
         raise BagError(f"{path}: interface_command stamps do not advance")
     t0 = int(command_ns.min())
     n = round((int(command_ns.max()) - t0) / period_ns) + 1
-    grid = {k: np.full(n, np.nan) for k in columns}
-    for key, column in columns.items():
-        stamps, values = column.arrays()
+    del command_ns
+    grid: dict[str, FloatArray] = {}
+    for key in list(columns):  # one column at a time, each freed once on the grid (peak memory)
+        stamps, values = columns.pop(key).arrays()
         index = np.rint((stamps - t0) / period_ns).astype(np.int64)
         keep = (index >= 0) & (index < n)
+        grid[key] = np.full(n, np.nan)
         grid[key][index[keep]] = values[keep]
+        del stamps, values, index, keep
     scale = 1e-9  # stamps are ns of the run's time unit (s, or one equation time unit)
     return RunData(np.arange(n, dtype=np.float64) * (period_ns * scale), grid["commanded"], grid["measured"],
                    period_ns * scale, statuses, custom, count, by_topic)
+
+
+@dataclasses.dataclass(frozen=True)
+class _LoopTopics:
+    """The connections read_run reads: interface_command, the measured source (interface_force, else
+    encoder), /diagnostics (optional)."""
+
+    command: Any
+    force: Any | None
+    measured: Any
+    diagnostics: Any | None
+
+    @property
+    def wanted(self) -> list[Any]:
+        return [c for c in (self.command, self.measured, self.diagnostics) if c is not None]
+
+
+_ReadResult = tuple[dict[str, _Column], dict[str, dict[str, str]], int, dict[str, int]]
+
+
+def _columns(loop: _LoopTopics) -> dict[str, _Column]:
+    return {"commanded": _Column(loop.command.msgcount), "measured": _Column(loop.measured.msgcount)}
+
+
+def _add_statuses(statuses: dict[str, dict[str, str]], message: Any) -> None:
+    for status in message.status:
+        if status.message == "finished" or status.level >= 2:
+            statuses[status.name.rsplit("/", 1)[-1]] = {"message": status.message,
+                                                         **{kv.key: kv.value for kv in status.values}}
+
+
+def _append_batch(column: _Column, data: bytes, decode: Any) -> None:
+    """One loop message through ``decode`` (decode_trajectory, the reference; start probes and end markers
+    carry no sample)."""
+    batch = decode(data)
+    if batch.size == 0 or batch.positions is None:
+        return
+    if batch.size == 1:
+        column.append(int(batch.stamp_ns) + int(batch.offsets_ns[0]), float(batch.positions[0]))
+    else:
+        column.extend(batch.sample_times_ns(), batch.positions)
+
+
+def _read_rosbags(path: Path, reader: Any, loop: _LoopTopics, bar: Any) -> _ReadResult:
+    """Message by message through rosbags' reader (any storage), in its order (log time)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
+
+    command, force, diagnostics = loop.command, loop.force, loop.diagnostics
+    types = get_typestore(Stores.ROS2_JAZZY)
+    columns = _columns(loop)
+    statuses: dict[str, dict[str, str]] = {}
+    count = 0
+    by_topic: dict[str, int] = {}
+    try:
+        for connection, _, data in reader.messages(connections=loop.wanted):
+            count += 1
+            by_topic[connection.topic] = by_topic.get(connection.topic, 0) + 1
+            if bar is not None and count % 10000 == 0:
+                bar.update(10000)
+            if diagnostics is not None and connection.id == diagnostics.id:
+                _add_statuses(statuses, types.deserialize_cdr(bytes(data), connection.msgtype))
+                continue
+            if force is None and connection.id != command.id:  # measured: encoder (JointState)
+                try:
+                    stamp, position = decode_joint_state_position(bytes(data))
+                except ValueError as error:
+                    raise BagError(f"{path}: malformed {connection.topic} message: {error}") from None
+                columns["measured"].append(stamp, position)
+                continue
+            _append_batch(columns["commanded" if connection.id == command.id else "measured"], bytes(data),
+                          decode_trajectory)
+    except TrajectoryFormatError as error:
+        raise BagError(f"{path}: malformed loop message: {error}") from None
+    except (ValueError, KeyError, OSError) as error:  # truncated / corrupt storage
+        raise BagError(f"{path}: cannot read messages: {str(error).splitlines()[0]}") from None
+    return columns, statuses, count, by_topic
+
+
+@dataclasses.dataclass(frozen=True)
+class _OnePointLayout:
+    """A one-point JointTrajectory of a fixed length: the message it was learned from, which bytes must
+    equal it (``constant``: 0xff) and a record dtype of the variable fields at their offsets."""
+
+    reference: npt.NDArray[np.uint8]
+    constant: npt.NDArray[np.uint8]
+    dtype: np.dtype[np.void]
+
+
+_NS = 1_000_000_000
+_MAX_LAYOUTS_PER_LENGTH = 4
+
+
+def _one_point_layout(data: bytes) -> _OnePointLayout | None:
+    """The field offsets of the one-point loop message ``data`` (with positions), or None (other batches).
+
+    The offsets come from walking the CDR layout; they are accepted only if decode_trajectory (the
+    reference) reads distinct probe values written at them back into the right fields. A message with all
+    other bytes equal to ``data`` has the same layout, so the reference decodes it to these fields."""
+    import struct
+
+    from rtds_common.trajectory_codec import FIELDS, TrajectoryFormatError, decode_trajectory
+
+    def align(offset: int, size: int) -> int:
+        return (offset + size - 1) // size * size
+
+    try:
+        batch = decode_trajectory(data)
+        if batch.size != 1 or batch.positions is None:
+            return None
+        offset = 8  # CDR body offsets (the message has a 4-byte encapsulation header first)
+        for _ in range(2):  # header.frame_id, then the one joint name after its count
+            offset = align(offset, 4)
+            offset += 4 + struct.unpack_from("<I", data, 4 + offset)[0]
+            offset = align(offset, 4) + 4  # joint_names count, then points count
+        slots: dict[str, int] = {}
+        for field in FIELDS:
+            offset = align(offset, 4)
+            present = struct.unpack_from("<I", data, 4 + offset)[0]
+            offset += 4
+            if present:
+                offset = align(offset, 8)
+                slots[field] = 4 + offset
+                offset += 8
+        point_time = 4 + align(offset, 4)
+        if point_time + 8 > len(data) or "positions" not in slots:
+            return None
+        probe = bytearray(data)
+        struct.pack_into("<iI", probe, 4, 123456789, 987654321)
+        struct.pack_into("<iI", probe, point_time, 7, 11)
+        expected = {}
+        for k, (field, slot) in enumerate(slots.items()):
+            expected[field] = 1000.0 + 0.25 * k
+            struct.pack_into("<d", probe, slot, expected[field])
+        check = decode_trajectory(bytes(probe))
+    except (TrajectoryFormatError, struct.error):
+        return None
+    if check.size != 1 or check.stamp_ns != 123456789 * _NS + 987654321 or int(check.offsets_ns[0]) != 7 * _NS + 11:
+        return None
+    for field in FIELDS:
+        values = getattr(check, field)
+        if (values is None) != (field not in expected) or (values is not None and float(values[0]) != expected[field]):
+            return None
+    constant = np.full(len(data), 0xFF, np.uint8)
+    for start, width in [(4, 8), (point_time, 8)] + [(slot, 8) for slot in slots.values()]:
+        constant[start:start + width] = 0
+    dtype = np.dtype({"names": ["sec", "nanosec", "position", "point_sec", "point_nanosec"],
+                      "formats": ["<i4", "<u4", "<f8", "<i4", "<u4"],
+                      "offsets": [4, 8, slots["positions"], point_time, point_time + 4], "itemsize": len(data)})
+    return _OnePointLayout(np.frombuffer(data, np.uint8).copy(), constant, dtype)
+
+
+def _decode_loop_messages(raw: bytes, starts: npt.NDArray[np.int64], lengths: npt.NDArray[np.int64],
+                          layouts: dict[int, list[_OnePointLayout | None]], column: _Column) -> None:
+    """Append the samples of the loop messages raw[starts[i]:starts[i] + lengths[i]] (file order) to
+    ``column``: the one-point messages of a known layout in numpy batches per length, the rest one by one
+    through the reference decoder, in message order."""
+    from rtds_analysis.bag import byte_windows
+    from rtds_common.trajectory_codec import decode_trajectory
+
+    n = starts.size
+    times = np.empty(n, np.int64)
+    values = np.empty(n, np.float64)
+    done = np.zeros(n, bool)
+    u8 = np.frombuffer(raw, np.uint8)
+    if not n:
+        return
+    same = int(lengths.min()) == int(lengths.max())
+    for length in [int(lengths[0])] if same else np.unique(lengths).tolist():
+        todo = np.arange(n) if same else np.flatnonzero(lengths == length)
+        known = layouts.setdefault(length, [])
+        tried = 0
+        while todo.size:
+            if tried == len(known):
+                if len(known) >= _MAX_LAYOUTS_PER_LENGTH:
+                    break
+                first = int(starts[todo[0]])
+                known.append(_one_point_layout(raw[first:first + length]))
+                if known[-1] is None:
+                    break
+            layout = known[tried]
+            tried += 1
+            if layout is None:
+                continue
+            rows = byte_windows(u8, length)[starts[todo]]
+            ok = ~np.any((rows ^ layout.reference) & layout.constant, axis=1)
+            if ok.any():
+                records = (rows if ok.all() else rows[ok]).view(layout.dtype).ravel()
+                index = todo[ok]
+                times[index] = (records["sec"].astype(np.int64) * _NS + records["nanosec"].astype(np.int64)
+                                + records["point_sec"].astype(np.int64) * _NS
+                                + records["point_nanosec"].astype(np.int64))
+                values[index] = records["position"]
+                done[index] = True
+            todo = todo[~ok]
+    previous = 0
+    for i in np.flatnonzero(~done).tolist():
+        column.extend(times[previous:i], values[previous:i])
+        _append_batch(column, raw[int(starts[i]):int(starts[i] + lengths[i])], decode_trajectory)
+        previous = i + 1
+    column.extend(times[previous:], values[previous:])
+
+
+def _read_mcap(path: Path, reader: Any, loop: _LoopTopics, bar: Any) -> _ReadResult | None:
+    """The MCAP file of a one-file bag chunk by chunk (bag.iter_mcap_chunks), loop messages decoded in numpy
+    batches; None where this path does not apply (then rosbags' reader is used). The result equals
+    ``_read_rosbags``': rosbags yields messages in log-time order, file order within ties, and only the
+    order of a topic's own messages matters (duplicate samples: the last one wins; statuses: the last
+    wins), so a topic whose log times ever decrease in file order returns None."""
+    from rtds_analysis.bag import iter_mcap_chunks, mcap_chunk_indexes
+    from rtds_common.trajectory_codec import TrajectoryFormatError
+
+    storages = getattr(getattr(reader, "storage", None), "storages", None)
+    if (not storages or len(storages) != 1 or reader.compression_format
+            or not str(getattr(storages[0], "path", "")).endswith(".mcap")):
+        return None
+    storage = storages[0]
+    targets: dict[int, Any] = {}  # MCAP channel id -> wanted connection (rosbags' Reader.messages matching)
+    for x in storage.connections:
+        match = next((y for y in loop.wanted if y.topic == x.topic and y.msgtype == x.msgtype and y.ext == x.ext
+                      and (not x.digest or not y.digest or y.digest == x.digest)), None)
+        if match is not None:
+            targets[x.id] = match
+    indexes = mcap_chunk_indexes(Path(storage.path))
+    if indexes is None or not targets:
+        return None
+    command, diagnostics = loop.command, loop.diagnostics
+    kind: dict[int, str] = {}
+    for cid, connection in targets.items():
+        if diagnostics is not None and connection.id == diagnostics.id:
+            kind[cid] = "diagnostics"
+        elif connection.id == command.id:
+            kind[cid] = "commanded"
+        else:
+            kind[cid] = "measured" if loop.force is not None else "encoder"
+    names = sorted(set(kind.values()))
+    group_of = np.full(1 << 16, -1, np.int8)  # channel id -> index in names
+    for cid, name in kind.items():
+        group_of[cid] = names.index(name)
+    columns = _columns(loop)
+    layouts: dict[str, dict[int, list[_OnePointLayout | None]]] = {"commanded": {}, "measured": {}}
+    last = dict.fromkeys(names, -(2**63))
+    diagnostic_messages: list[tuple[int, int, bytes, str]] = []
+    first_seen: dict[str, tuple[int, int, int]] = {}  # topic -> (log time, chunk, index) of its first message
+    counts: dict[str, int] = {}
+    count = 0
+    try:
+        for number, chunk in enumerate(iter_mcap_chunks(Path(storage.path), indexes, set(targets))):
+            count += chunk.channels.size
+            if bar is not None:
+                bar.update(chunk.channels.size)
+            channels = np.unique(chunk.channels).tolist()
+            for cid in channels:
+                where = np.flatnonzero(chunk.channels == cid) if len(channels) > 1 else np.arange(chunk.channels.size)
+                topic = targets[cid].topic
+                counts[topic] = counts.get(topic, 0) + where.size
+                first = int(where[np.argmin(chunk.log_times[where])])
+                key = (int(chunk.log_times[first]), number, first)
+                if topic not in first_seen or key < first_seen[topic]:
+                    first_seen[topic] = key
+            group = group_of[chunk.channels]
+            for g, name in enumerate(names):
+                select = np.flatnonzero(group == g)
+                if not select.size:
+                    continue
+                stamps = chunk.log_times[select]
+                if stamps[0] < last[name] or np.any(np.diff(stamps) < 0):
+                    return None
+                last[name] = int(stamps[-1])
+                starts, lengths = chunk.starts[select], chunk.lengths[select]
+                if name == "diagnostics":
+                    for i in range(select.size):
+                        s = int(starts[i])
+                        diagnostic_messages.append((int(stamps[i]), len(diagnostic_messages),
+                                                    chunk.raw[s:s + int(lengths[i])],
+                                                    targets[int(chunk.channels[select[i]])].msgtype))
+                elif name == "encoder":
+                    for s, size in zip(starts.tolist(), lengths.tolist(), strict=True):
+                        try:
+                            stamp, position = decode_joint_state_position(chunk.raw[s:s + size])
+                        except ValueError as error:
+                            raise BagError(f"{path}: malformed {loop.measured.topic} message: {error}") from None
+                        columns["measured"].append(stamp, position)
+                else:
+                    _decode_loop_messages(chunk.raw, starts, lengths, layouts[name], columns[name])
+    except TrajectoryFormatError as error:
+        raise BagError(f"{path}: malformed loop message: {error}") from None
+    statuses: dict[str, dict[str, str]] = {}
+    if diagnostic_messages:
+        from rosbags.typesys import Stores, get_typestore
+
+        types = get_typestore(Stores.ROS2_JAZZY)
+        for _, _, data, msgtype in sorted(diagnostic_messages):
+            try:
+                _add_statuses(statuses, types.deserialize_cdr(data, msgtype))
+            except (ValueError, KeyError) as error:
+                raise BagError(f"{path}: cannot read messages: {str(error).splitlines()[0]}") from None
+    by_topic = {topic: counts[topic] for topic in sorted(first_seen, key=first_seen.__getitem__)}
+    return columns, statuses, count, by_topic
 
 
 def run_parameters(data: RunData, params_file: Path | None) -> ExperimentParameters | EquationParameters | None:
@@ -211,14 +495,33 @@ def run_parameters(data: RunData, params_file: Path | None) -> ExperimentParamet
     return parameters_from_mapping(json.loads(text), source="bag custom data") if text else None
 
 
+def _equation_at(params: ExperimentParameters | EquationParameters,
+                 delay: float) -> tuple[EquationParameters, float, float]:
+    """(eq. 2.6 parameters at ``delay`` (time units), seconds per equation time unit, displacement per q)."""
+    if isinstance(params, ExperimentParameters):
+        return dataclasses.replace(params, delay_s=delay).to_equation(), params.time_unit_s, TIP_VALUE_1
+    return dataclasses.replace(params, delay=delay), 1.0, 1.0
+
+
+def theory_amplitudes(params: ExperimentParameters | EquationParameters, frequencies: npt.ArrayLike,
+                      delays: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """(exact linear, corrected multiple-scales (3.9)) steady forced amplitudes in the run's displacement
+    unit, broadcast over ``frequencies`` (cycles per time unit, Hz for SI runs) and ``delays`` (time units).
+    Meaningful where the loop is stable."""
+    f = np.asarray(frequencies, dtype=np.float64)
+    d = np.asarray(delays, dtype=np.float64)
+    equation, time_unit, length = _equation_at(params, 0.0)
+    loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
+    omega, tau = 2.0 * math.pi * f * time_unit, d / time_unit
+    exact = exact_steady_response(loop, equation.alpha_star, omega, tau).amplitude
+    scales = multiple_scales_response(loop, equation.alpha_star, omega, tau).amplitude
+    return length * np.asarray(exact), length * np.asarray(scales)
+
+
 def theory(params: ExperimentParameters | EquationParameters, delay: float) -> dict[str, Any]:
     """Rightmost root (1/time unit, rad/time unit), exact forced amplitude (displacement unit) and the
     forcing frequency at ``delay`` (time units), from the single-mode model of rtds_core."""
-    if isinstance(params, ExperimentParameters):
-        equation = dataclasses.replace(params, delay_s=delay).to_equation()
-        time_unit, length = params.time_unit_s, TIP_VALUE_1
-    else:
-        equation, time_unit, length = dataclasses.replace(params, delay=delay), 1.0, 1.0
+    equation, time_unit, length = _equation_at(params, delay)
     loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
     root = complex(rightmost_roots(loop, equation.delay, count=1).roots[0]) / time_unit
     amplitude = float(exact_steady_response(loop, equation.alpha_star, equation.omega, equation.delay).amplitude)
@@ -340,6 +643,21 @@ def _root(value: complex | None) -> dict[str, float] | None:
     return None if value is None else {"real": float(value.real), "imag": float(value.imag)}
 
 
+#: a figure draws at most this many points per line. Longer runs: the time series becomes a min/max
+#: envelope per bin (a stride would alias the oscillation), the spectrum keeps each bin group's maximum
+#: (the peaks), and the portraits show the last MAX_PLOT_POINTS samples (a contiguous stretch of the orbit).
+MAX_PLOT_POINTS = 20000
+
+
+def envelope_bins(x: FloatArray, y: FloatArray, bins: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(group start of x, min of y, max of y) over at most ``bins`` groups of equal size (the last one may be
+    shorter), consecutive and covering all of x."""
+    size = -(-x.size // bins)
+    groups = -(-x.size // size)
+    grouped = np.concatenate([y, np.full(groups * size - x.size, np.nan)]).reshape(groups, size)
+    return x[::size], np.nanmin(grouped, axis=1), np.nanmax(grouped, axis=1)
+
+
 def write_figures(result: dict[str, Any], out: Path, time_unit: str) -> list[Path]:
     import matplotlib
 
@@ -350,11 +668,21 @@ def write_figures(result: dict[str, Any], out: Path, time_unit: str) -> list[Pat
     t, u, y = arrays["t"], arrays["u"], arrays["y"]
     paths = []
     fig, ax = plt.subplots(figsize=(9, 3.5))
-    ax.plot(t, u, lw=0.8, label="commanded (interface_command)")
-    ax.plot(t, y, lw=0.8, ls="--", label="measured (tip)")
+    if t.size <= MAX_PLOT_POINTS:
+        ax.plot(t, u, lw=0.8, label="commanded (interface_command)")
+        ax.plot(t, y, lw=0.8, ls="--", label="measured (tip)")
+        title = f"time series: {result['regime']}"
+    else:
+        bins = MAX_PLOT_POINTS // 10
+        start, low, high = envelope_bins(t, u, bins)
+        ax.fill_between(start, low, high, color="C0", alpha=0.6, lw=0, label="commanded (interface_command)")
+        start, low, high = envelope_bins(t, y, bins)
+        ax.plot(start, high, "C1--", lw=0.6, label="measured (tip)")
+        ax.plot(start, low, "C1--", lw=0.6)
+        title = f"time series: {result['regime']} (min/max envelope, {bins} bins)"
     ax.set_xlabel(f"time ({time_unit})")
     ax.set_ylabel("displacement")
-    ax.set_title(f"time series: {result['regime']}")
+    ax.set_title(title)
     ax.legend(loc="upper right")
     paths.append(out / "time_series.png")
     fig.tight_layout()
@@ -362,11 +690,13 @@ def write_figures(result: dict[str, Any], out: Path, time_unit: str) -> list[Pat
     plt.close(fig)
 
     lag = max(1, round(result["loop_delay"] / (t[1] - t[0])))
+    last = slice(max(0, t.size - MAX_PLOT_POINTS), t.size)  # the portraits: the last stretch of the run
+    note = "" if last.start == 0 else f" (last {t[-1] - t[last.start]:.4g} {time_unit})"
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
-    ax.plot(u[lag:], u[:-lag], lw=0.5)
+    ax.plot(u[lag:][last], u[:-lag][last], lw=0.5)
     ax.set_xlabel("u(t)")
     ax.set_ylabel(f"u(t - tau), tau = {result['loop_delay']:.4g} {time_unit}")
-    ax.set_title("phase portrait")
+    ax.set_title("phase portrait" + note)
     paths.append(out / "phase_portrait.png")
     fig.tight_layout()
     fig.savefig(paths[-1], dpi=110)
@@ -376,7 +706,10 @@ def write_figures(result: dict[str, Any], out: Path, time_unit: str) -> list[Pat
     f, a = arrays["frequencies"], arrays["amplitudes"]
     top = 4.0 * max([p["frequency"] for p in result["peaks"]] + [result["forcing_frequency"] or 0.0, f[1] * 10])
     keep = f <= top
-    ax.semilogy(f[keep], np.maximum(a[keep], 1e-16), lw=0.8)
+    shown_f, shown_a = f[keep], a[keep]
+    if shown_f.size > MAX_PLOT_POINTS:  # each group's maximum: a peak is never dropped
+        shown_f, _, shown_a = envelope_bins(shown_f, shown_a, MAX_PLOT_POINTS)
+    ax.semilogy(shown_f, np.maximum(shown_a, 1e-16), lw=0.8)
     for peak in result["peaks"][:5]:
         ax.annotate(f"{peak['frequency']:.3g}", (peak["frequency"], peak["amplitude"]), textcoords="offset points",
                     xytext=(3, 3), fontsize=8)
@@ -389,12 +722,12 @@ def write_figures(result: dict[str, Any], out: Path, time_unit: str) -> list[Pat
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
-    ax.plot(u, y, lw=0.5)
-    lim = float(np.max(np.abs(u))) or 1.0
+    ax.plot(u[last], y[last], lw=0.5)
+    lim = float(np.max(np.abs(u[last]))) or 1.0
     ax.plot([-lim, lim], [-lim, lim], "k:", lw=0.8, label="perfect tracking")
     ax.set_xlabel("commanded")
     ax.set_ylabel("measured")
-    ax.set_title("synchronisation subspace")
+    ax.set_title("synchronisation subspace" + note)
     ax.legend(loc="upper left")
     paths.append(out / "synchronisation.png")
     fig.tight_layout()
@@ -432,15 +765,49 @@ def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Pat
     return path
 
 
+def _main_sweep(args: argparse.Namespace) -> int:
+    """rtds_analyze SWEEP_DIR: every point analysed, the amplitude response against the theory."""
+    from rtds_analysis import sweep
+
+    try:
+        result = sweep.analyse_sweep(args.bag, progress=not args.json)
+        out = args.out if args.out is not None else args.bag / "analysis"
+        out.mkdir(parents=True, exist_ok=True)
+        figure = sweep.write_sweep_figure(result, out)
+        report = sweep.write_sweep_report(result, args.bag, out, figure)
+    except (BagError, AnalysisError, ParameterError, UsageError) as error:
+        return _fail(error)
+    summary = {**sweep.public_sweep(result), "report": str(report), "figures": [str(figure)]}
+    return _finish(summary, out / "sweep_analysis.json", args.json,
+                   f"sweep of {len(result['points'])} points ({result['kind']}); largest |measured/exact - 1| "
+                   f"{result['max_relative_difference']}; report {report}")
+
+
+def _fail(error: Exception) -> int:
+    print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
+    return 2
+
+
+def _finish(summary: dict[str, Any], path: Path, as_json: bool, line: str) -> int:
+    """Write the summary JSON next to the report and print it (--json) or one line."""
+    path.write_text(json.dumps(summary, indent=1))
+    print(json.dumps(summary) if as_json else line)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=PROGRAM, description=__doc__.splitlines()[0] if __doc__ else None)
-    parser.add_argument("bag", type=Path)
+    parser.add_argument("bag", type=Path, help="a bag, or a sweep folder (holding sweep.json from rtds_experiment)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--out", type=Path, help="folder for report.md and the figures (default BAG_analysis)")
     parser.add_argument("--params", type=Path, help="parameter file of the run (bags without rtds custom data)")
     parser.add_argument("--start", type=float, help="slice start (time units from sample 0)")
     parser.add_argument("--end", type=float, help="slice end (time units from sample 0)")
     args = parser.parse_args(argv)
+    from rtds_analysis import sweep
+
+    if sweep.is_sweep(args.bag):
+        return _main_sweep(args)
     try:
         data = read_run(args.bag, progress=not args.json)
         params = run_parameters(data, args.params)
@@ -449,18 +816,15 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         unit = "s" if params is None or isinstance(params, ExperimentParameters) else "time unit"
         figures = write_figures(result, out, unit)
+        profile_figures, profile_summary = profile_outputs(args.bag, out, result, unit)  # FE beam: beam_profile
+        figures += profile_figures
         report = write_report(result, args.bag, out, figures, unit)
     except (BagError, AnalysisError, ParameterError, UsageError) as error:
-        print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
-        return 2
-    summary = {**public(result), "report": str(report), "figures": [str(p) for p in figures]}
-    (out / "analysis.json").write_text(json.dumps(summary, indent=1))
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(f"{result['regime']}; forcing {result['forcing_frequency']}, Hopf {result['hopf_frequency']}, "
-              f"growth {result['growth_rate']:.4g}, loop delay {result['loop_delay']:.5g}; report {report}")
-    return 0
+        return _fail(error)
+    summary = {**public(result), **profile_summary, "report": str(report), "figures": [str(p) for p in figures]}
+    return _finish(summary, out / "analysis.json", args.json,
+                   f"{result['regime']}; forcing {result['forcing_frequency']}, Hopf {result['hopf_frequency']}, "
+                   f"growth {result['growth_rate']:.4g}, loop delay {result['loop_delay']:.5g}; report {report}")
 
 
 if __name__ == "__main__":

@@ -216,3 +216,169 @@ def recover_main(argv: list[str] | None = None) -> int:
     print(f"recovered {sum(counts.values())} messages ({', '.join(f'{t}: {n}' for t, n in counts.items())}) "
           f"into {target}")
     return 0
+
+
+@dataclass(frozen=True)
+class McapChunk:
+    """The message records of one MCAP chunk, in file order, as arrays over the chunk's uncompressed bytes.
+
+    ``raw``: the uncompressed chunk; per message: ``channels`` (channel id), ``log_times`` (ns) and the data
+    bytes ``raw[starts[i]:starts[i] + lengths[i]]``. Only messages of the wanted channels whose log time is
+    inside the chunk's [message_start_time, message_end_time] (what rosbags' reader yields)."""
+
+    raw: bytes
+    channels: Any  # npt.NDArray[np.uint16]
+    log_times: Any  # npt.NDArray[np.int64]
+    starts: Any  # npt.NDArray[np.int64]
+    lengths: Any  # npt.NDArray[np.int64]
+
+
+_RECORD_WALK = 64  # records read one by one before guessing that the record sizes repeat
+_MAX_PERIOD = 16
+
+
+def _record_starts(raw: bytes) -> Any:
+    """Offsets of the records of an uncompressed chunk (opcode u8, length u64, body), checked to end at its end.
+
+    The record chain is sequential; when the sizes of the last records read one by one repeat with a short
+    period (the loop topics' messages interleaved in a fixed order, each of a fixed length), the following
+    offsets are predicted in one numpy step and kept up to the first one whose length field disagrees. A kept
+    offset is a true record start: each one is the previous one plus the length read there."""
+    import struct
+
+    import numpy as np
+
+    size = len(raw)
+    u8 = np.frombuffer(raw, np.uint8)
+    unpack = struct.Struct("<Q").unpack_from
+    pieces = []
+    pos = 0
+    while pos < size:
+        starts: list[int] = []
+        sizes: list[int] = []
+        while pos < size and len(starts) < _RECORD_WALK:
+            if pos + 9 > size:
+                raise BagError(f"truncated record header at chunk offset {pos}")
+            starts.append(pos)
+            sizes.append(9 + unpack(raw, pos + 1)[0])
+            pos += sizes[-1]
+        if pos > size:
+            raise BagError(f"record at chunk offset {starts[-1]} runs past the chunk end")
+        pieces.append(np.array(starts, np.int64))
+        if pos == size:
+            break
+        period = next((q for q in range(1, min(_MAX_PERIOD, len(sizes) // 2) + 1)
+                       if sizes[q:] == sizes[:-q]), None)
+        if period is None:
+            continue
+        cycle = np.array(sizes[-period:], np.int64)
+        repeats = (size - pos) // int(cycle.sum()) + 1
+        predicted = np.tile(cycle, repeats)
+        candidates = pos + np.concatenate(([0], np.cumsum(predicted[:-1])))
+        candidates = candidates[candidates <= size - 9]
+        lengths = byte_windows(u8, 8)[candidates + 1].view("<u8").ravel()
+        agree = lengths + 9 == predicted[:candidates.size].astype(np.uint64)
+        kept = int(np.argmin(agree)) if not agree.all() else candidates.size
+        if kept:
+            pieces.append(candidates[:kept])
+            pos = int(candidates[kept - 1] + predicted[kept - 1])
+            if pos > size:
+                raise BagError(f"record at chunk offset {int(candidates[kept - 1])} runs past the chunk end")
+    return np.concatenate(pieces) if pieces else np.zeros(0, np.int64)
+
+
+def byte_windows(u8: Any, width: int) -> Any:
+    """Every ``width`` consecutive bytes of ``u8`` as a row (a view): ``byte_windows(u8, w)[offsets]`` copies the
+    rows at ``offsets``, one memcpy each."""
+    from numpy.lib.stride_tricks import as_strided
+
+    return as_strided(u8, shape=(max(u8.size - width + 1, 0), width), strides=(1, 1), writeable=False)
+
+
+_MESSAGE_HEADER = {"names": ["opcode", "length", "channel", "log_time"], "formats": ["u1", "<u8", "<u2", "<u8"],
+                   "offsets": [0, 1, 9, 15], "itemsize": 31}  # opcode, record length, then the message record
+
+
+def mcap_chunk_indexes(mcap_path: Path) -> list[Any] | None:
+    """The chunk indexes of a complete MCAP file's summary (mcap library), in file order; None without a
+    summary or without chunks (a file that only a sequential scan reads)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    try:
+        with mcap_path.open("rb") as stream:
+            summary = make_reader(stream).get_summary()
+    except (McapError, OSError, ValueError, EOFError) as error:
+        raise BagError(f"{mcap_path}: cannot read the MCAP summary: {str(error).splitlines()[0]}") from None
+    if summary is None or not summary.chunk_indexes:
+        return None
+    return sorted(summary.chunk_indexes, key=lambda index: index.chunk_start_offset)
+
+
+def iter_mcap_chunks(mcap_path: Path, chunk_indexes: list[Any], channel_ids: set[int]) -> Iterator[McapChunk]:
+    """The message records of the wanted channels, chunk by chunk (one chunk in memory at a time).
+
+    Chunks come from ``chunk_indexes`` (``mcap_chunk_indexes``); a chunk without a message index of a wanted
+    channel is skipped (as rosbags does). Chunk records are read with the mcap library, decompressed (zstd,
+    lz4 or none), checked (size, CRC when set) and split into records with numpy. BagError if corrupt."""
+    import zlib
+
+    import numpy as np
+    from mcap.data_stream import ReadDataStream
+    from mcap.exceptions import McapError
+    from mcap.opcode import Opcode
+    from mcap.records import Chunk
+
+    wanted = np.zeros(1 << 16, bool)
+    wanted[list(channel_ids)] = True
+    with mcap_path.open("rb") as stream:
+        for index in chunk_indexes:
+            if not channel_ids.intersection(index.message_index_offsets):
+                continue
+            where = f"{mcap_path}: cannot read the chunk at offset {index.chunk_start_offset}"
+            try:
+                stream.seek(index.chunk_start_offset)
+                records = ReadDataStream(stream)
+                if records.read1() != Opcode.CHUNK:
+                    raise BagError(f"{where}: no chunk record there")
+                records.read8()
+                chunk = Chunk.read(records)
+                raw = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+            except (McapError, EOFError, ValueError, OSError, MemoryError) as error:
+                reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+                raise BagError(f"{where}: {reason}") from None
+            if len(raw) != chunk.uncompressed_size:
+                raise BagError(f"{where}: uncompressed size {len(raw)}, expected {chunk.uncompressed_size}")
+            if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
+                raise BagError(f"{where}: CRC mismatch")
+            try:
+                starts = _record_starts(raw)
+            except BagError as error:
+                raise BagError(f"{where}: {error}") from None
+            u8 = np.frombuffer(raw, np.uint8)
+            starts = starts[u8[starts] == Opcode.MESSAGE]
+            if starts.size and int(starts[-1]) + 31 > u8.size:
+                raise BagError(f"{where}: message record too short")
+            header = byte_windows(u8, 31)[starts].view(np.dtype(_MESSAGE_HEADER)).ravel()  # type: ignore[call-overload]
+            lengths = header["length"].astype(np.int64) - 22
+            if starts.size and int(lengths.min()) < 0:
+                raise BagError(f"{where}: message record too short")
+            channels, log_times = header["channel"], header["log_time"]
+            keep = (wanted[channels] & (log_times >= chunk.message_start_time)
+                    & (log_times <= chunk.message_end_time))
+            yield McapChunk(raw, channels[keep], log_times[keep].astype(np.int64), starts[keep] + 31,
+                            lengths[keep])
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        return bytes(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
+    if compression == "lz4":
+        import lz4.frame  # type: ignore[import-untyped]
+
+        return bytes(lz4.frame.decompress(data))
+    raise BagError(f"unsupported chunk compression {compression!r}")

@@ -24,6 +24,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from rtds_analysis.bag import STORAGES, BagError, BagWriter, reliable_keep_last_qos
 from rtds_common.loop_node import END_MARKER
@@ -44,6 +45,9 @@ SPECS = (
                   0.0, 1e7),
     ParameterSpec("stop_on_end_marker", True, "stop once every recorded loop topic carried the end-of-run marker"),
     ParameterSpec("startup_timeout_s", 30.0, "give up if a topic has no publisher within this time (s)", 0.1, 3600.0),
+    ParameterSpec("queue_depth", 10000,
+                  "subscription history per topic (messages): absorbs the recorder's stalls (a chunk written, "
+                  "the GC); the loop's own QoS is unchanged (reliable, volatile)", 1, 1000000),
 )
 
 
@@ -107,7 +111,9 @@ class RecorderNode(Node):
                 self.ended.add(topic)
 
         package, _, name = msgtype.split("/")  # e.g. trajectory_msgs/msg/JointTrajectory
-        self.loop.subscribe_raw(getattr(importlib.import_module(f"{package}.msg"), name), topic, on_message)
+        qos = QoSProfile(reliability=LOOP_QOS.reliability, durability=LOOP_QOS.durability,
+                         history=LOOP_QOS.history, depth=int(self.options["queue_depth"]))
+        self.loop.subscribe_raw(getattr(importlib.import_module(f"{package}.msg"), name), topic, on_message, qos)
 
     def _record(self) -> None:
         duration = float(self.options["duration_s"])

@@ -208,7 +208,8 @@ def tracking_criteria(commanded: npt.ArrayLike, measured: npt.ArrayLike, sample_
     lags = np.arange(0, max_lag + 1)
     length = c.size - max_lag  # the same number of products at every lag: no bias towards small lags
     weighted = cc[:length] * sps.get_window("hann", length, fftbins=False) ** 2  # no edge terms
-    correlation = np.array([np.dot(mc[lag:lag + length], weighted) for lag in lags])
+    # correlation[lag] = sum_i mc[lag + i] weighted[i], lag = 0..max_lag (by FFT: O(n log n), not O(n lags))
+    correlation = sps.correlate(mc[:length + max_lag], weighted, mode="valid", method="fft")
     best = int(np.argmax(correlation))
     shift = 0.0
     if 0 < best < lags.size - 1:

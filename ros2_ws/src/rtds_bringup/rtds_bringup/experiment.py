@@ -2,6 +2,7 @@
 
     rtds_experiment --preset paper_section5|paper_experiment|FILE.yaml --delay SECONDS
                     --mode stepped|realtime --duration SECONDS [--beam single_mode|fe] [--out DIR] [--json]
+    rtds_experiment ... --sweep-frequency F1:F2:N | --sweep-delay D1:D2:N   (one run per point, sweep.json)
 
 The three nodes are the executables ``ros2 run`` starts (install/<pkg>/lib/<pkg>/<exe>), each with
 ``--ros-args --params-file PRESET`` and a few ``-p`` overrides. This process records the loop topics
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import random
 import signal
@@ -28,12 +30,21 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from rtds_core.parameters import EquationParameters, ParameterError, load_parameters, read_ros_parameter_file
+from rtds_core.cli import parse_range
+from rtds_core.parameters import (
+    EquationParameters,
+    ExperimentParameters,
+    ParameterError,
+    load_parameters,
+    read_ros_parameter_file,
+)
 
 PROGRAM = "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
 ANALYSIS_NODE = ("rtds_analysis", "analysis_node")
 PRESETS = ("paper_section5", "paper_experiment")
+END_WAIT_S = 5.0  # after the last final status: wait at most this long for the loop topics' end markers
+END_GRACE_S = 0.3  # then record until nothing arrived for this long
 
 
 class UsageError(Exception):
@@ -139,11 +150,14 @@ def _new_bag_path(out: Path) -> Path:
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
               timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
-              bag: bool = True, online_analysis: bool = False) -> dict[str, Any]:
+              bag: bool = True, online_analysis: bool = False,
+              parameters: dict[str, float] | None = None) -> dict[str, Any]:
     """Run the three nodes as processes, record, and return the summary (also written to out/).
 
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
     on the current ROS_DOMAIN_ID and discovery settings, until every node has reported its final status.
+    ``parameters``: further ROS parameter overrides (flat names, e.g. ``forcing.frequency_hz``), given to
+    every node and recorded in the bag with the preset.
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -154,10 +168,12 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     from trajectory_msgs.msg import JointTrajectory
 
     from rtds_analysis.bag import BagWriter, reliable_keep_last_qos
+    from rtds_common.loop_node import END_MARKER
     from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
     from rtds_common.runtime import LeanLoop
     from rtds_common.topics import (
         ACTUATOR_COMMAND,
+        BEAM_PROFILE,
         DIAGNOSTICS,
         ENCODER,
         INTERFACE_COMMAND,
@@ -182,6 +198,8 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         overrides += ["-p", f"sample_period_s:={float(sample_period)!r}"]
     if mode == "realtime" and rt_priority:
         overrides += ["-p", f"realtime.sched_priority:={int(rt_priority)}"]
+    for key, value in (parameters or {}).items():
+        overrides += ["-p", f"{key}:={float(value)!r}"]
     overrides += extra or []
     out.mkdir(parents=True, exist_ok=True)
     shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
@@ -203,9 +221,13 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             flat[delay_key] = float(delay)
         if sample_period is not None:
             flat["sample_period_s"] = float(sample_period)
+        flat.update({key: float(value) for key, value in (parameters or {}).items()})
         writer.set_custom_data("rtds.parameters", json.dumps(flat))
         writer.set_custom_data("rtds.mode", mode)
         writer.set_custom_data("rtds.beam_model", beam)
+
+    ended: set[str] = set()  # loop topics whose end-of-run marker arrived
+    received = [0]  # messages of any topic
 
     def recorded(topic: str, msgtype: str, keep: list[bytes] | None) -> Callable[[bytes], None]:
         if writer is not None:
@@ -214,8 +236,11 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         name = "/" + topic.lstrip("/")
 
         def handler(data: bytes) -> None:
+            received[0] += 1
             if keep is not None:
                 keep.append(data)
+                if len(data) == len(END_MARKER) and data == END_MARKER:
+                    ended.add(name)
             if writer is not None:
                 writer.write(name, time.time_ns(), data)
         return handler
@@ -227,6 +252,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     if writer is not None:
         loop.subscribe_raw(WrenchStamped, LOAD_CELL, recorded(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None))
         loop.subscribe_raw(JointState, ENCODER, recorded(ENCODER, "sensor_msgs/msg/JointState", None))
+        loop.subscribe_raw(JointState, BEAM_PROFILE, recorded(BEAM_PROFILE, "sensor_msgs/msg/JointState", None))
     if writer is not None and online_analysis:
         from std_msgs.msg import Float64MultiArray
 
@@ -271,6 +297,18 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 end = time.monotonic() + 2.0
                 while time.monotonic() < end and loop.spin_once(0.05):
                     pass
+                break
+        # A node's final status and its last loop messages travel on different topics (no order across
+        # writers): keep recording until each loop topic's end marker is in, then until nothing arrives.
+        finished = all(status.get("message") == "finished" for status in recording.statuses.values())
+        if not interrupted and finished and len(recording.statuses) >= expected:
+            interrupted = not loop.spin_until(lambda: len(ended) == 3, END_WAIT_S) and not node.context.ok()
+        end = time.monotonic() + END_WAIT_S
+        while not interrupted and time.monotonic() < end:
+            before = received[0]
+            if not loop.spin_once(END_GRACE_S):
+                interrupted = True
+            if received[0] == before:
                 break
         # the nodes exit by themselves after their final status; give them the time to do so
         end = time.monotonic() + 10.0
@@ -351,6 +389,48 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
     return summary
 
 
+SWEEP_MANIFEST = "sweep.json"
+
+
+def frequency_parameter(params: ExperimentParameters | EquationParameters, frequency: float) -> dict[str, float]:
+    """The ROS parameter that sets the forcing to ``frequency`` cycles per time unit (Hz for SI presets;
+    an equation preset's ``equation.omega`` is angular: 2 pi frequency)."""
+    if isinstance(params, EquationParameters):
+        return {"equation.omega": 2.0 * math.pi * frequency}
+    return {"forcing.frequency_hz": frequency}
+
+
+def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, out: Path,
+              echo: Callable[[str], None] | None = None, **graph: Any) -> dict[str, Any]:
+    """Run the graph once per point of a frequency or delay sweep, each recorded in ``out/point_NN``;
+    write ``out/sweep.json`` (the manifest rtds_analyze reads) and return it."""
+    params = load_parameters(preset)
+    equation_units = isinstance(params, EquationParameters)
+    base_delay = delay if delay is not None else (params.delay if isinstance(params, EquationParameters)
+                                                    else params.delay_s)
+    base_frequency = params.omega / (2.0 * math.pi) if isinstance(params, EquationParameters) \
+        else params.forcing_frequency_hz
+    manifest: dict[str, Any] = {
+        "kind": kind, "preset": str(preset), "frequency_unit": "cycles per time unit" if equation_units else "Hz",
+        "delay_unit": "equation time unit" if equation_units else "s", "points": []}
+    out.mkdir(parents=True, exist_ok=True)
+    for index, value in enumerate(values):
+        frequency = float(value) if kind == "frequency" else base_frequency
+        point_delay = float(value) if kind == "delay" else base_delay
+        summary = run_graph(preset, point_delay, out=out / f"point_{index:02d}",
+                            parameters=frequency_parameter(params, frequency), **graph)
+        point = {"index": index, "frequency": frequency, "delay": point_delay, "out": summary["out"],
+                 "bag": summary.get("bag"), "samples": summary["samples"], "ok": summary["ok"]}
+        manifest["points"].append(point)
+        if echo is not None:
+            echo(f"[{index + 1}/{len(values)}] frequency {frequency:.6g}, delay {point_delay:.6g}: "
+                 f"{summary['samples']} samples, {'ok' if summary['ok'] else 'FAILED'}")
+    manifest["ok"] = all(p["ok"] for p in manifest["points"])
+    manifest["manifest"] = str(out / SWEEP_MANIFEST)
+    (out / SWEEP_MANIFEST).write_text(json.dumps(manifest, indent=1))
+    return manifest
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _Parser(prog=PROGRAM, description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--preset", required=True, help="paper_section5, paper_experiment or a YAML file")
@@ -369,9 +449,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-bag", action="store_true", help="do not record a bag (only trajectory.csv)")
     parser.add_argument("--online-analysis", action="store_true",
                         help="also start analysis_node (its spectra and statuses go into the bag)")
+    parser.add_argument("--sweep-frequency", type=parse_range, metavar="F1:F2:N",
+                        help="one run per forcing frequency (Hz; cycles per time unit for equation presets), "
+                             "each recorded in OUT/point_NN, manifest OUT/sweep.json (rtds_analyze OUT)")
+    parser.add_argument("--sweep-delay", type=parse_range, metavar="D1:D2:N",
+                        help="one run per delay (same units as --delay), like --sweep-frequency")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
+        if args.sweep_frequency and args.sweep_delay:
+            raise UsageError("--sweep-frequency and --sweep-delay cannot be combined")
+        if args.attach and (args.sweep_frequency or args.sweep_delay):
+            raise UsageError("--attach records one run: no sweep")
+        if args.sweep_frequency and args.sweep_frequency[0] <= 0:
+            raise UsageError("--sweep-frequency must start above 0")
+        if args.sweep_delay and args.sweep_delay[0] <= 0:
+            raise UsageError("--sweep-delay must start above 0")
         if not (args.duration > 0):
             raise UsageError("--duration must be > 0")
         if args.delay is not None and not (args.delay > 0):
@@ -380,6 +473,18 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError("--rt-priority must be in 0..98")
         root = install_root()
         preset = resolve_preset(root, args.preset)
+        sweep = args.sweep_frequency or args.sweep_delay
+        if sweep:
+            kind = "frequency" if args.sweep_frequency else "delay"
+            manifest = run_sweep(
+                preset, kind, np.linspace(*sweep), args.delay, args.out,
+                echo=None if args.json else (lambda line: print(line, flush=True)), mode=args.mode,
+                duration=args.duration, beam=args.beam, domain_id=args.domain_id, sample_period=args.sample_period,
+                timeout_s=args.timeout, rt_priority=args.rt_priority, bag=not args.no_bag,
+                online_analysis=args.online_analysis)
+            print(json.dumps(manifest) if args.json else f"sweep of {len(manifest['points'])} runs; manifest "
+                  f"{manifest['manifest']} (analyse with: rtds_analyze {args.out})")
+            return 0 if manifest["ok"] else 1
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
                             attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag,

@@ -74,7 +74,7 @@ def _finite(text: str) -> float:
     return value
 
 
-def _range(text: str) -> tuple[float, float, int]:
+def parse_range(text: str) -> tuple[float, float, int]:
     """'A:B:N' -> (A, B, N)."""
     parts = text.split(":")
     if len(parts) != 3:
@@ -294,8 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("chart", help="stability chart over a (delay, mu*) grid, PNG + JSON")
     _add_loop_options(p)
-    p.add_argument("--delay-range", type=_range, default=(0.01, 3.0, 500), help="START:STOP:COUNT")
-    p.add_argument("--mu-star-range", type=_range, default=(0.0, 0.99, 500), help="START:STOP:COUNT")
+    p.add_argument("--delay-range", type=parse_range, default=(0.01, 3.0, 500), help="START:STOP:COUNT")
+    p.add_argument("--mu-star-range", type=parse_range, default=(0.0, 0.99, 500), help="START:STOP:COUNT")
     p.add_argument("--rows", action="store_true", help="include the switch delays of every mu* row in the JSON")
     p.add_argument("--out", type=Path, default=Path("out/theory"), help="output folder")
     p.set_defaults(handler=_cmd_chart)
@@ -303,7 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("response", help="amplitude response (exact and multiple scales), PNG + JSON")
     _add_loop_options(p)
     p.add_argument("--alpha-star", type=_finite, help="forcing amplitude alpha* (default from --params, else 1)")
-    p.add_argument("--omega-range", type=_range, help="START:STOP:COUNT of forcing angular frequency")
+    p.add_argument("--omega-range", type=parse_range, help="START:STOP:COUNT of forcing angular frequency")
     p.add_argument("--delays", type=_finite, nargs="+", help="delays to plot (default: the preset's)")
     p.add_argument("--out", type=Path, default=Path("out/theory"), help="output folder")
     p.set_defaults(handler=_cmd_response)
