@@ -43,6 +43,8 @@ PROGRAM = "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
 ANALYSIS_NODE = ("rtds_analysis", "analysis_node")
 PRESETS = ("paper_section5", "paper_experiment")
+RECORDING_QUEUE_DEPTH = 10000  # messages per recorded topic (10 s at 1 kHz)
+ANALYSIS_NICE = 10  # niceness of analysis_node started by --online-analysis
 END_WAIT_S = 5.0  # after the last final status: wait at most this long for the loop topics' end markers
 END_GRACE_S = 0.3  # then record until nothing arrived for this long
 
@@ -162,6 +164,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
+    from rclpy.qos import QoSProfile
     from rclpy.serialization import deserialize_message
     from rclpy.utilities import try_shutdown
     from sensor_msgs.msg import JointState
@@ -246,18 +249,24 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         return handler
 
     trajectory = "trajectory_msgs/msg/JointTrajectory"
-    loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, recorded(INTERFACE_COMMAND, trajectory, recording.commands))
-    loop.subscribe_raw(JointTrajectory, ACTUATOR_COMMAND, recorded(ACTUATOR_COMMAND, trajectory, recording.actuator))
-    loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, recorded(INTERFACE_FORCE, trajectory, recording.forces))
+    # The loop's QoS with a deeper reader queue: this process may be starved for a while (2 cores, the
+    # nodes at SCHED_FIFO) and must catch up afterwards without losing a message.
+    queue = QoSProfile(reliability=LOOP_QOS.reliability, durability=LOOP_QOS.durability, history=LOOP_QOS.history,
+                       depth=RECORDING_QUEUE_DEPTH)
+    def record(msg_type: Any, topic: str, msgtype: str, keep: list[bytes] | None) -> None:
+        loop.subscribe_raw(msg_type, topic, recorded(topic, msgtype, keep), queue)
+
+    record(JointTrajectory, INTERFACE_COMMAND, trajectory, recording.commands)
+    record(JointTrajectory, ACTUATOR_COMMAND, trajectory, recording.actuator)
+    record(JointTrajectory, INTERFACE_FORCE, trajectory, recording.forces)
     if writer is not None:
-        loop.subscribe_raw(WrenchStamped, LOAD_CELL, recorded(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None))
-        loop.subscribe_raw(JointState, ENCODER, recorded(ENCODER, "sensor_msgs/msg/JointState", None))
-        loop.subscribe_raw(JointState, BEAM_PROFILE, recorded(BEAM_PROFILE, "sensor_msgs/msg/JointState", None))
+        record(WrenchStamped, LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None)
+        record(JointState, ENCODER, "sensor_msgs/msg/JointState", None)
+        record(JointState, BEAM_PROFILE, "sensor_msgs/msg/JointState", None)
     if writer is not None and online_analysis:
         from std_msgs.msg import Float64MultiArray
 
-        loop.subscribe_raw(Float64MultiArray, "tip_spectrum",
-                           recorded("tip_spectrum", "std_msgs/msg/Float64MultiArray", None))
+        record(Float64MultiArray, "tip_spectrum", "std_msgs/msg/Float64MultiArray", None)
     bag_diagnostics = recorded(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", None)
 
     def on_diagnostics(data: bytes) -> None:
@@ -282,7 +291,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             with logs[name].open("wb") as log:
                 processes[name] = subprocess.Popen(
                     [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides],
-                    env=env, stdout=log, stderr=subprocess.STDOUT)
+                    env=env, stdout=log, stderr=subprocess.STDOUT,
+                    # the online analysis is an observer: it yields the CPU to the loop and the recording
+                    preexec_fn=(lambda: os.nice(ANALYSIS_NICE)) if (package, name) == ANALYSIS_NODE else None)
         interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
         expected = len(NODES) + int(online_analysis)
         while len(recording.statuses) < expected and time.monotonic() - started < limit:
