@@ -2,7 +2,7 @@
 
 Runs two claim groups (section 5 at delays 0.9 and 1.2 through the graph; the tip-mass variant, theory
 only) and checks the report against rtds_core computed here. The full report is regenerated with
-``rtds_reproduce --out docs/reproduction`` (about 12 minutes), not in the tests.
+``rtds_reproduce --out docs/reproduction --prune`` (about 10 minutes), not in the tests.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ BETA1_POW4 = 1.8751040687119611**4
 def test_section5_growth_claims_and_the_tip_mass_variant(tmp_path: Path, ros_domain_id: int) -> None:
     out = tmp_path / "reproduction"
     result = run_isolated([str(REPRODUCE), "--out", str(out), "--only", "tip-mass,s5-unstable", "--domain-id",
-                           str(ros_domain_id), "--json"], 400.0, listing=tmp_path / "shm.txt")
+                           str(ros_domain_id), "--json", "--prune"], 400.0, listing=tmp_path / "shm.txt")
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     rows = {row["id"]: row for row in summary["rows"]}
@@ -51,6 +51,8 @@ def test_section5_growth_claims_and_the_tip_mass_variant(tmp_path: Path, ros_dom
         for figure in row["figures"]:
             assert (out / figure).is_file(), figure
     assert (out / "figures" / "variant_tip_mass.png").stat().st_size > 10_000
+    left = {str(p.relative_to(out)) for p in (out / "runs").rglob("*") if p.is_file()}  # --prune
+    assert left and left == {f for row in summary["rows"] for f in row["figures"] if f.startswith("runs/")}
 
 
 def test_unknown_claim_group_is_refused_in_one_line(tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ import argparse
 import dataclasses
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -95,7 +96,7 @@ class Reproduction:
     def add(self, claim_id: str, section: str, claim: str, paper: str, graph: str, theory: str, verdict: str,
             why: str, figures: list[str] | None = None) -> None:
         self.rows.append({"id": claim_id, "section": section, "claim": claim, "paper": paper, "graph": graph,
-                          "theory": theory, "verdict": verdict, "why": why, "figures": figures or []})
+                          "theory": theory, "verdict": verdict, "why": why, "figures": (figures or [])[:3]})
 
 
 # --- section 5: eq. (2.6), zeta = 0.003, kappa = 5.4, mu* = 0.6 -----------------------------------------
@@ -434,7 +435,7 @@ def write_markdown(r: Reproduction, wall_s: float) -> Path:
     lines.append("")
     for row in r.rows:
         lines += [f"## {row['id']}: {row['claim']}", "", f"**{row['verdict']}.** {row['why']}", ""]
-        lines += [f"![{Path(f).stem}]({f})" for f in row["figures"][:3]]
+        lines += [f"![{Path(f).stem}]({f})" for f in row["figures"]]
         lines.append("")
     lines += ["## Graph runs", "", "| run | regime | growth rate | samples | wall (s) |", "|---|---|---|---|---|"]
     for key, run in r.runs.items():
@@ -445,12 +446,25 @@ def write_markdown(r: Reproduction, wall_s: float) -> Path:
     return path
 
 
+def prune_runs(out: Path, report: Path) -> None:
+    """Delete the files under out/runs that the report does not link to (bags, CSVs, logs, other figures)."""
+    shown = set(re.findall(r"\]\(([^)]+)\)", report.read_text(encoding="utf-8")))
+    for path in sorted((out / "runs").rglob("*"), reverse=True):
+        if path.is_file() and str(path.relative_to(out)) not in shown:
+            path.unlink()
+        elif path.is_dir() and not any(path.iterdir()):
+            path.rmdir()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=PROGRAM, description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--out", type=Path, default=Path("out/reproduction"))
     parser.add_argument("--only", help=f"comma-separated claim groups out of {','.join(CLAIMS)}")
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the graph runs (default: random)")
     parser.add_argument("--json", action="store_true", help="print one JSON object (the rows)")
+    parser.add_argument("--prune", action="store_true",
+                        help="afterwards delete every file under DIR/runs that REPRODUCTION.md does not show "
+                             "(the bags: ~20-40 MB a run); how docs/reproduction is kept")
     args = parser.parse_args(argv)
     wanted = list(CLAIMS) if not args.only else [c.strip() for c in args.only.split(",")]
     unknown = [c for c in wanted if c not in CLAIMS]
@@ -470,6 +484,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
             return 1
     report = write_markdown(r, time.monotonic() - started)
+    if args.prune:
+        prune_runs(args.out, report)
     result = {"report": str(report), "rows": r.rows, "runs": {k: {kk: vv for kk, vv in v.items() if kk != "figures"}
                                                               for k, v in r.runs.items()}}
     (args.out / "reproduction.json").write_text(json.dumps(result, indent=1, default=str))
