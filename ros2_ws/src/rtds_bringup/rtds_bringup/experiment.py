@@ -43,7 +43,6 @@ PROGRAM = "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
 ANALYSIS_NODE = ("rtds_analysis", "analysis_node")
 PRESETS = ("paper_section5", "paper_experiment")
-RECORDING_QUEUE_DEPTH = 10000  # messages per recorded topic (10 s at 1 kHz)
 ANALYSIS_NICE = 10  # niceness of analysis_node started by --online-analysis
 END_WAIT_S = 5.0  # after the last final status: wait at most this long for the loop topics' end markers
 END_GRACE_S = 0.3  # then record until nothing arrived for this long
@@ -164,7 +163,6 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.qos import QoSProfile
     from rclpy.serialization import deserialize_message
     from rclpy.utilities import try_shutdown
     from sensor_msgs.msg import JointState
@@ -249,10 +247,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         return handler
 
     trajectory = "trajectory_msgs/msg/JointTrajectory"
-    # The loop's QoS with a deeper reader queue: this process may be starved for a while (2 cores, the
-    # nodes at SCHED_FIFO) and must catch up afterwards without losing a message.
-    queue = QoSProfile(reliability=LOOP_QOS.reliability, durability=LOOP_QOS.durability, history=LOOP_QOS.history,
-                       depth=RECORDING_QUEUE_DEPTH)
+    # The loop's own QoS. A deeper reader queue (10000) was tried: with it the real-time runs lost
+    # thousands of samples here (5030 of 8000 commands recorded), so it stays at the loop's depth.
+    queue = LOOP_QOS
     def record(msg_type: Any, topic: str, msgtype: str, keep: list[bytes] | None) -> None:
         loop.subscribe_raw(msg_type, topic, recorded(topic, msgtype, keep), queue)
 
