@@ -14,11 +14,10 @@ from pathlib import Path
 import pytest
 from test_graph_stepped import INSTALL, run_isolated
 
-from rtds_core.characteristic import SingleModeLoop
+from rtds_core.characteristic import BETA_1_POW4, SingleModeLoop
 from rtds_core.stability import rightmost_roots
 
 REPRODUCE = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_reproduce"
-BETA1_POW4 = 1.8751040687119611**4
 
 
 def test_section5_growth_claims_and_the_tip_mass_variant(tmp_path: Path, ros_domain_id: int) -> None:
@@ -29,7 +28,7 @@ def test_section5_growth_claims_and_the_tip_mass_variant(tmp_path: Path, ros_dom
     summary = json.loads(result.stdout.strip().splitlines()[-1])
     rows = {row["id"]: row for row in summary["rows"]}
     assert list(rows) == ["S5-2", "S5-3", "V-1"]  # report order, whatever the order of --only
-    loop = SingleModeLoop(0.003, 5.4, 0.6, 0.6 * BETA1_POW4)
+    loop = SingleModeLoop(0.003, 5.4, 0.6, 0.6 * BETA_1_POW4)
     root9 = complex(rightmost_roots(loop, 0.9, count=1).roots[0])
     root12 = complex(rightmost_roots(loop, 1.2, count=1).roots[0])
     saved = json.loads((out / "reproduction.json").read_text())

@@ -26,7 +26,7 @@ from rtds_analysis.analyze import analyse, read_run, run_parameters, theory_ampl
 from rtds_analysis.signals import AnalysisError
 from rtds_core.parameters import ExperimentParameters
 
-MANIFEST = "sweep.json"  # written by rtds_experiment (rtds_bringup.experiment.SWEEP_MANIFEST)
+MANIFEST = "sweep.json"  # the manifest rtds_experiment --sweep-* writes
 CURVE_POINTS = 400
 
 

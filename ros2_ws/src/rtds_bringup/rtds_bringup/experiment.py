@@ -247,11 +247,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         return handler
 
     trajectory = "trajectory_msgs/msg/JointTrajectory"
-    # The loop's own QoS. A deeper reader queue (10000) was tried: with it the real-time runs lost
-    # thousands of samples here (5030 of 8000 commands recorded), so it stays at the loop's depth.
-    queue = LOOP_QOS
+
     def record(msg_type: Any, topic: str, msgtype: str, keep: list[bytes] | None) -> None:
-        loop.subscribe_raw(msg_type, topic, recorded(topic, msgtype, keep), queue)
+        loop.subscribe_raw(msg_type, topic, recorded(topic, msgtype, keep))  # the loop's QoS
 
     record(JointTrajectory, INTERFACE_COMMAND, trajectory, recording.commands)
     record(JointTrajectory, ACTUATOR_COMMAND, trajectory, recording.actuator)
@@ -397,9 +395,6 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
     return summary
 
 
-SWEEP_MANIFEST = "sweep.json"
-
-
 def frequency_parameter(params: ExperimentParameters | EquationParameters, frequency: float) -> dict[str, float]:
     """The ROS parameter that sets the forcing to ``frequency`` cycles per time unit (Hz for SI presets;
     an equation preset's ``equation.omega`` is angular: 2 pi frequency)."""
@@ -434,8 +429,10 @@ def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, 
             echo(f"[{index + 1}/{len(values)}] frequency {frequency:.6g}, delay {point_delay:.6g}: "
                  f"{summary['samples']} samples, {'ok' if summary['ok'] else 'FAILED'}")
     manifest["ok"] = all(p["ok"] for p in manifest["points"])
-    manifest["manifest"] = str(out / SWEEP_MANIFEST)
-    (out / SWEEP_MANIFEST).write_text(json.dumps(manifest, indent=1))
+    from rtds_analysis.sweep import MANIFEST  # the file rtds_analyze looks for
+
+    manifest["manifest"] = str(out / MANIFEST)
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=1))
     return manifest
 
 

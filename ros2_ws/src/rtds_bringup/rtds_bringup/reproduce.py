@@ -27,13 +27,11 @@ from typing import Any
 import numpy as np
 
 from rtds_bringup.experiment import install_root, resolve_preset, run_graph
-from rtds_core.beam_modes import clamped_free_eigenvalue
-from rtds_core.characteristic import MultiModeLoop, SingleModeLoop, msd_polynomial
+from rtds_core.characteristic import BETA_1_POW4, MultiModeLoop, SingleModeLoop, msd_polynomial
 from rtds_core.parameters import ExperimentParameters, load_parameters
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
 
 PROGRAM = "rtds_reproduce"
-BETA1_POW4 = clamped_free_eigenvalue(1) ** 4
 REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_TESTABLE = "reproduced", "partly reproduced", "not reproduced", "not testable"
 
 
@@ -102,7 +100,7 @@ class Reproduction:
 # --- section 5: eq. (2.6), zeta = 0.003, kappa = 5.4, mu* = 0.6 -----------------------------------------
 
 def _section5_loop(kappa: float = 5.4, zeta: float = 0.003, mu_star: float = 0.6) -> SingleModeLoop:
-    return SingleModeLoop(zeta, kappa, mu_star, mu_star * BETA1_POW4)
+    return SingleModeLoop(zeta, kappa, mu_star, mu_star * BETA_1_POW4)
 
 
 def _rightmost(loop: Any, delay: float) -> complex:

@@ -82,8 +82,7 @@ class JointStateArrayEncoder:
     both deserialize these bytes to the intended message (tested)."""
 
     def __init__(self, names: list[str], frame_id: str = "", with_velocity: bool = True) -> None:
-        frame = frame_id.encode() + b"\x00"
-        body = bytearray(struct.pack("<iII", 0, 0, len(frame)) + frame)
+        body, _ = _header(frame_id)
         body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(names))
         for name in names:
             encoded = name.encode() + b"\x00"
