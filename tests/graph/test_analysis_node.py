@@ -2,8 +2,10 @@
 
 Its statuses and ``tip_spectrum`` messages are recorded in the run's bag. Checked: the final status has
 the forcing peak at 2 Hz with the amplitude of rtds_core's exact forced response at the delay it measured
-(within 1 %), the regime, a plausible loop delay; the spectrum messages have the documented layout and
-their peak is the forcing frequency. A window too short for the forcing frequency is refused in one line.
+(within 1 %; not compared, with the figures, when the MSD used a force more than 50 samples older than
+the loop delay: not the constant-delay loop of the theory), the regime, a plausible loop delay; the
+spectrum messages have the documented layout and their peak is the forcing frequency. A window too short
+for the forcing frequency is refused in one line.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from test_graph_stepped import CONFIG, EXPERIMENT, INSTALL, run_isolated
 from rtds_analysis.analyze import theory
 from rtds_core.parameters import load_parameters
 
+SAMPLE_PERIOD_S = 0.002
+MAX_AGE_SAMPLES = 50
 ANALYSIS_NODE = INSTALL / "rtds_analysis" / "lib" / "rtds_analysis" / "analysis_node"
 
 
@@ -31,8 +35,8 @@ def test_online_analysis_of_a_realtime_run(tmp_path: Path, ros_domain_id: int) -
     benchmarked in BENCHMARKS.md."""
     out = tmp_path / "run"
     argv = [str(EXPERIMENT), "--preset", "paper_experiment", "--mode", "realtime", "--duration", "12",
-            "--sample-period", "0.002", "--online-analysis", "--domain-id", str(ros_domain_id), "--out", str(out),
-            "--json", "--timeout", "90"]
+            "--sample-period", repr(SAMPLE_PERIOD_S), "--online-analysis", "--domain-id", str(ros_domain_id),
+            "--out", str(out), "--json", "--timeout", "90"]
     result = run_isolated(argv, 150.0, listing=tmp_path / "shm_after.txt")
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     summary = json.loads(result.stdout.strip().splitlines()[-1])
@@ -42,12 +46,26 @@ def test_online_analysis_of_a_realtime_run(tmp_path: Path, ros_domain_id: int) -
     assert float(status["tip_peak_0.frequency"]) == pytest.approx(2.0, abs=0.01)
     delay = float(status["loop_delay"])
     assert 0.017 <= delay < 0.03, delay
-    expected = theory(load_parameters(CONFIG / "paper_experiment.yaml"), delay)
-    assert float(status["tip_peak_0.amplitude"]) == pytest.approx(expected["steady_amplitude"], rel=0.01)
     assert status["theory_stable"] == "True" and status["regime"] in ("periodic", "quasi-periodic")
     assert int(status["statuses_published"]) >= 5
+    spectra = count_spectra(Path(summary["bag"]))
+    assert spectra >= 5
+    # The amplitude against the theory: only when the loop was the constant-delay loop the theory
+    # describes. The rig's lightly damped mode keeps a stall's disturbance in the window (1-7 % seen,
+    # like test_graph_realtime.py): when the MSD used a force older than delay + 50 samples, say so and stop.
+    oldest_s = float(summary["nodes"]["msd_node"]["information_age_s.max"])
+    if oldest_s > delay + MAX_AGE_SAMPLES * SAMPLE_PERIOD_S:
+        pytest.skip(f"not a constant-delay loop: the MSD used a force {oldest_s * 1e3:.0f} ms old (loop delay "
+                    f"{delay * 1e3:.1f} ms); online amplitude {status['tip_peak_0.amplitude']} not compared")
+    expected = theory(load_parameters(CONFIG / "paper_experiment.yaml"), delay)
+    assert float(status["tip_peak_0.amplitude"]) == pytest.approx(expected["steady_amplitude"], rel=0.01)
+
+
+def count_spectra(bag: Path) -> int:
+    """The bag's tip_spectrum messages, each checked for the documented layout and (once the window holds
+    more than 4 s) a peak at the forcing frequency."""
     spectra = 0
-    with next(Path(summary["bag"]).glob("*.mcap")).open("rb") as stream:
+    with next(bag.glob("*.mcap")).open("rb") as stream:
         for _, channel, _, message in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             if channel.topic != "/tip_spectrum":
                 continue
@@ -59,7 +77,7 @@ def test_online_analysis_of_a_realtime_run(tmp_path: Path, ros_domain_id: int) -
             assert frequencies[0] == 0.0 and np.all(np.diff(frequencies) > 0)
             if n > 1000:  # once the window holds more than 2000 samples (4 s at 500 Hz)
                 assert frequencies[np.argmax(amplitudes)] == pytest.approx(2.0, abs=0.2)
-    assert spectra >= 5
+    return spectra
 
 
 def test_a_window_too_short_for_the_forcing_frequency_is_refused(ros_domain_id: int) -> None:

@@ -93,6 +93,7 @@ class Recording:
     actuator: list[bytes] = field(default_factory=list)
     forces: list[bytes] = field(default_factory=list)
     statuses: dict[str, dict[str, str]] = field(default_factory=dict)
+    scheduling: str = "other"  # the recorder's own scheduling policy while it recorded
 
 
 def _shm_files_in_use() -> set[str]:
@@ -124,6 +125,21 @@ def _decode_all(messages: list[bytes]) -> dict[str, np.ndarray]:
             value = getattr(batch, name)
             columns[name].append(value if value is not None else np.full(batch.size, np.nan))
     return {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in columns.items()}
+
+
+def _sample_grid(command_times_ns: np.ndarray, msd_status: dict[str, str]) -> tuple[int, int, int] | None:
+    """(t0 ns, sample period ns, samples n = K + 1) of the run: from msd_node's final status (its epoch,
+    period and last sample K) when it reported them, else from the recorded commands (first stamp, first
+    spacing, last index); None when nothing was recorded."""
+    try:
+        t0, period = int(msd_status["epoch_ns"]), int(msd_status["sample_period_ns"])
+        return t0, period, int(msd_status["samples"]) + 1
+    except (KeyError, ValueError):
+        pass
+    if command_times_ns.size < 2:
+        return None if command_times_ns.size == 0 else (int(command_times_ns[0]), 1, 1)
+    t0, period = int(command_times_ns[0]), int(command_times_ns[1] - command_times_ns[0])
+    return t0, period, int(np.rint((command_times_ns[-1] - t0) / period)) + 1
 
 
 def _on_sample_grid(samples: dict[str, np.ndarray], t0_ns: int, period_ns: int, n: int,
@@ -171,7 +187,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     from rtds_analysis.bag import BagWriter, reliable_keep_last_qos
     from rtds_common.loop_node import END_MARKER
     from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
-    from rtds_common.runtime import LeanLoop
+    from rtds_common.runtime import LeanLoop, enter_fifo_scheduling
     from rtds_common.topics import (
         ACTUATOR_COMMAND,
         BEAM_PROFILE,
@@ -289,6 +305,13 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                     env=env, stdout=log, stderr=subprocess.STDOUT,
                     # the online analysis is an observer: it yields the CPU to the loop and the recording
                     preexec_fn=(lambda: os.nice(ANALYSIS_NICE)) if (package, name) == ANALYSIS_NODE else None)
+        if mode == "realtime" and rt_priority > 1:
+            # the recorder runs just below the loop nodes (after starting them: children inherit the policy),
+            # so that nothing else on this host takes the CPU it needs to keep up with the loop topics
+            try:
+                recording.scheduling = enter_fifo_scheduling(rt_priority - 1)
+            except OSError as error:
+                print(f"{PROGRAM}: SCHED_FIFO {rt_priority - 1} refused for the recorder ({error})", file=sys.stderr)
         interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
         expected = len(NODES) + int(online_analysis)
         while len(recording.statuses) < expected and time.monotonic() - started < limit:
@@ -322,6 +345,8 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             if not loop.spin_once(0.02):
                 break
     finally:
+        if recording.scheduling != "other":
+            enter_fifo_scheduling(0)  # back to normal scheduling (a sweep's next run starts its nodes from here)
         for process in processes.values():
             if process.poll() is None:
                 process.send_signal(signal.SIGINT)
@@ -353,18 +378,27 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
 def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, Path], out: Path, mode: str,
                delay: float, equation_units: bool) -> dict[str, Any]:
     commands = _decode_all(recording.commands)
-    n = int(commands["time_ns"].size)
     csv = out / "trajectory.csv"
-    if n:
-        t0 = int(commands["time_ns"][0])
-        period = (int(commands["time_ns"][1]) - t0) if n > 1 else 1
+    msd = recording.statuses.get("msd_node", {})
+    grid = _sample_grid(commands["time_ns"], msd)
+    n = grid[2] if grid is not None else 0
+    completeness: dict[str, int] = {}
+    if grid is not None:
+        t0, period, n = grid
+        issued = _on_sample_grid(commands, t0, period, n, ("positions", "velocities", "accelerations"))
         actuator = _on_sample_grid(_decode_all(recording.actuator), t0, period, n,
                                    ("positions", "velocities", "accelerations"))
         measured = _on_sample_grid(_decode_all(recording.forces), t0, period, n, ("effort", "positions"))
         measured["effort"][0] = 0.0 if np.isnan(measured["effort"][0]) else measured["effort"][0]  # F_0 = 0
+        # every sample k has a command, and for k >= 1 an actuator command and a force: count what the
+        # recording lacks (lost to this recorder, or never sent)
+        completeness = {"expected_samples": n - 1,
+                        "missing_commands": int(np.count_nonzero(np.isnan(issued["positions"]))),
+                        "missing_actuator_commands": int(np.count_nonzero(np.isnan(actuator["positions"][1:]))),
+                        "missing_forces": int(np.count_nonzero(np.isnan(measured["effort"][1:])))}
         table = np.column_stack([
-            np.arange(n), (commands["time_ns"] - t0) / 1e9, commands["positions"], commands["velocities"],
-            commands["accelerations"], actuator["positions"], actuator["velocities"], actuator["accelerations"],
+            np.arange(n), np.arange(n) * (period / 1e9), issued["positions"], issued["velocities"],
+            issued["accelerations"], actuator["positions"], actuator["velocities"], actuator["accelerations"],
             measured["effort"], measured["positions"]])
         header = ("sample,time_s,displacement,velocity,acceleration,actuator_displacement,actuator_velocity,"
                   "actuator_acceleration,force,measured_displacement")
@@ -375,8 +409,10 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
     # In stepped mode the beam executes every sample exactly tau after its source: the injected delay.
     lag = float(beam.get("execution_lag_s.p50", "nan"))
     measured_delay = delay + lag if mode == "realtime" and np.isfinite(lag) else delay
+    complete = bool(completeness) and all(v == 0 for k, v in completeness.items() if k.startswith("missing"))
     summary: dict[str, Any] = {
         "samples": max(n - 1, 0),
+        "recording": {**completeness, "complete": complete, "scheduling": recording.scheduling},
         "mode": mode,
         "delay": delay,
         "delay_unit": "equation time unit" if equation_units else "s",
@@ -389,7 +425,7 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
         "transfer": {k: transfer.get(k) for k in ("late", "missing", "out_of_order", "middleware_delay_s.p50",
                                                    "middleware_delay_s.p99") if k in transfer},
         "ok": all(p.returncode == 0 for p in processes.values()) and all(n in recording.statuses for _, n in NODES)
-        and all(s.get("message") == "finished" for s in recording.statuses.values()),
+        and all(s.get("message") == "finished" for s in recording.statuses.values()) and complete,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
@@ -503,6 +539,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{summary['samples']} samples, mode {summary['mode']}, delay {summary['delay']}, "
               f"measured loop delay {summary['measured_loop_delay']}; wrote {summary['csv']}"
               + (f" and the bag {summary['bag']}" if "bag" in summary else ""))
+    recording = summary["recording"]
+    if not recording["complete"]:
+        lost = {k: v for k, v in recording.items() if k.startswith("missing") and v}
+        print(f"{PROGRAM}: recording incomplete: {lost} of {recording.get('expected_samples', '?')} samples "
+              "(a recorder that could not keep up, or a node that did not send them)", file=sys.stderr)
     return 0 if summary["ok"] else 1
 
 

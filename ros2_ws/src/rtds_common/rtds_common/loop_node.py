@@ -8,12 +8,14 @@ Time stamps (all as ns; in ``units: equation`` runs one "second" is one equation
 * An empty JointTrajectory (no points) on a loop topic is the end-of-run marker; each node forwards it
   downstream and finishes.
 * Start handshake: an empty JointTrajectory with ``header.frame_id`` = ``rtds/start_probe`` is a probe
-  (stamp = its number). The transfer and beam nodes forward every probe at once; the MSD node sends one
+  (stamp = its number). The transfer and beam nodes forward probes at once; the MSD node sends one
   every ``PROBE_INTERVAL_S`` until one comes back and only then publishes sample 0. A probe that made the
   whole round proves that every reader of the ring has matched its writer and is receiving (reliable from
   then on), which graph counts cannot prove: each DDS endpoint learns of its peer by its own discovery.
-  Each node also waits, after its first probe, until every reader matched to its output (ring and
-  observers such as a recorder on another host) has acknowledged it (``await_acknowledged``).
+  Before a forwarding node forwards any probe, it publishes a priming probe (number 0) and waits until
+  every reader matched to its output (ring and observers such as a recorder on another host) has
+  acknowledged it; the MSD node does the same after its probe came back (``await_acknowledged``). So all
+  that waiting is done before sample 0, while nothing can queue up behind it.
 Stepped mode: sample times start at 0. Real-time mode: sample times are wall-clock (CLOCK_REALTIME) ns,
 so separate hosts need synchronised clocks (NTP/PTP).
 """
@@ -21,7 +23,6 @@ so separate hosts need synchronised clocks (NTP/PTP).
 from __future__ import annotations
 
 import gc
-import os
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -34,7 +35,13 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rtds_common.experiment import ExperimentSetup, declare_experiment
 from rtds_common.qos import LOOP_QOS
-from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters
+from rtds_common.runtime import (
+    DiagnosticsPublisher,
+    LeanLoop,
+    ParameterSpec,
+    declare_parameters,
+    enter_fifo_scheduling,
+)
 from rtds_common.topics import JOINT_NAME
 from rtds_common.trajectory_codec import TrajectoryBatch, TrajectoryFormatError, decode_trajectory, encode_trajectory
 from rtds_core.validation import ParameterError
@@ -44,6 +51,7 @@ PROBE_FRAME_ID = "rtds/start_probe"
 #: the serialized end-of-run marker (an empty JointTrajectory): observers compare received bytes with it
 END_MARKER = bytes(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
 PROBE_INTERVAL_S = 0.02
+PRIMING_PROBE = 0  # the probe number a forwarding node uses to prove its own output (the origin counts from 1)
 
 COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
@@ -52,6 +60,11 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("realtime.sched_priority", 0,
                   "realtime: SCHED_FIFO priority (1-98) of all the node's threads, 0 = normal scheduling; "
                   "needs CAP_SYS_NICE (else a warning and normal scheduling)", 0, 98),
+    ParameterSpec("realtime.busy_poll_s", 0.0,
+                  "realtime: poll the subscriptions without sleeping for this last part of each tick (s); the rcl "
+                  "wait wakes up 0.1-0.4 ms late, a busy tail is on time but burns that CPU: only for a node alone on "
+                  "its (isolated) core. 0 = sleep until the deadline (measured on a shared 2-core host: as many "
+                  "ticks on time, fewer stale forces)", 0.0, 0.001),
     ParameterSpec("idle_timeout_s", 10.0, "finish with an error after this long without input from the peer (s)",
                   0.1, 3600.0),
 )
@@ -76,20 +89,17 @@ class LoopNode(Node):
         self.received = 0  # loop messages taken (any kind)
         self.probe_forward: Any = None  # publisher that start probes are forwarded to (transfer, beam)
         self.probes_returned: dict[int, int] = {}  # probe number -> arrival time (ns, monotonic)
+        self.output_acknowledged = False  # forwarding nodes: every reader of probe_forward acknowledged
 
     def enter_realtime_scheduling(self) -> str:
         """Give every thread of this process (the loop and the DDS threads it waits on) SCHED_FIFO at
         ``realtime.sched_priority``; returns the policy in effect ("fifo N" or "other")."""
         priority = int(self.options["realtime.sched_priority"])
-        if priority == 0:
-            return "other"
         try:
-            for tid in os.listdir("/proc/self/task"):
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            return enter_fifo_scheduling(priority)
         except OSError as error:  # PermissionError without CAP_SYS_NICE / an RT budget
             self.get_logger().warning(f"SCHED_FIFO {priority} refused ({error}): normal scheduling")
             return "other"
-        return f"fifo {priority}"
 
     @staticmethod
     def warm_up(exercise: Callable[[], object] | None = None) -> None:
@@ -139,11 +149,19 @@ class LoopNode(Node):
         publisher.publish(encode_trajectory(number, np.zeros(0, np.int64), JOINT_NAME, frame_id=PROBE_FRAME_ID))
 
     def on_probe(self, number: int) -> None:
-        """A start probe arrived: forward it (transfer, beam) and note it (the MSD node, its origin)."""
+        """A start probe arrived: forward it (transfer, beam) and note it (the MSD node, its origin).
+
+        A forwarding node first proves its own output: at the first probe it publishes a priming probe
+        (number 0, which the origin never sent and ignores) and waits until every matched reader has
+        acknowledged it, and only then forwards probes. So no probe returns to the origin, and no sample
+        is sent, before every reader of every output of the ring has acknowledged; and the wait happens
+        while no sample can queue up behind it (a wait during the run let the input queue overflow)."""
         if self.probe_forward is not None:
+            if not self.output_acknowledged:
+                self.publish_probe(self.probe_forward, PRIMING_PROBE)
+                self.output_acknowledged = self.await_acknowledged(self.probe_forward)
+                return  # this probe is not forwarded: the origin sends another every PROBE_INTERVAL_S
             self.publish_probe(self.probe_forward, number)
-            if not self.probes_returned:
-                self.await_acknowledged(self.probe_forward)
         self.probes_returned.setdefault(number, time.monotonic_ns())
 
     def await_acknowledged(self, publisher: Any) -> bool:
@@ -252,13 +270,12 @@ class TickTimer:
     that started more than one period late).
     """
 
-    #: the last part of each wait is a busy poll of the subscriptions: the rcl wait wakes up 0.1-0.4 ms late
-    BUSY_TAIL_NS = 250_000
-
     def __init__(self, node: LoopNode, epoch_ns: int) -> None:
         self.node = node
         self.epoch_ns = epoch_ns
         self.period_ns = node.sample_period_ns
+        #: the last part of each wait is a busy poll of the subscriptions (parameter realtime.busy_poll_s)
+        self.busy_tail_ns = round(float(node.options["realtime.busy_poll_s"]) * NS)
         self.lateness_ns: list[int] = []
         self.periods_ns: list[int] = []
         self.overruns = 0
@@ -276,7 +293,7 @@ class TickTimer:
             remaining = deadline - time.time_ns()
             if remaining <= 0:
                 break
-            timeout = (remaining - self.BUSY_TAIL_NS) / NS if remaining > self.BUSY_TAIL_NS else 0.0
+            timeout = (remaining - self.busy_tail_ns) / NS if remaining > self.busy_tail_ns else 0.0
             if not self.node.loop.spin_once(timeout):
                 return None
         now = time.time_ns()

@@ -8,12 +8,14 @@
   SingleThreadedExecutor costs ~0.8 ms per 3-hop round trip here against ~0.35-0.45 ms for this loop
   (BENCHMARKS.md, bare ring), which is why the loop topics use it. Parameters are read at start-up; the
   node's parameter services are not served while the loop runs (change a parameter by restarting).
+* ``enter_fifo_scheduling``: SCHED_FIFO for every thread of the process (the real-time nodes, the recorder).
 * ``run_node``: rclpy init, construction (refusal on bad parameters), run, clean shutdown.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -42,6 +44,18 @@ from rtds_core.validation import ParameterError
 
 RawHandler = Callable[[bytes], None]
 
+
+
+def enter_fifo_scheduling(priority: int) -> str:
+    """Give every thread of this process (its own and the DDS threads it waits on) SCHED_FIFO at
+    ``priority`` (1-98; 0 = normal scheduling, SCHED_OTHER); threads and processes made later inherit it.
+    Returns the policy in effect ("fifo N" or "other"); raises OSError (e.g. PermissionError without
+    CAP_SYS_NICE)."""
+    policy = os.SCHED_FIFO if priority else os.SCHED_OTHER
+    parameter = os.sched_param(priority if priority else 0)
+    for tid in os.listdir("/proc/self/task"):
+        os.sched_setscheduler(int(tid), policy, parameter)
+    return f"fifo {priority}" if priority else "other"
 
 @dataclass(frozen=True)
 class ParameterSpec:

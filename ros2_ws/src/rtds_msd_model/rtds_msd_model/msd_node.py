@@ -140,7 +140,8 @@ class MsdNode(LoopNode):
         elapsed = time.perf_counter() - started
         self.publish_end(self.publisher)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
-        self.report({"samples": self.index, "mode": "stepped", "wall_time_s": elapsed,
+        self.report({"samples": self.index, "mode": "stepped", "epoch_ns": 0, "sample_period_ns": self.sample_period_ns,
+                     "wall_time_s": elapsed,
                      "samples_per_s": self.index / elapsed if elapsed > 0 else math.nan, "rejected": self.rejected,
                      **self.startup})
         return 0 if self.failure is None else 1
@@ -180,6 +181,7 @@ class MsdNode(LoopNode):
         self.publish_end(self.publisher)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
         values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": epoch,
+                                  "sample_period_ns": h,
                                   "stale_forces": self.stale, "rejected": self.rejected, **timer.summary(),
                                   "scheduling": scheduling,
                                   **self.startup}
