@@ -21,9 +21,11 @@ experiment="$repo/ros2_ws/install/rtds_bringup/lib/rtds_bringup/rtds_experiment"
 analyze="$repo/ros2_ws/install/rtds_analysis/lib/rtds_analysis/rtds_analyze"
 echo "[demo] node graph, stepped (three processes): section 5 at delay 0.9, 20 time units"
 "$experiment" --preset paper_section5 --delay 0.9 --mode stepped --duration 20 --out "$out/graph_stepped"
-echo "[demo] the emulated experiment: section-6 rig in real time at 1 kHz (17 ms), 20 s, recorded to a bag"
-"$experiment" --preset paper_experiment --mode realtime --duration 20 --out "$out/experiment" --json \
-  > "$out/experiment.json"
+# 500 Hz, not the preset's 1 kHz: on this 2-core machine, on a slow day, the recorder of a 1 kHz run lost
+# 5-37 % of the samples (the run then fails, as it must); 1 kHz is measured by `make bench`.
+echo "[demo] the emulated experiment: section-6 rig in real time at 500 Hz (17 ms), 20 s, recorded to a bag"
+"$experiment" --preset paper_experiment --mode realtime --duration 20 --sample-period 0.002 \
+  --out "$out/experiment" --json > "$out/experiment.json"
 bag="$("$repo/.venv/bin/python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["bag"])' "$out/experiment.json")"
 echo "[demo] bag: $bag"
 echo "[demo] analysis of the bag (rtds_analyze):"

@@ -1,8 +1,15 @@
-"""The node graph in real time (1 kHz wall-clock deadlines): paper_experiment at 17 ms for 8 s.
+"""The node graph in real time (500 Hz wall-clock deadlines): paper_experiment at 17 ms for 8 s.
+
+Why 500 Hz: this checks what the real-time graph computes and that nothing is lost, not how fast it is
+(the 1 kHz figures are benchmarks, BENCHMARKS.md section 6). At 1 kHz the four processes (three nodes and
+the recorder, which takes five topics) need most of this 2-core machine, whose speed varies 3.5-4x from
+day to day: on a slow day 20 s runs at 1 kHz lost 5-37 % of the samples in the recorder, 8 s runs at 1 kHz
+were complete earlier the same day. Half the rate is the margin. 17 ms is then 8.5 samples (the transfer
+interpolates).
 
 What is checked, and why these comparisons:
 
-* the run completes: ``ok``, every node exit code 0, no process left, 8000 samples with none missing
+* the run completes: ``ok``, every node exit code 0, no process left, 4000 samples with none missing
   (every command and force finite, an actuator command for every sample k >= 1, transfer ``missing``
   = 0), ``on_time_fraction`` reported by the two deadline-driven nodes;
 * ``measured_loop_delay`` (injected delay + the beam's median execution lag) is in [17 ms, 37 ms);
@@ -32,7 +39,7 @@ What is checked, and why these comparisons:
   not. The fit's residual must be < 5% of that amplitude (the motion is the theory's two components).
 The real-time figures themselves (lateness, jitter, stale forces) are not asserted beyond their presence.
 A run that failed while every node reported and the MSD's own deadline loop stalled for > 200 ms (the
-machine, not the graph, could not keep 1 kHz) is skipped with its figures; any other failure fails. The
+machine, not the graph, could not keep 500 Hz) is skipped with its figures; any other failure fails. The
 theory comparison alone is skipped when, inside its window, the MSD used a force more than 50 samples
 away from F_k (the replay above measures this exactly): the loop was then not a constant-delay loop.
 """
@@ -61,7 +68,8 @@ from rtds_core.steppers import Command
 
 DELAY_S = 0.017
 DURATION_S = 8.0
-SAMPLES = 8000
+SAMPLE_PERIOD_S = 0.002  # 500 Hz: see the module docstring
+SAMPLES = 4000
 REALTIME_TIMEOUT_S = 120.0
 STARVED_MS = 200.0
 SEARCH_SAMPLES = 3000  # how far from k the force used at sample k is looked for
@@ -82,7 +90,8 @@ def realtime_run(_holder: _OneRun, ros_domain_id: int, tmp_path_factory: pytest.
     """One real-time run per module, made by the first test that needs it (on that test's domain id)."""
     if _holder.run is None:
         _holder.run = run_experiment(tmp_path_factory.mktemp("realtime") / "run", ros_domain_id, "paper_experiment",
-                                     DELAY_S, DURATION_S, mode="realtime", timeout_s=REALTIME_TIMEOUT_S)
+                                     DELAY_S, DURATION_S, mode="realtime", timeout_s=REALTIME_TIMEOUT_S,
+                                     sample_period=SAMPLE_PERIOD_S)
     run = _holder.run
     skip_if_starved(run)
     run.check_completed()
@@ -140,7 +149,7 @@ def test_realtime_measured_loop_delay_is_reported_and_plausible(realtime_run: Gr
 
 def test_realtime_beam_and_transfer_compute_exactly_the_reference_steppers(realtime_run: GraphRun) -> None:
     table = realtime_run.table
-    loop = build_loop(preset_parameters("paper_experiment", DELAY_S), 1e-3)  # type: ignore[arg-type]
+    loop = build_loop(preset_parameters("paper_experiment", DELAY_S), SAMPLE_PERIOD_S)  # type: ignore[arg-type]
     applied = np.flatnonzero(np.isfinite(table["force"]))[1:]  # missing samples: the completeness test's concern
     expected_force = np.array([loop.beam.step(table["actuator_displacement"][k], table["actuator_velocity"][k],
                                               table["actuator_acceleration"][k]) for k in applied])
@@ -150,8 +159,9 @@ def test_realtime_beam_and_transfer_compute_exactly_the_reference_steppers(realt
     line.reset()
     mismatches = 0
     for k in range(SAMPLES + 1):
-        line.push(Command(k * 1e-3, table["displacement"][k], table["velocity"][k], table["acceleration"][k]))
-        j = k + line.whole_samples  # 17 ms = 17 samples: command k is the one executed at sample j
+        line.push(Command(k * SAMPLE_PERIOD_S, table["displacement"][k], table["velocity"][k],
+                          table["acceleration"][k]))
+        j = k + line.whole_samples  # 17 ms = 8.5 samples: from commands up to k, sample j is interpolated
         if j <= SAMPLES and np.isfinite(table["actuator_displacement"][j]):  # released (else: not compared)
             mismatches += int(line.delayed_at(j).displacement_m != table["actuator_displacement"][j])
     late = int(realtime_run.summary["transfer"]["late"])
@@ -172,7 +182,7 @@ def forces_used(run: GraphRun) -> np.ndarray:
     if key not in _FORCES_USED:
         table = run.table
         forces = table["force"]  # F_0 = 0 is also the force the MSD holds before any has arrived
-        msd = build_loop(preset_parameters("paper_experiment", DELAY_S), 1e-3).msd  # type: ignore[arg-type]
+        msd = build_loop(preset_parameters("paper_experiment", DELAY_S), SAMPLE_PERIOD_S).msd  # type: ignore[arg-type]
         msd.start(0.0)
         used = np.zeros(SAMPLES + 1, dtype=np.int64)
         previous = 0
@@ -214,7 +224,7 @@ def test_realtime_response_matches_rtds_core_at_measured_delay(realtime_run: Gra
     assert -0.2 < roots[0].real < 0.0 and roots[1].real < -10.0
     table = realtime_run.table
     t, x = table["time_s"], table["displacement"]
-    ref = reference("paper_experiment", measured, SAMPLES).displacement_m
+    ref = reference("paper_experiment", measured, SAMPLES, sample_period=SAMPLE_PERIOD_S).displacement_m
 
     window = t >= 4.0
     # The theory is for a constant delay: when the force used inside the window was, somewhere, more than

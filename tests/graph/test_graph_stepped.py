@@ -181,12 +181,15 @@ def _summary_from(result: ProcessResult, out: Path) -> dict[str, Any]:
 
 
 def run_experiment(out: Path, domain_id: int, preset: str, delay: float, duration: float, mode: str = "stepped",
-                   beam: str = "single_mode", timeout_s: float = STEPPED_TIMEOUT_S) -> GraphRun:
+                   beam: str = "single_mode", timeout_s: float = STEPPED_TIMEOUT_S,
+                   sample_period: float | None = None) -> GraphRun:
     """The installed ``rtds_experiment ... --json`` on domain_id (it sets LOCALHOST discovery itself)."""
     out.mkdir(parents=True, exist_ok=True)
     argv = [str(EXPERIMENT), "--preset", preset, "--delay", repr(delay), "--duration", repr(duration),
             "--mode", mode, "--beam", beam, "--domain-id", str(domain_id), "--out", str(out), "--json",
             "--timeout", repr(timeout_s - 30.0)]
+    if sample_period is not None:
+        argv += ["--sample-period", repr(sample_period)]
     result = run_isolated(argv, timeout_s, listing=out / "shm_after.txt")
     return GraphRun(_summary_from(result, out), result, out)
 
@@ -246,8 +249,9 @@ def preset_parameters(preset: str, delay: float) -> ExperimentParameters | Equat
     return dataclasses.replace(params, delay_s=delay)
 
 
-def reference(preset: str, delay: float, samples: int, beam: str = "single_mode") -> LoopTrajectory:
-    loop = build_loop(preset_parameters(preset, delay), SAMPLE_PERIOD, beam)  # type: ignore[arg-type]
+def reference(preset: str, delay: float, samples: int, beam: str = "single_mode",
+              sample_period: float = SAMPLE_PERIOD) -> LoopTrajectory:
+    loop = build_loop(preset_parameters(preset, delay), sample_period, beam)  # type: ignore[arg-type]
     return run_closed_loop(loop.msd, loop.delay_line, loop.beam, samples)
 
 
