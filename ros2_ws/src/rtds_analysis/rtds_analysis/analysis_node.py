@@ -13,9 +13,10 @@ stamps). Keeps the last ``window_s`` of both signals; every ``publish_period_s``
 * a DiagnosticStatus on /diagnostics (name analysis_node) with the dominant frequencies and amplitudes of
   the tip and of the force, the forcing frequency, the Hopf frequency (strongest non-harmonic peak, or
   "none"), the envelope growth rate, the regime, the loop delay measured from the stamps (the delay the
-  transfer applied, time_from_start of point 0, plus the median lateness of the force messages on arrival
-  here: an upper bound of the actuator's lag by one hop), and the theory from rtds_core at that delay
-  (rightmost root real part 1/time unit and imaginary part rad/time unit, stable or not, forced amplitude).
+  transfer applied, time_from_start of point 0, plus the median lateness of the force messages when the
+  middleware here received them: an upper bound of the actuator's lag by one hop), and the theory from
+  rtds_core at that delay (rightmost root real part 1/time unit and imaginary part rad/time unit, stable
+  or not, forced amplitude).
 
 The analysis is rtds_analysis.analyze.spectral_summary, the same as rtds_analyze's. A ``window_s`` too
 short to resolve the forcing frequency (fewer than 2 cycles) is refused at start (exit 2, one line).
@@ -83,7 +84,7 @@ class AnalysisNode(Node):
         self.loop = LeanLoop(self)
         self.loop.subscribe_raw(JointState, ENCODER, self._on_encoder)
         self.loop.subscribe_raw(WrenchStamped, LOAD_CELL, self._on_load_cell)
-        self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
+        self.loop.subscribe_raw_with_info(JointTrajectory, INTERFACE_FORCE, self._on_force)
         self.spectrum_publisher = self.create_publisher(Float64MultiArray, TIP_SPECTRUM, 10)
         self.diagnostics = DiagnosticsPublisher(self, "analysis_node")
         self.end_seen = False
@@ -101,7 +102,7 @@ class AnalysisNode(Node):
         self.force.append((message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec,
                            float(message.wrench.force.z)))
 
-    def _on_force(self, data: bytes) -> None:
+    def _on_force(self, data: bytes, info: dict[str, Any]) -> None:
         try:
             batch = decode_trajectory(data)
         except TrajectoryFormatError:
@@ -111,7 +112,10 @@ class AnalysisNode(Node):
             return
         self.delays.append(int(batch.offsets_ns[0]) * 1e-9)
         if self.options["mode"] == "realtime":
-            self.lateness.append((time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1])) * 1e-9)
+            # arrival = when the middleware received it, not when this (niced) observer took it: its own
+            # backlog must not count as the actuator's lag (measured: 54 ms reported for a 17.5 ms loop)
+            received = int(info.get("received_timestamp") or 0) or time.time_ns()
+            self.lateness.append((received - int(batch.stamp_ns + batch.offsets_ns[-1])) * 1e-9)
 
     def _series(self, samples: deque[tuple[int, float]]) -> tuple[np.ndarray, np.ndarray] | None:
         if len(samples) < 64:

@@ -43,6 +43,9 @@ from rtds_core.parameters import read_ros_parameter_file
 from rtds_core.validation import ParameterError
 
 RawHandler = Callable[[bytes], None]
+#: a handler that also gets the middleware's message info (a dict: ``source_timestamp`` and
+#: ``received_timestamp``, ns of the system clock, the latter taken when the DDS layer received the message)
+RawInfoHandler = Callable[[bytes, dict[str, Any]], None]
 
 
 
@@ -103,12 +106,21 @@ class LeanLoop:
 
     def __init__(self, node: Node) -> None:
         self._node = node
-        self._subscriptions: list[tuple[Any, RawHandler]] = []
+        self._subscriptions: list[tuple[Any, Callable[[Any], None]]] = []
         self._guard = SignalHandlerGuardCondition(context=node.context)
         self._wait_set: Any = None
 
     def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS) -> None:
         """Subscribe (loop QoS unless given); ``handler`` gets the CDR bytes of each message."""
+        self._subscribe(msg_type, topic, lambda taken: handler(taken[0]), qos)
+
+    def subscribe_raw_with_info(self, msg_type: Any, topic: str, handler: RawInfoHandler,
+                                qos: QoSProfile = LOOP_QOS) -> None:
+        """Like ``subscribe_raw``; ``handler`` also gets the message info (its reception time stamp does not
+        include how long the message then waited for this process to take it)."""
+        self._subscribe(msg_type, topic, lambda taken: handler(taken[0], taken[1]), qos)
+
+    def _subscribe(self, msg_type: Any, topic: str, handler: Callable[[Any], None], qos: QoSProfile) -> None:
         subscription = self._node.create_subscription(msg_type, topic, lambda _msg: None, qos, raw=True)
         self._subscriptions.append((subscription, handler))
         self._wait_set = None
@@ -139,7 +151,7 @@ class LeanLoop:
                 taken = subscription.handle.take_message(subscription.msg_type, True)
                 if taken is None:
                     break
-                handler(taken[0])
+                handler(taken)
         return self._node.context.ok()
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
