@@ -280,21 +280,25 @@ def test_nodes_on_separate_hosts_stepped_equals_reference(
 def test_nodes_on_separate_hosts_realtime_completes(
     virtual_hosts: VHFactory, ros_domain_id: int, tmp_path: Path, record_property: Any
 ) -> None:
-    """paper_experiment (SI, delay 17 ms from the file) in real time (``-p mode:=realtime``) for 5 s.
+    """paper_experiment (SI, delay 17 ms from the file) in real time (``-p mode:=realtime``) for 5 s at 500 Hz.
 
     ``-p min_subscribers:=2`` as in the stepped test, so that the recorder is matched before sample 0.
     The virtual hosts share this machine's clock, which real-time mode needs (CLOCK_REALTIME stamps).
     """
     preset = CONFIG / "paper_experiment.yaml"
-    samples = 5000
-    sample_period = float(read_ros_parameter_file(preset)["sample_period_s"])
+    # 500 Hz, as in test_graph_realtime.py: at the preset's 1 kHz, with normal scheduling and UDP over the
+    # bridge, a slow day's CI run had the beam 1 s behind (input queue overflowed: 289 commands never
+    # applied); that the recording is complete is asserted, so the rate must leave this machine a margin
+    sample_period = 2.0 * float(read_ros_parameter_file(preset)["sample_period_s"])
+    samples = 2500
     duration = samples * sample_period
     vh = virtual_hosts(4)
     run = run_on_separate_hosts(
         vh,
         preset,
-        ["-p", "min_subscribers:=2", "-p", f"duration_s:={duration!r}", "-p", "mode:=realtime"],
-        ["--duration", f"{duration!r}", "--mode", "realtime"],
+        ["-p", "min_subscribers:=2", "-p", f"duration_s:={duration!r}", "-p", "mode:=realtime",
+         "-p", f"sample_period_s:={sample_period!r}"],
+        ["--duration", f"{duration!r}", "--mode", "realtime", "--sample-period", repr(sample_period)],
         tmp_path / "realtime",
         timeout_s=REALTIME_TIMEOUT_S,
     )
