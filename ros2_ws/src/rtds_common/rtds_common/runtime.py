@@ -48,17 +48,16 @@ RawHandler = Callable[[bytes], None]
 RawInfoHandler = Callable[[bytes, dict[str, Any]], None]
 
 
-
 def enter_fifo_scheduling(priority: int) -> str:
     """Give every thread of this process (its own and the DDS threads it waits on) SCHED_FIFO at
     ``priority`` (1-98; 0 = normal scheduling, SCHED_OTHER); threads and processes made later inherit it.
     Returns the policy in effect ("fifo N" or "other"); raises OSError (e.g. PermissionError without
     CAP_SYS_NICE)."""
     policy = os.SCHED_FIFO if priority else os.SCHED_OTHER
-    parameter = os.sched_param(priority if priority else 0)
     for tid in os.listdir("/proc/self/task"):
-        os.sched_setscheduler(int(tid), policy, parameter)
+        os.sched_setscheduler(int(tid), policy, os.sched_param(priority))
     return f"fifo {priority}" if priority else "other"
+
 
 @dataclass(frozen=True)
 class ParameterSpec:
@@ -106,28 +105,30 @@ class LeanLoop:
 
     def __init__(self, node: Node) -> None:
         self._node = node
-        self._subscriptions: list[tuple[Any, Callable[[Any], None]]] = []
+        # (subscription, handler, whether the handler also takes the message info)
+        self._subscriptions: list[tuple[Any, Callable[..., None], bool]] = []
         self._guard = SignalHandlerGuardCondition(context=node.context)
         self._wait_set: Any = None
 
     def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS) -> None:
         """Subscribe (loop QoS unless given); ``handler`` gets the CDR bytes of each message."""
-        self._subscribe(msg_type, topic, lambda taken: handler(taken[0]), qos)
+        self._subscribe(msg_type, topic, handler, False, qos)
 
     def subscribe_raw_with_info(self, msg_type: Any, topic: str, handler: RawInfoHandler,
                                 qos: QoSProfile = LOOP_QOS) -> None:
         """Like ``subscribe_raw``; ``handler`` also gets the message info (its reception time stamp does not
         include how long the message then waited for this process to take it)."""
-        self._subscribe(msg_type, topic, lambda taken: handler(taken[0], taken[1]), qos)
+        self._subscribe(msg_type, topic, handler, True, qos)
 
-    def _subscribe(self, msg_type: Any, topic: str, handler: Callable[[Any], None], qos: QoSProfile) -> None:
+    def _subscribe(self, msg_type: Any, topic: str, handler: Callable[..., None], with_info: bool,
+                   qos: QoSProfile) -> None:
         subscription = self._node.create_subscription(msg_type, topic, lambda _msg: None, qos, raw=True)
-        self._subscriptions.append((subscription, handler))
+        self._subscriptions.append((subscription, handler, with_info))
         self._wait_set = None
 
     def inputs_matched(self) -> bool:
         """Every subscription has matched at least one writer (DDS reader-side match, not the graph cache)."""
-        return all(subscription.get_publisher_count() >= 1 for subscription, _ in self._subscriptions)
+        return all(subscription.get_publisher_count() >= 1 for subscription, _, _ in self._subscriptions)
 
     def spin_once(self, timeout_s: float) -> bool:
         """Wait up to timeout_s; handle every available message. False once shutdown was requested."""
@@ -137,21 +138,24 @@ class LeanLoop:
             self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, self._node.context.handle)
         wait_set = self._wait_set
         wait_set.clear_entities()
-        for subscription, _ in self._subscriptions:
+        for subscription, _, _ in self._subscriptions:
             wait_set.add_subscription(subscription.handle)
         wait_set.add_guard_condition(self._guard.handle)
         wait_set.wait(max(0, int(timeout_s * 1e9)))
         if self._guard.handle.pointer in wait_set.get_ready_entities("guard_condition"):
             return False
         ready = set(wait_set.get_ready_entities("subscription"))
-        for subscription, handler in self._subscriptions:
+        for subscription, handler, with_info in self._subscriptions:
             if subscription.handle.pointer not in ready:
                 continue
             while True:
                 taken = subscription.handle.take_message(subscription.msg_type, True)
                 if taken is None:
                     break
-                handler(taken)
+                if with_info:
+                    handler(taken[0], taken[1])
+                else:
+                    handler(taken[0])
         return self._node.context.ok()
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
