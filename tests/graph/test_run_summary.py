@@ -103,3 +103,18 @@ def test_without_the_msd_status_the_grid_comes_from_the_recorded_stamps(tmp_path
 def test_nothing_recorded_is_a_failed_run(tmp_path: Path) -> None:
     summary = _summarise(Recording(statuses=finished()), {}, {}, tmp_path, "realtime", 0.003, False)
     assert summary["ok"] is False and summary["recording"]["missing_commands"] == LAST + 1  # type: ignore[index]
+
+
+def test_a_started_node_without_its_final_status_fails_the_run(tmp_path: Path) -> None:
+    class Exited:  # a process that ended with exit status 0
+        returncode = 0
+
+    rec = recording()
+    summary = _summarise(rec, {"analysis_node": Exited()}, {}, tmp_path, "realtime", 0.003, False)
+    assert summary["ok"] is False and summary["missing_statuses"] == ["analysis_node"]
+    rec.statuses["analysis_node"] = {"level": "0", "message": "finished"}
+    summary = _summarise(rec, {"analysis_node": Exited()}, {}, tmp_path, "realtime", 0.003, False)
+    assert summary["ok"] is True and summary["missing_statuses"] == []
+    del rec.statuses["beam_node"]
+    summary = _summarise(rec, {}, {}, tmp_path, "realtime", 0.003, False)
+    assert summary["ok"] is False and summary["missing_statuses"] == ["beam_node"]

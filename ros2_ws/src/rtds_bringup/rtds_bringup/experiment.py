@@ -410,6 +410,9 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
     lag = float(beam.get("execution_lag_s.p50", "nan"))
     measured_delay = delay + lag if mode == "realtime" and np.isfinite(lag) else delay
     complete = bool(completeness) and all(v == 0 for k, v in completeness.items() if k.startswith("missing"))
+    # every node of the loop, and analysis_node when this run started it, must have sent its final status
+    required = [name for _, name in NODES] + [name for name in processes if name == ANALYSIS_NODE[1]]
+    missing_statuses = [name for name in required if name not in recording.statuses]
     summary: dict[str, Any] = {
         "samples": max(n - 1, 0),
         "recording": {**completeness, "complete": complete, "scheduling": recording.scheduling},
@@ -424,7 +427,8 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
         "logs": {k: str(v) for k, v in logs.items()},
         "transfer": {k: transfer.get(k) for k in ("late", "missing", "out_of_order", "middleware_delay_s.p50",
                                                    "middleware_delay_s.p99") if k in transfer},
-        "ok": all(p.returncode == 0 for p in processes.values()) and all(n in recording.statuses for _, n in NODES)
+        "missing_statuses": missing_statuses,
+        "ok": all(p.returncode == 0 for p in processes.values()) and not missing_statuses
         and all(s.get("message") == "finished" for s in recording.statuses.values()) and complete,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -539,6 +543,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{summary['samples']} samples, mode {summary['mode']}, delay {summary['delay']}, "
               f"measured loop delay {summary['measured_loop_delay']}; wrote {summary['csv']}"
               + (f" and the bag {summary['bag']}" if "bag" in summary else ""))
+    if summary["missing_statuses"]:
+        print(f"{PROGRAM}: no final status from {', '.join(summary['missing_statuses'])} (its log: "
+              f"{', '.join(summary['logs'].get(n, '-') for n in summary['missing_statuses'])})", file=sys.stderr)
     recording = summary["recording"]
     if not recording["complete"]:
         lost = {k: v for k, v in recording.items() if k.startswith("missing") and v}
