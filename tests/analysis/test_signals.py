@@ -11,6 +11,7 @@ from rtds_analysis.signals import (
     classify_regime,
     dominant_root,
     envelope_growth_rate,
+    forced_component,
     hopf_peak,
     matrix_pencil_poles,
     spectral_peaks,
@@ -77,6 +78,45 @@ def test_tracking_criteria_of_a_delayed_sinusoid() -> None:
     exact = 100.0 * 2.0 * np.sin(w * delay / 2.0)  # |e^{-i w tau} - 1| for a unit sinusoid
     assert j.rms_error_percent == pytest.approx(exact, rel=1e-3)
     assert j.peak_error_percent == pytest.approx(exact, rel=1e-3)
+
+
+def _tracking_by_definition(commanded: np.ndarray, measured: np.ndarray, max_lag: int) -> tuple[float, float, float]:
+    """J1 (samples), J2, J3 straight from their definitions: one dot product per lag, whole arrays."""
+    length = commanded.size - max_lag
+    weighted = (commanded[:length] - commanded.mean()) * np.hanning(length) ** 2
+    centred = measured - measured.mean()
+    correlation = np.array([np.dot(centred[lag:lag + length], weighted) for lag in range(max_lag + 1)])
+    best = int(np.argmax(correlation))
+    a, b, d = correlation[best - 1:best + 2]
+    error = measured - commanded
+    return (best + 0.5 * (a - d) / (a - 2 * b + d), 100 * np.sqrt(np.mean(error ** 2) / np.mean(commanded ** 2)),
+            100 * np.max(np.abs(error)) / np.max(np.abs(commanded)))
+
+
+@pytest.mark.parametrize("block", [1000, 4096, 7919, 1 << 20])
+def test_tracking_criteria_in_blocks_equal_the_definition(block: int) -> None:
+    rng = np.random.default_rng(7)
+    t = np.arange(30011) / FS
+    commanded = np.sin(2 * np.pi * 2.0 * t) + 0.3 * np.sin(2 * np.pi * 4.59 * t) + 0.05 * rng.standard_normal(t.size)
+    measured = np.interp(t - 0.0231, t, commanded) + 0.05 * rng.standard_normal(t.size) + 0.01
+    j = tracking_criteria(commanded, measured, FS, max_lag_s=0.2, block=block)
+    lag, rms, peak = _tracking_by_definition(commanded, measured, 200)
+    assert j.delay * FS == pytest.approx(lag, abs=1e-9)
+    assert j.rms_error_percent == pytest.approx(rms, rel=1e-12)
+    assert j.peak_error_percent == pytest.approx(peak, rel=1e-12)
+
+
+@pytest.mark.parametrize(("periods", "block"), [(2.0, 997), (2.0, 1 << 20), (37.3, 4096)])
+def test_forced_component_in_blocks_equals_least_squares_on_the_whole_basis(periods: float, block: int) -> None:
+    rng = np.random.default_rng(3)
+    t = np.arange(20003) / FS
+    f = periods / t[-1]
+    x = 0.7 * np.sin(2 * np.pi * f * t + 0.3) + 0.2 + 0.4 * np.sin(2 * np.pi * 4.59 * t) + rng.standard_normal(t.size)
+    basis = np.column_stack([np.sin(2 * np.pi * f * t), np.cos(2 * np.pi * f * t), np.ones_like(t)])
+    reference, *_ = np.linalg.lstsq(basis, x, rcond=None)
+    amplitude, fit = forced_component(t, x, f, block=block)
+    assert amplitude == pytest.approx(np.hypot(reference[0], reference[1]), rel=1e-12)
+    np.testing.assert_allclose(fit, basis @ reference, rtol=0, atol=1e-12)
 
 
 def test_bad_signals_are_refused_with_a_reason() -> None:

@@ -6,13 +6,16 @@ Waits until every topic has ``--min-subscribers`` matched readers, then publishe
 driven), one message on each of ``interface_command`` (trajectory_msgs/JointTrajectory, one point,
 positions = [i]), ``load_cell`` (geometry_msgs/WrenchStamped, force.z = i) and ``encoder``
 (sensor_msgs/JointState, position = i), then the rtds end-of-run marker on interface_command, waits until
-every reader acknowledged everything, and prints one JSON line: ``{"published": {topic: count}, ...}``.
+every reader acknowledged everything, and prints one JSON line: ``{"published": {topic: count}, ...,
+"cpu_s": CPU seconds of this process (all threads) while publishing}``. Just before the first tick it prints
+``{"started": true}`` (a benchmark samples the recorder's CPU time there).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import resource
 import sys
 import time
 
@@ -53,6 +56,8 @@ def main() -> int:
         time.sleep(0.5)  # the recorder subscribes topic by topic: let it finish matching all of them
         period_ns = round(1e9 / args.rate_hz)
         total = round(args.duration_s * args.rate_hz)
+        print(json.dumps({"started": True}), flush=True)
+        usage = resource.getrusage(resource.RUSAGE_SELF)
         start = time.monotonic_ns()
         late = 0
         one = np.zeros(1, np.int64)
@@ -70,9 +75,12 @@ def main() -> int:
             for topic in counts:
                 counts[topic] += 1
         elapsed = (time.monotonic_ns() - start) / 1e9
+        end = resource.getrusage(resource.RUSAGE_SELF)
+        cpu_s = (end.ru_utime - usage.ru_utime) + (end.ru_stime - usage.ru_stime)
         publishers[INTERFACE_COMMAND].publish(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
         acked = all(p.wait_for_all_acked(Duration(seconds=10)) for p in publishers.values())
-        result = {"published": counts, "elapsed_s": elapsed, "late_ticks": late, "all_acked": acked}
+        result = {"published": counts, "elapsed_s": elapsed, "late_ticks": late, "all_acked": acked,
+                  "cpu_s": cpu_s}
     except TimeoutError as error:
         result = {"error": str(error)}
     finally:

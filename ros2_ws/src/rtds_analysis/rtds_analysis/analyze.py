@@ -178,10 +178,15 @@ def read_run(path: Path, progress: bool = True, fast: bool = True) -> RunData:
     grid: dict[str, FloatArray] = {}
     for key in list(columns):  # one column at a time, each freed once on the grid (peak memory)
         stamps, values = columns.pop(key).arrays()
-        index = np.rint((stamps - t0) / period_ns).astype(np.int64)
+        index = stamps - t0  # the nearest sample, in integer ns (one temporary of the column's length)
+        index += period_ns // 2
+        index //= period_ns
         keep = (index >= 0) & (index < n)
         grid[key] = np.full(n, np.nan)
-        grid[key][index[keep]] = values[keep]
+        if keep.all():
+            grid[key][index] = values
+        else:
+            grid[key][index[keep]] = values[keep]
         del stamps, values, index, keep
     scale = 1e-9  # stamps are ns of the run's time unit (s, or one equation time unit)
     return RunData(np.arange(n, dtype=np.float64) * (period_ns * scale), grid["commanded"], grid["measured"],
@@ -651,11 +656,14 @@ MAX_PLOT_POINTS = 20000
 
 def envelope_bins(x: FloatArray, y: FloatArray, bins: int) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(group start of x, min of y, max of y) over at most ``bins`` groups of equal size (the last one may be
-    shorter), consecutive and covering all of x."""
+    shorter), consecutive and covering all of x; y finite. No copy of y (long runs)."""
     size = -(-x.size // bins)
-    groups = -(-x.size // size)
-    grouped = np.concatenate([y, np.full(groups * size - x.size, np.nan)]).reshape(groups, size)
-    return x[::size], np.nanmin(grouped, axis=1), np.nanmax(grouped, axis=1)
+    whole = y.size // size
+    grouped = y[:whole * size].reshape(whole, size)
+    low, high = grouped.min(axis=1), grouped.max(axis=1)
+    if whole * size < y.size:
+        low, high = np.append(low, y[whole * size:].min()), np.append(high, y[whole * size:].max())
+    return x[::size], low, high
 
 
 def write_figures(result: dict[str, Any], out: Path, time_unit: str) -> list[Path]:

@@ -42,9 +42,14 @@ def amplitude_spectrum(x: npt.ArrayLike, sample_rate: float, window: str = "hann
     The mean is removed and the window's coherent gain divided out, so a sinusoid of amplitude A on a bin
     shows a peak of A."""
     data = _checked(x, "signal")
-    taper = sps.get_window(window, data.size, fftbins=True)
-    spectrum = np.fft.rfft((data - data.mean()) * taper)
-    amplitudes = np.asarray(2.0 * np.abs(spectrum) / taper.sum(), dtype=np.float64)
+    windowed = sps.get_window(window, data.size, fftbins=True)
+    gain = float(windowed.sum())
+    windowed *= data - data.mean()  # in place: one signal-sized temporary less (long runs)
+    spectrum = np.fft.rfft(windowed)
+    del windowed
+    amplitudes = np.abs(spectrum)
+    del spectrum
+    amplitudes *= 2.0 / gain
     return np.asarray(np.fft.rfftfreq(data.size, 1.0 / sample_rate), dtype=np.float64), amplitudes
 
 
@@ -125,12 +130,29 @@ def classify_regime(growth_rate: float, duration: float, hopf: Peak | None,
     return "periodic" if decaying else "quasi-periodic"
 
 
-def forced_component(t: FloatArray, x: FloatArray, forcing_frequency: float) -> tuple[float, FloatArray]:
-    """Least-squares fit of A sin(2 pi f t) + B cos(2 pi f t) + c: (amplitude sqrt(A^2+B^2), the fit)."""
+def forced_component(t: FloatArray, x: FloatArray, forcing_frequency: float,
+                     block: int = 1 << 16) -> tuple[float, FloatArray]:
+    """Least-squares fit of A sin(2 pi f t) + B cos(2 pi f t) + c: (amplitude sqrt(A^2+B^2), the fit).
+
+    By the normal equations, summed over blocks of ``block`` samples: the working memory is the fit plus
+    O(block), whatever the length. The three columns are nearly orthogonal over the windows analysed (at
+    least two forcing periods, see spectral_summary), so the normal equations lose nothing that matters."""
+    if t.shape != x.shape or t.ndim != 1 or t.size < 3:
+        raise AnalysisError(f"forced_component: t and x must be 1-D of one length >= 3, got {t.shape}, {x.shape}")
     w = 2.0 * np.pi * forcing_frequency
-    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
-    coefficients, *_ = np.linalg.lstsq(basis, x, rcond=None)
-    return float(np.hypot(coefficients[0], coefficients[1])), basis @ coefficients
+    gram = np.zeros((3, 3))
+    moments = np.zeros(3)
+    for lo in range(0, t.size, block):
+        phase = w * t[lo:lo + block]
+        basis = np.stack([np.sin(phase), np.cos(phase), np.ones_like(phase)])
+        gram += basis @ basis.T
+        moments += basis @ x[lo:lo + block]
+    coefficients = np.linalg.lstsq(gram, moments, rcond=None)[0]
+    fit = np.empty_like(x, dtype=np.float64)
+    for lo in range(0, t.size, block):
+        phase = w * t[lo:lo + block]
+        fit[lo:lo + block] = coefficients[0] * np.sin(phase) + coefficients[1] * np.cos(phase) + coefficients[2]
+    return float(np.hypot(coefficients[0], coefficients[1])), fit
 
 
 def matrix_pencil_poles(x: npt.ArrayLike, sample_period: float, order: int) -> tuple[npt.NDArray[np.complex128],
@@ -159,9 +181,9 @@ def dominant_root(t: FloatArray, x: FloatArray, forcing_frequency: float, sample
     (where the free motion is largest); that is fitted by a matrix pencil of ``order`` poles, and the pole
     with the largest contribution (|residue| x the RMS of exp(s t) over the fit) is returned. None when
     nothing is left above the noise."""
-    _, fit = forced_component(t, x, forcing_frequency)
-    remainder = x - fit
-    if np.sqrt(np.mean(remainder ** 2)) <= 1e-9 * max(np.sqrt(np.mean(x ** 2)), 1e-300):
+    _, remainder = forced_component(t, x, forcing_frequency)
+    np.subtract(x, remainder, out=remainder)  # x - fit, in the fit's memory (long runs)
+    if np.sqrt(np.dot(remainder, remainder)) <= 1e-9 * max(np.sqrt(np.dot(x, x)), 1e-300):
         return None
     step = max(1, int(np.ceil(remainder.size / max_samples)))
     if max_frequency is not None and max_frequency > 0:
@@ -193,30 +215,50 @@ class Tracking:
     peak_error_percent: float
 
 
+TRACKING_BLOCK = 1 << 16  # samples per block of the J1 correlation and the J2/J3 sums (bounds the memory)
+
+
 def tracking_criteria(commanded: npt.ArrayLike, measured: npt.ArrayLike, sample_rate: float,
-                      max_lag_s: float | None = None) -> Tracking:
+                      max_lag_s: float | None = None, block: int = TRACKING_BLOCK) -> Tracking:
     """J1: the lag (>= 0) maximising the cross-correlation of measured with commanded, refined by a parabola
     (sub-sample); J2 = RMS(measured - commanded) / RMS(commanded) x 100; J3 = max|measured - commanded| /
-    max|commanded| x 100 (no delay compensation: the error the substructure sees)."""
+    max|commanded| x 100 (no delay compensation: the error the substructure sees).
+
+    The correlation at lag l is sum_i (m[l + i] - mean m) (c[i] - mean c) w[i]^2, i < n - max_lag (the same
+    number of products at every lag: no bias towards small lags), w a symmetric Hann window (no edge
+    terms). It is summed over blocks of ``block`` samples, each by FFT, so the working memory is
+    O(block + max_lag) whatever the length of the run (the inputs excepted)."""
     c = _checked(commanded, "commanded")
     m = _checked(measured, "measured")
     if c.size != m.size:
         raise AnalysisError(f"commanded and measured differ in length ({c.size} vs {m.size})")
+    if block < 1:
+        raise AnalysisError(f"block must be >= 1 sample, got {block}")
     max_lag = c.size // 4 if max_lag_s is None else min(c.size - 2, max(2, round(max_lag_s * sample_rate)))
-    cc = c - c.mean()
-    mc = m - m.mean()
-    lags = np.arange(0, max_lag + 1)
-    length = c.size - max_lag  # the same number of products at every lag: no bias towards small lags
-    weighted = cc[:length] * sps.get_window("hann", length, fftbins=False) ** 2  # no edge terms
-    # correlation[lag] = sum_i mc[lag + i] weighted[i], lag = 0..max_lag (by FFT: O(n log n), not O(n lags))
-    correlation = sps.correlate(mc[:length + max_lag], weighted, mode="valid", method="fft")
+    c_mean, m_mean = float(c.mean()), float(m.mean())
+    length = c.size - max_lag
+    correlation = np.zeros(max_lag + 1)
+    square_error = square_commanded = 0.0
+    peak_error = peak_commanded = 0.0
+    for lo in range(0, c.size, block):
+        hi = min(lo + block, c.size)
+        if lo < length:
+            top = min(hi, length)
+            hann = 0.5 - 0.5 * np.cos((2.0 * np.pi / (length - 1)) * np.arange(lo, top))
+            weighted = (c[lo:top] - c_mean) * hann ** 2
+            # correlation[lag] += sum_i (m[lag + i] - mean) weighted[i], i in lo..top-1
+            correlation += sps.correlate(m[lo:top + max_lag] - m_mean, weighted, mode="valid", method="fft")
+        error = m[lo:hi] - c[lo:hi]
+        square_error += float(np.dot(error, error))
+        square_commanded += float(np.dot(c[lo:hi], c[lo:hi]))
+        peak_error = max(peak_error, float(np.max(np.abs(error))))
+        peak_commanded = max(peak_commanded, float(np.max(np.abs(c[lo:hi]))))
     best = int(np.argmax(correlation))
     shift = 0.0
-    if 0 < best < lags.size - 1:
+    if 0 < best < correlation.size - 1:
         a, b, d = correlation[best - 1:best + 2]
         denominator = a - 2.0 * b + d
         shift = 0.5 * (a - d) / denominator if denominator != 0.0 else 0.0
-    error = m - c
     return Tracking(delay=float((best + shift) / sample_rate),
-                    rms_error_percent=float(100.0 * np.sqrt(np.mean(error ** 2)) / np.sqrt(np.mean(c ** 2))),
-                    peak_error_percent=float(100.0 * np.max(np.abs(error)) / np.max(np.abs(c))))
+                    rms_error_percent=float(100.0 * np.sqrt(square_error / square_commanded)),
+                    peak_error_percent=float(100.0 * peak_error / peak_commanded))
