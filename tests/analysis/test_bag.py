@@ -80,6 +80,34 @@ def test_rosbags_reads_back_every_message_byte_for_byte(tmp_path: Path, storage:
     assert TYPES.deserialize_cdr(read["/load_cell"][5], WRENCH).wrench.force.z == 2.5
 
 
+def test_the_mcap_fast_path_writes_the_file_rosbags_writes(tmp_path: Path) -> None:
+    """Byte for byte: BagWriter's own message records against rosbags' Writer.write for the same calls (three
+    topics, stamps out of order, flushes and full 1 MiB chunks on the way)."""
+    rng = np.random.default_rng(11)
+    calls = [(("/interface_command", "/load_cell", "/big")[i % 3], 1_000_000_000 + int(rng.integers(-5, 5)) * 1000
+              + i * 1_000_000, command_bytes(i) if i % 3 == 0 else wrench_bytes(i) if i % 3 == 1 else
+              bytes(rng.integers(0, 256, int(rng.integers(1, 8000)), dtype=np.uint8))) for i in range(3000)]
+    bags = []
+    for name, fast in (("fast", True), ("rosbags", False)):
+        (tmp_path / name).mkdir()
+        bag = BagWriter(tmp_path / name / "bag")  # one bag name: the MCAP's metadata record holds it
+        assert bag._mcap is not None
+        if not fast:
+            bag._mcap = None  # every message through rosbags' Writer.write
+        for topic, msgtype in (("/interface_command", TRAJECTORY), ("/load_cell", WRENCH), ("/big", WRENCH)):
+            bag.add_topic(topic, msgtype, reliable_keep_last_qos(1000))
+        for i, (topic, stamp, data) in enumerate(calls):
+            bag.write(topic, stamp, data)
+            if i in (5, 6, 1500):
+                bag.flush()
+        bag.close()
+        bags.append(tmp_path / name / "bag")
+    fast_bag, reference = bags
+    assert (fast_bag / "bag.mcap").read_bytes() == (reference / "bag.mcap").read_bytes()
+    assert (fast_bag / "metadata.yaml").read_text() == (reference / "metadata.yaml").read_text()
+    assert sum(len(data) for _, _, data in calls) > 3 * 2**20  # several chunks closed at the limit
+
+
 def test_mcap_library_and_its_ros2_decoder_read_the_bag(tmp_path: Path) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

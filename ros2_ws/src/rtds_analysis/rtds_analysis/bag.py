@@ -11,11 +11,17 @@ most the messages of the last ``flush_period_s``. A killed bag has no ``metadata
 ``recover_bag`` (``rtds_bag_recover BAG``) reads every complete chunk of it sequentially and writes a new,
 complete bag next to it. On a clean close (also SIGINT/SIGTERM in recorder_node) the bag is complete.
 sqlite3 storage commits at close only (rosbags): prefer MCAP where a crash is possible.
+
+Speed (MCAP): ``BagWriter.write`` appends the message record to rosbags' open chunk itself, one
+``struct.pack`` and the bookkeeping rosbags' ``Writer.write`` and ``McapWriter.write`` do (counts, time
+range, chunk index, the 1 MiB chunk limit), in about a quarter of their time; the file is byte for byte the
+one rosbags writes (tested). Chunks, summary and metadata.yaml stay rosbags' own.
 """
 
 from __future__ import annotations
 
 import argparse
+import struct
 import sys
 import time
 from collections.abc import Iterator
@@ -30,6 +36,10 @@ from rosbags.typesys import Stores, get_typestore
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 MCAP_FILE = "{name}_0.mcap"
+# MCAP message record: opcode 0x05, record length, channel id, sequence, log time, publish time (then data)
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = _MESSAGE_RECORD.size - 9  # the record length counts what follows opcode and length
+_CHUNK_LIMIT = 2**20  # rosbags (pinned 0.11.9) closes the open chunk once it is larger than this
 
 
 class BagError(Exception):
@@ -75,6 +85,10 @@ class BagWriter:
         except (WriterError, OSError) as error:
             raise BagError(f"cannot create bag {self.path}: {error}") from None
         self._connections: dict[str, Any] = {}
+        opened = self._writer.storage
+        # the MCAP fast path needs rosbags' McapWriter as pinned (its open chunk and statistics)
+        self._mcap: Any = opened if opened is not None and all(
+            hasattr(opened, name) for name in ("chunk", "channel_stats", "close_chunk")) else None
         self.counts: dict[str, int] = {}
         self._last_flush_ns = time.monotonic_ns()
         self.closed = False
@@ -92,7 +106,34 @@ class BagWriter:
         self._writer.set_custom_data(key, value)
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
-        self._writer.write(self._connections[topic], int(timestamp_ns), data)
+        connection = self._connections[topic]
+        stamp = int(timestamp_ns)
+        mcap = self._mcap
+        if mcap is None:
+            self._writer.write(connection, stamp, data)
+        else:  # what rosbags' Writer.write and McapWriter.write do, the record in one pack
+            cid = connection.id
+            writer, chunk = self._writer, mcap.chunk
+            writer.counts[cid] += 1
+            mcap.channel_stats[cid] += 1
+            if stamp < writer.min_timestamp:
+                writer.min_timestamp = stamp
+            if stamp > writer.max_timestamp:
+                writer.max_timestamp = stamp
+            if stamp < mcap.message_start_time:
+                mcap.message_start_time = stamp
+            if stamp > mcap.message_end_time:
+                mcap.message_end_time = stamp
+            if stamp < chunk.message_start_time:
+                chunk.message_start_time = stamp
+            if stamp > chunk.message_end_time:
+                chunk.message_end_time = stamp
+            bio = chunk.bio
+            chunk.msgs[cid].append((stamp, bio.tell()))
+            bio.write(_MESSAGE_RECORD.pack(0x05, _MESSAGE_FIELDS + len(data), cid, 0, stamp, stamp))
+            bio.write(data)
+            if bio.tell() > _CHUNK_LIMIT:
+                mcap.close_chunk()
         self.counts[topic] += 1
         self.flush_if_due()
 
