@@ -101,6 +101,15 @@ def ros_env(domain: int) -> dict[str, str]:
                 OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
 
 
+def with_additions(env: dict[str, str], pythonpath: Path | None, extra_env: dict[str, str] | None) -> dict[str, str]:
+    """``env`` with ``pythonpath`` first on PYTHONPATH (e.g. a copy of rtds_common with another codec, or a
+    sitecustomize, imported before the installed packages) and ``extra_env`` set."""
+    if pythonpath is not None:
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(pythonpath), env.get("PYTHONPATH", "")]))
+    env.update(extra_env or {})
+    return env
+
+
 def shm_files() -> set[str]:
     try:
         return {name for name in os.listdir(SHM_DIR) if name.startswith(SHM_PREFIXES)}
@@ -225,9 +234,10 @@ class Load:
 
 
 def run_ring(round_trips: int, warmup: int = 200, codec: bool = False, timeout_s: float = 90.0,
-             work_us: float = 0.0) -> dict[str, Any]:
+             work_us: float = 0.0, pythonpath: Path | None = None,
+             extra_env: dict[str, str] | None = None) -> dict[str, Any]:
     domain = next_domain()
-    env = ros_env(domain)
+    env = with_additions(ros_env(domain), pythonpath, extra_env)
     token = secrets.token_hex(3)
     topics = [f"rtds_bench_ring_{token}_{k}" for k in "abc"]
     extra = (["--codec"] if codec else []) + (["--work-us", repr(work_us)] if work_us else [])
@@ -301,7 +311,7 @@ def _read_statuses(path: Path) -> dict[str, Any]:
 
 
 def run_nodes(preset: str, overrides: list[str], timeout_s: float, logdir: Path,
-              pythonpath: Path | None = None) -> dict[str, Any]:
+              pythonpath: Path | None = None, extra_env: dict[str, str] | None = None) -> dict[str, Any]:
     """Start the three nodes (private namespace) and a /diagnostics listener; return their final statuses.
 
     A node's last messages (end-of-run marker, final status) were lost at times when it exited right after
@@ -310,9 +320,7 @@ def run_nodes(preset: str, overrides: list[str], timeout_s: float, logdir: Path,
     repeated (``nodes_stepped``; counted in the result's ``lost_messages``).
     """
     domain = next_domain()
-    env = ros_env(domain)
-    if pythonpath is not None:  # e.g. a copy of rtds_common with another codec, imported before the installed one
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(pythonpath), env.get("PYTHONPATH", "")]))
+    env = with_additions(ros_env(domain), pythonpath, extra_env)
     namespace = f"/rtds_bench_{secrets.token_hex(3)}"
     logdir.mkdir(parents=True, exist_ok=True)
     listener_out = logdir / "diagnostics.jsonl"
@@ -361,13 +369,13 @@ LOST: dict[str, int] = {"runs": 0, "msd_status_lost": 0, "other_status_lost": 0,
 
 
 def nodes_stepped(delay_samples: int, samples: int, sensors: bool, logdir: Path, attempts: int = 3,
-                  pythonpath: Path | None = None) -> dict[str, Any]:
+                  pythonpath: Path | None = None, extra_env: dict[str, str] | None = None) -> dict[str, Any]:
     """One stepped run of the nodes alone; repeated (up to ``attempts``) when msd_node's final status was lost."""
     result: dict[str, Any] = {}
     for attempt in range(attempts):
         result = run_nodes("paper_section5", stepped_overrides(delay_samples, samples, sensors),
                            timeout_s=60.0 + samples / 200.0, logdir=logdir / f"attempt{attempt}",
-                           pythonpath=pythonpath)
+                           pythonpath=pythonpath, extra_env=extra_env)
         result["samples_per_s"] = _samples_per_s(result)
         result["attempts"] = attempt + 1
         LOST["runs"] += 1

@@ -27,12 +27,15 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from rtds_common import trajectory_codec
 from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder, decode_joint_state_position
 from rtds_common.trajectory_codec import (
     FIELDS,
     TrajectoryBatch,
     TrajectoryFormatError,
+    decode_one_point,
     decode_trajectory,
+    encode_one_point,
     encode_trajectory,
 )
 
@@ -154,6 +157,42 @@ def test_decode_inverts_encode(present: tuple[bool, ...]) -> None:
         data = encode(case)
         assert_batch_equals(decode_trajectory(data), case)
         assert_batch_equals(decode_trajectory(data), case)  # second time: the one-point template path
+
+
+@pytest.mark.parametrize("present", PRESENCE, ids=presence_id)
+def test_one_point_with_plain_numbers_is_the_array_codec(present: tuple[bool, ...]) -> None:
+    """encode_one_point writes encode_trajectory's bytes; decode_one_point reads decode_trajectory's values,
+    but only for a layout decode_trajectory has seen, and only for one-point messages of that frame id."""
+    rng = np.random.default_rng(3000 + sum(1 << i for i, p in enumerate(present) if p))
+    for _ in range(20):
+        case = make_case(rng, present, 1)
+        case["offsets_ns"] = case["offsets_ns"] - int(rng.integers(0, 2)) * 7000 * NS  # negative offsets too
+        scalars = [None if v is None else float(v[0]) for v in case["values"]]
+        data = encode_one_point(case["stamp_ns"], int(case["offsets_ns"][0]), case["joint_name"], *scalars,
+                                frame_id=case["frame_id"])
+        assert data == encode(case)
+        trajectory_codec._DECODE_TEMPLATES.clear()  # room for this layout (a few are kept per length)
+        assert decode_one_point(data, case["frame_id"]) is None  # a layout not seen yet
+        decode_trajectory(data)  # now it is (the first decode of a layout takes the general path)
+        point = decode_one_point(data, case["frame_id"])
+        assert point is not None
+        assert (point.stamp_ns, point.offset_ns) == (case["stamp_ns"], int(case["offsets_ns"][0]))
+        assert [point.position, point.velocity, point.acceleration, point.effort] == scalars
+        assert decode_one_point(data, case["frame_id"] + "_other") is None
+        garbled = bytearray(data)
+        garbled[5 + 8 + len(case["frame_id"])] ^= 0x01  # inside the joint name's length field or padding
+        assert decode_one_point(bytes(garbled), case["frame_id"]) is None
+        two = make_case(rng, present, 2)
+        assert decode_one_point(encode(two), two["frame_id"]) is None
+
+
+def test_one_point_encoder_refuses_times_beyond_int32_seconds_like_the_array_encoder() -> None:
+    for stamp in (2**31 * NS, -(2**31 + 1) * NS):
+        with pytest.raises(struct.error) as from_arrays:
+            encode_trajectory(stamp, np.zeros(1, np.int64), "interface", positions=np.ones(1))
+        with pytest.raises(struct.error) as from_numbers:
+            encode_one_point(stamp, 0, "interface", position=1.0)
+        assert str(from_numbers.value) == str(from_arrays.value)
 
 
 # --- malformed input ------------------------------------------------------------------------------

@@ -131,17 +131,30 @@ class BeamNode(LoopNode):
         self.profiles += 1
 
     def _on_command(self, data: bytes) -> None:
+        point = self.take_one_point(data, ("position", "velocity", "acceleration"))
+        if point is not None:  # one command as plain numbers (the same as the batch path below, faster)
+            assert point.position is not None and point.velocity is not None and point.acceleration is not None
+            time_ns = point.stamp_ns + point.offset_ns
+            first = self._first_sample(time_ns, time_ns)
+            if first is None:
+                return
+            measured = self.driver.apply(point.position, point.velocity, point.acceleration)
+            if self.profile is not None and first % self.profile_every == 0:
+                self._publish_profile(time_ns)
+            self.applied += 1
+            self.next_index = first + 1
+            self.publish_one(self.publisher, point.stamp_ns, point.offset_ns, position=measured.tip_displacement_m,
+                             effort=measured.force_n)
+            if self.sensors:
+                self._publish_sensor_sample(time_ns, measured.tip_displacement_m, measured.force_n, point.velocity)
+            return
         batch = self.take_batch(data, ACTUATOR_COMMAND, ("positions", "velocities", "accelerations"))
         if batch is None:
             return
         assert batch.positions is not None and batch.velocities is not None and batch.accelerations is not None
-        h = self.sample_period_ns
-        if not self.stepped:  # how late the actuator executes the sample against its nominal time
-            self.execution_lags_ns.append(time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
-        first = round((batch.stamp_ns + int(batch.offsets_ns[0])) / h)
-        if self.stepped and first != self.next_index:
-            self.out_of_order += 1
-            self.failure = self.failure or f"actuator command for sample {first}, expected {self.next_index}"
+        first = self._first_sample(int(batch.stamp_ns) + int(batch.offsets_ns[0]),
+                                   int(batch.stamp_ns + batch.offsets_ns[-1]))
+        if first is None:
             return
         forces = np.empty(batch.size)
         positions = np.empty(batch.size)
@@ -162,12 +175,27 @@ class BeamNode(LoopNode):
         if self.sensors:
             self._publish_sensors(batch.sample_times_ns(), positions, forces, batch.velocities)
 
+    def _first_sample(self, first_ns: int, last_ns: int) -> int | None:
+        """The sample index of a command's first point (executed at ``first_ns``); real time: note how late
+        the last one (``last_ns``) is executed; stepped: None (and a failure) unless it is the next sample."""
+        if not self.stepped:  # how late the actuator executes the sample against its nominal time
+            self.execution_lags_ns.append(time.time_ns() - last_ns)
+        first = round(first_ns / self.sample_period_ns)
+        if self.stepped and first != self.next_index:
+            self.out_of_order += 1
+            self.failure = self.failure or f"actuator command for sample {first}, expected {self.next_index}"
+            return None
+        return first
+
     def _publish_sensors(self, times_ns: np.ndarray, positions: np.ndarray, forces: np.ndarray,
                          velocities: np.ndarray) -> None:
-        assert self.load_cell is not None and self.encoder is not None
         for t, x, f, v in zip(times_ns.tolist(), positions.tolist(), forces.tolist(), velocities.tolist(), strict=True):
-            self.load_cell.publish(self.wrench_bytes.encode(t, 0.0, 0.0, f))
-            self.encoder.publish(self.joint_state_bytes.encode(t, x, v))
+            self._publish_sensor_sample(t, x, f, v)
+
+    def _publish_sensor_sample(self, time_ns: int, position: float, force: float, velocity: float) -> None:
+        assert self.load_cell is not None and self.encoder is not None
+        self.load_cell.publish(self.wrench_bytes.encode(time_ns, 0.0, 0.0, force))
+        self.encoder.publish(self.joint_state_bytes.encode(time_ns, position, velocity))
 
     def run(self) -> int:
         publishers = [self.publisher] + ([self.load_cell] if self.load_cell is not None else [])

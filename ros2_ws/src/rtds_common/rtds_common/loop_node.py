@@ -43,7 +43,15 @@ from rtds_common.runtime import (
     enter_fifo_scheduling,
 )
 from rtds_common.topics import JOINT_NAME
-from rtds_common.trajectory_codec import TrajectoryBatch, TrajectoryFormatError, decode_trajectory, encode_trajectory
+from rtds_common.trajectory_codec import (
+    OnePoint,
+    TrajectoryBatch,
+    TrajectoryFormatError,
+    decode_one_point,
+    decode_trajectory,
+    encode_one_point,
+    encode_trajectory,
+)
 from rtds_core.validation import ParameterError
 
 NS = 1_000_000_000
@@ -122,6 +130,25 @@ class LoopNode(Node):
 
     def publish_batch(self, publisher: Any, stamp_ns: int, offsets_ns: np.ndarray, **fields: Any) -> None:
         publisher.publish(encode_trajectory(stamp_ns, offsets_ns, JOINT_NAME, **fields))
+
+    def publish_one(self, publisher: Any, stamp_ns: int, offset_ns: int, position: float | None = None,
+                    velocity: float | None = None, acceleration: float | None = None,
+                    effort: float | None = None) -> None:
+        """``publish_batch`` of one point from plain numbers (the same bytes, without numpy)."""
+        publisher.publish(encode_one_point(stamp_ns, offset_ns, JOINT_NAME, position, velocity, acceleration, effort))
+
+    def take_one_point(self, data: bytes, required: tuple[str, ...]) -> OnePoint | None:
+        """The fast path of ``take_batch`` (every message of the real-time loop and of the stepped loop at a
+        one-sample delay): a one-point message of a layout already seen, with the ``required`` OnePoint
+        fields, as plain numbers (counted as received); None: anything else, for ``take_batch``."""
+        point = decode_one_point(data)
+        if point is None:
+            return None
+        for name in required:
+            if getattr(point, name) is None:
+                return None
+        self.received += 1
+        return point
 
     def take_batch(self, data: bytes, topic: str, required: tuple[str, ...]) -> TrajectoryBatch | None:
         """Decode a loop message; count and log a malformed one, note the end marker (None: nothing to do)."""

@@ -20,6 +20,12 @@ for that layout, so the bytes are the same by construction. Decoding: a message 
 only if all its constant bytes equal those of a message the general decoder parsed before (same length
 too), so it has the same layout and the general decoder would return the same batch; anything else goes
 through the general decoder. About 1-3 us per call instead of 15-50 us.
+
+``encode_one_point`` / ``decode_one_point`` are that fast path with plain floats and ints instead of numpy
+arrays (``OnePoint``): in the running graph, where each node wakes once per message with cold caches, the
+arrays and the batch object cost several times their hot-loop time (measured: bench/hop_timing.py). The
+bytes are those of ``encode_trajectory``; ``decode_one_point`` returns None for anything that is not a
+one-point message of a layout already seen (the caller then uses ``decode_trajectory``).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import functools
 import struct
 import typing
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -65,6 +72,17 @@ class TrajectoryBatch:
 
     def sample_times_ns(self) -> IntArray:
         return np.asarray(self.stamp_ns + self.offsets_ns, dtype=np.int64)
+
+
+class OnePoint(NamedTuple):
+    """The single point of a one-point batch as plain numbers; an absent field is None."""
+
+    stamp_ns: int  # header stamp
+    offset_ns: int  # the point's time_from_start
+    position: float | None
+    velocity: float | None
+    acceleration: float | None
+    effort: float | None
 
 
 def _align(offset: int, size: int) -> int:
@@ -229,25 +247,49 @@ def encode_trajectory(
             if value is not None and not (type(value) is np.ndarray and value.shape == (1,) and value.dtype is _F8):
                 break
         else:
-            sec, nanosec = divmod(int(stamp_ns), NANOSECONDS_PER_SECOND)
-            point_sec, point_nanosec = divmod(int(offsets_ns[0]), NANOSECONDS_PER_SECOND)
-            if _INT32_MIN <= point_sec <= _INT32_MAX and _INT32_MIN <= sec <= _INT32_MAX:
-                template = _encode_template((positions is not None, velocities is not None,
-                                             accelerations is not None, effort is not None), joint_name, frame_id)
-                args = list(template.args)
-                variables = template.variables
-                args[variables[0]] = sec
-                args[variables[1]] = nanosec
-                slot = 2
-                for value in values:
-                    if value is not None:
-                        args[variables[slot]] = float(typing.cast(FloatArray, value)[0])
-                        slot += 1
-                args[variables[slot]] = point_sec
-                args[variables[slot + 1]] = point_nanosec
-                return template.struct.pack(*args)
+            scalars = [None if value is None else float(typing.cast(FloatArray, value)[0]) for value in values]
+            packed = _pack_one_point(int(stamp_ns), int(offsets_ns[0]), joint_name, scalars, frame_id)
+            if packed is not None:
+                return packed
     return _encode_general(stamp_ns, offsets_ns, joint_name, positions, velocities, accelerations, effort,
                            frame_id=frame_id)
+
+
+def encode_one_point(stamp_ns: int, offset_ns: int, joint_name: str, position: float | None = None,
+                     velocity: float | None = None, acceleration: float | None = None,
+                     effort: float | None = None, frame_id: str = "") -> bytes:
+    """``encode_trajectory`` of one point from plain numbers (the same bytes, without numpy)."""
+    packed = _pack_one_point(stamp_ns, offset_ns, joint_name, [position, velocity, acceleration, effort], frame_id)
+    if packed is not None:
+        return packed
+    one = np.array([offset_ns], dtype=np.int64)
+    arrays = [None if v is None else np.array([v], dtype=np.float64)
+              for v in (position, velocity, acceleration, effort)]
+    return _encode_general(stamp_ns, one, joint_name, arrays[0], arrays[1], arrays[2], arrays[3], frame_id=frame_id)
+
+
+def _pack_one_point(stamp_ns: int, offset_ns: int, joint_name: str, values: list[float | None],
+                    frame_id: str) -> bytes | None:
+    """The one-point template packed with these values (FIELDS order, None = absent); None when a time
+    does not fit the message's int32 seconds (the general path then raises the error)."""
+    sec, nanosec = divmod(stamp_ns, NANOSECONDS_PER_SECOND)
+    point_sec, point_nanosec = divmod(offset_ns, NANOSECONDS_PER_SECOND)
+    if not (_INT32_MIN <= point_sec <= _INT32_MAX and _INT32_MIN <= sec <= _INT32_MAX):
+        return None
+    template = _encode_template((values[0] is not None, values[1] is not None, values[2] is not None,
+                                 values[3] is not None), joint_name, frame_id)
+    args = list(template.args)
+    variables = template.variables
+    args[variables[0]] = sec
+    args[variables[1]] = nanosec
+    slot = 2
+    for value in values:
+        if value is not None:
+            args[variables[slot]] = value
+            slot += 1
+    args[variables[slot]] = point_sec
+    args[variables[slot + 1]] = point_nanosec
+    return template.struct.pack(*args)
 
 
 def _encode_general(
@@ -315,30 +357,58 @@ def _read_string(body: memoryview, offset: int) -> tuple[str, int]:
 def decode_trajectory(data: bytes) -> TrajectoryBatch:
     """Parse a JointTrajectory batch written by ``encode_trajectory`` (or any publisher using the same
     one-joint, 0-or-1-values-per-field layout). Raises TrajectoryFormatError for anything else."""
-    templates = _DECODE_TEMPLATES.get(len(data))
-    if templates is not None:
-        for template in templates:
-            values = template.struct.unpack(data)
-            if tuple([values[i] for i in template.constant_indices]) != template.constants:
-                continue
-            v = [values[i] for i in template.variables]
-            arrays: list[FloatArray | None] = []
-            slot = 2
-            for has in template.present:
-                if has:
-                    arrays.append(np.array([v[slot]], dtype=np.float64))
-                    slot += 1
-                else:
-                    arrays.append(None)
-            return TrajectoryBatch(v[0] * NANOSECONDS_PER_SECOND + v[1],
-                                   np.array([v[slot] * NANOSECONDS_PER_SECOND + v[slot + 1]], dtype=np.int64),
-                                   arrays[0], arrays[1], arrays[2], arrays[3], template.joint_name, template.frame_id)
+    matched = _match_decode_template(data)
+    if matched is not None:
+        template, v = matched
+        arrays: list[FloatArray | None] = []
+        slot = 2
+        for has in template.present:
+            if has:
+                arrays.append(np.array([v[slot]], dtype=np.float64))
+                slot += 1
+            else:
+                arrays.append(None)
+        return TrajectoryBatch(v[0] * NANOSECONDS_PER_SECOND + v[1],
+                               np.array([v[slot] * NANOSECONDS_PER_SECOND + v[slot + 1]], dtype=np.int64),
+                               arrays[0], arrays[1], arrays[2], arrays[3], template.joint_name, template.frame_id)
     try:
         return _decode_general(data, remember=True)
     except (struct.error, ValueError, IndexError, TypeError) as error:  # truncated or garbled beyond the checks
         if isinstance(error, TrajectoryFormatError):
             raise
         raise TrajectoryFormatError(f"malformed JointTrajectory: {error}") from None
+
+
+def decode_one_point(data: bytes, frame_id: str = "") -> OnePoint | None:
+    """The point of a one-point message of a layout already seen by ``decode_trajectory`` with this
+    ``frame_id`` (plain numbers, no numpy); None for anything else: then call ``decode_trajectory``, which
+    parses it (and learns its layout) or raises."""
+    matched = _match_decode_template(data)
+    if matched is None or matched[0].frame_id != frame_id:
+        return None
+    template, v = matched
+    present = template.present
+    slot = 2
+    fields: list[float | None] = [None, None, None, None]
+    for i in range(4):
+        if present[i]:
+            fields[i] = v[slot]
+            slot += 1
+    return OnePoint(v[0] * NANOSECONDS_PER_SECOND + v[1], v[slot] * NANOSECONDS_PER_SECOND + v[slot + 1],
+                    fields[0], fields[1], fields[2], fields[3])
+
+
+def _match_decode_template(data: bytes) -> tuple[_OnePointTemplate, list[typing.Any]] | None:
+    """(template, its variable values in order) if a remembered one-point layout has all of data's
+    constant bytes; None otherwise."""
+    templates = _DECODE_TEMPLATES.get(len(data))
+    if templates is not None:
+        for template in templates:
+            values = template.struct.unpack(data)
+            if tuple([values[i] for i in template.constant_indices]) != template.constants:
+                continue
+            return template, [values[i] for i in template.variables]
+    return None
 
 
 def _remember_decode_template(data: bytes, point_offset: int, present: tuple[bool, bool, bool, bool],

@@ -57,6 +57,19 @@ class MsdNode(LoopNode):
 
     # --- stepped ----------------------------------------------------------------------------
     def _on_force(self, data: bytes) -> None:
+        point = self.take_one_point(data, ("effort",))
+        if point is not None:  # one force as plain numbers (the same as the batch path below, faster)
+            assert point.effort is not None
+            first = self._force_index(point.stamp_ns, point.offset_ns)
+            if not self.stepped:
+                self.pending_forces[first - self.realtime_index_offset] = (
+                    point.effort, point.stamp_ns + point.offset_ns - self.delay_ns)
+            elif self._stepped_force_fits(first):
+                command = self.msd.advance(point.effort)
+                self.index += 1
+                self.publish_one(self.publisher, self.index * self.sample_period_ns, 0, command.displacement_m,
+                                 command.velocity_m_per_s, command.acceleration_m_per_s2)
+            return
         batch = self.take_batch(data, INTERFACE_FORCE, ("effort",))
         if batch is None:
             return
@@ -67,12 +80,7 @@ class MsdNode(LoopNode):
                 source_ns = int(batch.stamp_ns) + int(batch.offsets_ns[i]) - self.delay_ns
                 self.pending_forces[first + i] = (float(batch.effort[i]), source_ns)
             return
-        if self.index >= self.sample_count:
-            return  # forces the lookahead produced beyond the end of the run
-        first_index = self._force_index(batch.stamp_ns, int(batch.offsets_ns[0]))
-        if first_index != self.index + 1:
-            self.failure = f"force for sample {first_index} arrived, expected {self.index + 1}"
-            self.get_logger().error(self.failure)
+        if not self._stepped_force_fits(self._force_index(batch.stamp_ns, int(batch.offsets_ns[0]))):
             return
         count = min(batch.size, self.sample_count - self.index)
         xs = np.empty(count)
@@ -84,6 +92,17 @@ class MsdNode(LoopNode):
         start = self.index + 1
         self.index += count
         self._publish_commands(start, xs, vs, accs)
+
+    def _stepped_force_fits(self, first_index: int) -> bool:
+        """Stepped: forces whose first sample is ``first_index`` are the next ones (else: failure) and the run
+        is not over (forces the lookahead produced beyond its end are dropped)."""
+        if self.index >= self.sample_count:
+            return False
+        if first_index != self.index + 1:
+            self.failure = f"force for sample {first_index} arrived, expected {self.index + 1}"
+            self.get_logger().error(self.failure)
+            return False
+        return True
 
     def _exercise_msd(self) -> None:
         msd = copy.deepcopy(self.msd)
@@ -172,10 +191,8 @@ class MsdNode(LoopNode):
                         self.loop_delays_ns.append(time.time_ns() - self.latest_force_source_ns)
                     command = self.msd.advance(self.latest_force)
                 self.index = k
-                self.publish_batch(self.publisher, epoch + k * h, np.zeros(1, np.int64),
-                                   positions=np.array([command.displacement_m]),
-                                   velocities=np.array([command.velocity_m_per_s]),
-                                   accelerations=np.array([command.acceleration_m_per_s2]))
+                self.publish_one(self.publisher, epoch + k * h, 0, command.displacement_m, command.velocity_m_per_s,
+                                 command.acceleration_m_per_s2)
         finally:
             gc.enable()
         self.publish_end(self.publisher)

@@ -51,41 +51,62 @@ class TransferNode(LoopNode):
         self.arrival_delays_ns: list[int] = []
 
     def _on_command(self, data: bytes) -> None:
+        h = self.sample_period_ns
+        point = self.take_one_point(data, ("position", "velocity", "acceleration"))
+        if point is not None:  # one command as plain numbers (the same as the batch path below, faster)
+            assert point.position is not None and point.velocity is not None and point.acceleration is not None
+            if self.epoch_ns is None:
+                self.epoch_ns = 0 if self.stepped else point.stamp_ns
+            time_ns = point.stamp_ns + point.offset_ns
+            if not self.stepped:
+                self.arrival_delays_ns.append(time.time_ns() - time_ns)
+            if self._push(round((time_ns - self.epoch_ns) / h), point.position, point.velocity, point.acceleration) \
+                    and self.stepped:
+                self._release_up_to(self.pushed + self.delay_line.whole_samples)
+            return
         batch = self.take_batch(data, INTERFACE_COMMAND, ("positions", "velocities", "accelerations"))
         if batch is None:
             return
         assert batch.positions is not None and batch.velocities is not None and batch.accelerations is not None
-        h = self.sample_period_ns
         if self.epoch_ns is None:
             self.epoch_ns = 0 if self.stepped else int(batch.stamp_ns)
         if not self.stepped:
             self.arrival_delays_ns.append(time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
         times = batch.sample_times_ns() - self.epoch_ns
         for i in range(batch.size):
-            index = round(int(times[i]) / h)
-            if index <= self.pushed:
-                self.out_of_order += 1
-                continue
-            if index > self.pushed + 1:
-                self.missing += index - self.pushed - 1
-                self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
+            if not self._push(round(int(times[i]) / h), float(batch.positions[i]), float(batch.velocities[i]),
+                              float(batch.accelerations[i])):
                 return
-            self.delay_line.push(Command(index * self.setup.sample_period, float(batch.positions[i]),
-                                         float(batch.velocities[i]), float(batch.accelerations[i])))
-            self.pushed = index
         if self.stepped:
             self._release_up_to(self.pushed + self.delay_line.whole_samples)
+
+    def _push(self, index: int, position: float, velocity: float, acceleration: float) -> bool:
+        """Command ``index`` into the delay line: a repeated or older one is skipped (out_of_order), a gap is
+        a failure (False: stop handling this message)."""
+        if index <= self.pushed:
+            self.out_of_order += 1
+            return True
+        if index > self.pushed + 1:
+            self.missing += index - self.pushed - 1
+            self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
+            return False
+        self.delay_line.push(Command(index * self.setup.sample_period, position, velocity, acceleration))
+        self.pushed = index
+        return True
 
     def _release_up_to(self, last: int) -> None:
         first = self.released + 1
         if last < first:
             return
-        count = last - first + 1
-        xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
-        for i in range(count):
-            command = self.delay_line.delayed_at(first + i)
-            xs[i], vs[i], accs[i] = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
-        self._publish(first, xs, vs, accs)
+        if last == first:
+            self._publish_one_sample(first, self.delay_line.delayed_at(first))
+        else:
+            count = last - first + 1
+            xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
+            for i in range(count):
+                command = self.delay_line.delayed_at(first + i)
+                xs[i], vs[i], accs[i] = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
+            self._publish(first, xs, vs, accs)
         self.released = last
 
     def _publish(self, first: int, xs: np.ndarray, vs: np.ndarray, accs: np.ndarray) -> None:
@@ -94,6 +115,12 @@ class TransferNode(LoopNode):
         source = self.epoch_ns + first * h - self.delay_ns
         offsets = np.arange(xs.size, dtype=np.int64) * h + self.delay_ns
         self.publish_batch(self.publisher, source, offsets, positions=xs, velocities=vs, accelerations=accs)
+
+    def _publish_one_sample(self, k: int, command: Command) -> None:
+        """``_publish`` of the one sample k (plain numbers: the same bytes)."""
+        assert self.epoch_ns is not None
+        self.publish_one(self.publisher, self.epoch_ns + k * self.sample_period_ns - self.delay_ns, self.delay_ns,
+                         command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
 
     def run(self) -> int:
         if not self.wait_for_peers([self.publisher], [INTERFACE_COMMAND]):
@@ -151,8 +178,7 @@ class TransferNode(LoopNode):
                 held = self.delay_line.delayed_at(k)
             except LookupError:  # not arrived, or (after a long stall) already overwritten: hold, count
                 self.late += 1
-            self._publish(k, np.array([held.displacement_m]), np.array([held.velocity_m_per_s]),
-                          np.array([held.acceleration_m_per_s2]))
+            self._publish_one_sample(k, held)
             self.released = k
             k += 1
         gc.enable()
