@@ -149,7 +149,7 @@ def run_recorder(rate_hz: float, duration_s: float, work: Path) -> dict[str, Any
 def part_recorder(quick: bool, work: Path) -> dict[str, Any]:
     duration = 3.0 if quick else 10.0
     runs = []
-    for rate in ((2000.0, 8000.0) if quick else (2000.0, 5000.0, 8000.0, 11000.0, 14000.0)):
+    for rate in ((2000.0, 8000.0) if quick else (2000.0, 5000.0, 8000.0, 9000.0, 10000.0, 11000.0, 14000.0)):
         runs.append(run_recorder(rate, duration, work))
         print(f"[bench_analysis] recorder at {rate:g} ticks/s: {runs[-1]}", file=sys.stderr, flush=True)
     clean = [r for r in runs if r.get("lost") == 0]
@@ -201,6 +201,11 @@ def part_offline(quick: bool, work: Path) -> dict[str, Any]:
     return {**long, "short": short, "rss_bytes_per_sample": growth}
 
 
+def pair_cpus(run: dict[str, Any]) -> float:
+    """CPUs that publisher and recorder used together at one rate (CPU per message x messages per second)."""
+    return (run["publisher_cpu_us_per_message"] + run["recorder_cpu_us_per_message"]) * 1e-6 * run["published_per_s"]
+
+
 def render(result: dict[str, Any], number: str = "7") -> tuple[list[tuple[str, str, str, str, str]], str]:
     rows: list[tuple[str, str, str, str, str]] = []
     lines = ["### 7. Recording and offline analysis (bench/bench_analysis.py)", ""]
@@ -210,28 +215,26 @@ def render(result: dict[str, Any], number: str = "7") -> tuple[list[tuple[str, s
                   "published = what `sample_publisher.py` managed to send, recorded = metadata.yaml counts.", "",
                   "CPU per message: the publisher's while it published (all its threads), the recorder's from the "
                   "publisher's first tick to its own exit (all its threads: Fast DDS receive, take, MCAP write, "
-                  "the drain and closing the bag).", "",
+                  "the drain and closing the bag); both fall as the rate rises (more messages per wake-up). "
+                  f"CPUs used: what the two together used of this machine's {recorder['cpus']} while it ran.", "",
                   "| tick rate asked | published msg/s | published | recorded | lost | publisher CPU per message "
-                  "| recorder CPU per message |", "|---|---|---|---|---|---|---|"]
+                  "| recorder CPU per message | CPUs used |", "|---|---|---|---|---|---|---|---|"]
         for run in recorder["runs"]:
             if "error" in run:
-                lines.append(f"| {run['rate_hz']:g}/s | {run['error']} | | | | | |")
+                lines.append(f"| {run['rate_hz']:g}/s | {run['error']} | | | | | | |")
             else:
                 lines.append(f"| {run['rate_hz']:g}/s | {run['published_per_s']:.0f} | {run['published']} | "
                              f"{run['recorded']} | {run['lost']} | {run['publisher_cpu_us_per_message']:.1f} us | "
-                             f"{run['recorder_cpu_us_per_message']:.1f} us |")
+                             f"{run['recorder_cpu_us_per_message']:.1f} us | {pair_cpus(run):.2f} |")
         best = recorder["best_zero_loss_per_s"]
         lines.append("")
-        run = recorder.get("best_run")
-        if run:
-            pair = run["publisher_cpu_us_per_message"] + run["recorder_cpu_us_per_message"]
-            cpus = recorder["cpus"]
-            lines += [f"Why the figure stops there: publisher and recorder share this machine's {cpus} CPUs. At "
-                      f"{best:.0f} msg/s they needed {pair:.1f} us of CPU per message together, "
-                      f"{pair * 1e-6 * best:.2f} CPUs; the pair cannot go beyond about {cpus / (pair * 1e-6):.0f} "
-                      f"msg/s here, whatever the recorder does. The recorder's own cost, "
-                      f"{run['recorder_cpu_us_per_message']:.1f} us per message, is "
-                      f"{1 / (run['recorder_cpu_us_per_message'] * 1e-6):.0f} msg/s on one CPU of its own.", ""]
+        lossy = [run for run in recorder["runs"] if run.get("lost")]
+        if lossy:
+            first = min(lossy, key=lambda run: run["published_per_s"])
+            lines += [f"The first losses ({first['lost']} of {first['published']}) came at "
+                      f"{first['published_per_s']:.0f} msg/s, with publisher and recorder using "
+                      f"{pair_cpus(first):.2f} of the {recorder['cpus']} CPUs: the test publisher shares the "
+                      "machine with the recorder, so this figure is the pair's, not the recorder's alone.", ""]
         rows.append((number, "recorder_node: messages/s recorded with zero loss (highest rate tried)",
                      f"{best:.0f} msg/s", f">= {RECORDER_GOAL:.0f} msg/s",
                      "PASS" if best >= RECORDER_GOAL else "MISS"))
