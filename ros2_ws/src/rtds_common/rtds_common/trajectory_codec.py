@@ -357,19 +357,11 @@ def _read_string(body: memoryview, offset: int) -> tuple[str, int]:
 def decode_trajectory(data: bytes) -> TrajectoryBatch:
     """Parse a JointTrajectory batch written by ``encode_trajectory`` (or any publisher using the same
     one-joint, 0-or-1-values-per-field layout). Raises TrajectoryFormatError for anything else."""
-    matched = _match_decode_template(data)
+    matched = _match_one_point(data)
     if matched is not None:
-        template, v = matched
-        arrays: list[FloatArray | None] = []
-        slot = 2
-        for has in template.present:
-            if has:
-                arrays.append(np.array([v[slot]], dtype=np.float64))
-                slot += 1
-            else:
-                arrays.append(None)
-        return TrajectoryBatch(v[0] * NANOSECONDS_PER_SECOND + v[1],
-                               np.array([v[slot] * NANOSECONDS_PER_SECOND + v[slot + 1]], dtype=np.int64),
+        template, point = matched
+        arrays = [None if value is None else np.array([value], dtype=np.float64) for value in point[2:]]
+        return TrajectoryBatch(point.stamp_ns, np.array([point.offset_ns], dtype=np.int64),
                                arrays[0], arrays[1], arrays[2], arrays[3], template.joint_name, template.frame_id)
     try:
         return _decode_general(data, remember=True)
@@ -383,31 +375,31 @@ def decode_one_point(data: bytes, frame_id: str = "") -> OnePoint | None:
     """The point of a one-point message of a layout already seen by ``decode_trajectory`` with this
     ``frame_id`` (plain numbers, no numpy); None for anything else: then call ``decode_trajectory``, which
     parses it (and learns its layout) or raises."""
-    matched = _match_decode_template(data)
+    matched = _match_one_point(data)
     if matched is None or matched[0].frame_id != frame_id:
         return None
-    template, v = matched
-    present = template.present
-    slot = 2
-    fields: list[float | None] = [None, None, None, None]
-    for i in range(4):
-        if present[i]:
-            fields[i] = v[slot]
-            slot += 1
-    return OnePoint(v[0] * NANOSECONDS_PER_SECOND + v[1], v[slot] * NANOSECONDS_PER_SECOND + v[slot + 1],
-                    fields[0], fields[1], fields[2], fields[3])
+    return matched[1]
 
 
-def _match_decode_template(data: bytes) -> tuple[_OnePointTemplate, list[typing.Any]] | None:
-    """(template, its variable values in order) if a remembered one-point layout has all of data's
-    constant bytes; None otherwise."""
+def _match_one_point(data: bytes) -> tuple[_OnePointTemplate, OnePoint] | None:
+    """(template, the point) if a remembered one-point layout has all of data's constant bytes; None
+    otherwise."""
     templates = _DECODE_TEMPLATES.get(len(data))
-    if templates is not None:
-        for template in templates:
-            values = template.struct.unpack(data)
-            if tuple([values[i] for i in template.constant_indices]) != template.constants:
-                continue
-            return template, [values[i] for i in template.variables]
+    if templates is None:
+        return None
+    for template in templates:
+        values = template.struct.unpack(data)
+        if tuple([values[i] for i in template.constant_indices]) != template.constants:
+            continue
+        v = [values[i] for i in template.variables]
+        fields: list[float | None] = [None, None, None, None]
+        slot = 2
+        for i, has in enumerate(template.present):
+            if has:
+                fields[i] = v[slot]
+                slot += 1
+        return template, OnePoint(v[0] * NANOSECONDS_PER_SECOND + v[1], v[slot] * NANOSECONDS_PER_SECOND + v[slot + 1],
+                                  fields[0], fields[1], fields[2], fields[3])
     return None
 
 
