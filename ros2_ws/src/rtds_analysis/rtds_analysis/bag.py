@@ -114,8 +114,6 @@ class BagWriter:
         else:  # what rosbags' Writer.write and McapWriter.write do, the record in one pack
             cid = connection.id
             writer, chunk = self._writer, mcap.chunk
-            writer.counts[cid] += 1
-            mcap.channel_stats[cid] += 1
             if stamp < writer.min_timestamp:
                 writer.min_timestamp = stamp
             if stamp > writer.max_timestamp:
@@ -132,6 +130,10 @@ class BagWriter:
             chunk.msgs[cid].append((stamp, bio.tell()))
             bio.write(_MESSAGE_RECORD.pack(0x05, _MESSAGE_FIELDS + len(data), cid, 0, stamp, stamp))
             bio.write(data)
+            # counted right after the record is written, as rosbags does: a KeyboardInterrupt (SIGINT in
+            # recorder_node) between the two would leave metadata.yaml counting a message the file lacks
+            mcap.channel_stats[cid] += 1
+            writer.counts[cid] += 1
             if bio.tell() > _CHUNK_LIMIT:
                 mcap.close_chunk()
         self.counts[topic] += 1
