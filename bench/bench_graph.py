@@ -20,7 +20,9 @@ Figures:
 * **realtime** (paper_experiment, 17 ms, 1 kHz, 60 s; through the runner with its default SCHED_FIFO 20, then
   the same with normal scheduling, then the nodes alone): on-time fraction (goal >= 99.9 %),
   period jitter p50/p99, lateness, the added loop delay over the injected one (beam execution lag, goal
-  p50 <= 1 ms) and the MSD's information age, with the machine load during the run.
+  p50 <= 1 ms) and the MSD's information age, with the machine load during the run; then the machine's own
+  floor: ``bench/cyclic_floor.c`` (a cyclictest-like C loop, no ROS, no Python, no work, same SCHED_FIFO 20,
+  memory locked) for as long, on the same definition of on time. What it misses no node can catch.
 
 Every process gets a hard timeout (SIGKILL) and its own ROS_DOMAIN_ID from DOMAINS (Fast DDS refuses ids
 above 232), discovery limited to this host; the three nodes started here run in a private namespace and the
@@ -38,6 +40,7 @@ import json
 import math
 import os
 import secrets
+import shutil
 import signal
 import statistics
 import subprocess
@@ -568,7 +571,28 @@ def part_realtime(settings: Settings, work: Path) -> dict[str, Any]:
                  "-p", "transfer.delay_s:=0.017", "-p", "realtime.sched_priority:=20"]
     alone = run_nodes("paper_experiment", overrides, timeout_s=60.0 + 2.0 * duration, logdir=work / "realtime_nodes")
     results["nodes"] = _realtime_figures(alone)
+    results["floor"] = machine_floor(duration, work)
     return results
+
+
+FLOOR_SOURCE = Path(__file__).with_name("cyclic_floor.c")
+
+
+def machine_floor(duration_s: float, work: Path, priority: int = 20) -> dict[str, Any]:
+    """Compile and run ``bench/cyclic_floor.c`` (1 kHz sleep-to-deadline loop, nothing else) for duration_s at
+    SCHED_FIFO ``priority``; its JSON figures and the machine load meanwhile ({"error": ...} without a compiler)."""
+    compiler = shutil.which("gcc") or shutil.which("cc")
+    if compiler is None:
+        return {"error": "no C compiler (gcc/cc) on PATH"}
+    executable = work / "cyclic_floor"
+    work.mkdir(parents=True, exist_ok=True)
+    subprocess.run([compiler, "-O2", "-o", str(executable), str(FLOOR_SOURCE)], check=True)
+    load = Load()
+    done = subprocess.run([str(executable), str(priority), repr(duration_s)], capture_output=True, text=True,
+                          timeout=duration_s + 30.0, check=True)
+    figures: dict[str, Any] = json.loads(done.stdout)
+    figures["load"] = load.finish()
+    return figures
 
 
 def _realtime_figures(result: dict[str, Any]) -> dict[str, Any]:
@@ -828,7 +852,28 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                     f"(of {_f(load.get('cpus'), '.0f')} CPUs) |")
             if not fig.get("ok"):
                 lines.append(f"| {label} | (run) | | | | | did not finish cleanly: {fig.get('error', 'see logs')} |")
+        floor = realtime.get("floor", {})
+        if "on_time_fraction" in floor:
+            load = floor.get("load", {})
+            lines.append(
+                f"| machine floor: `bench/cyclic_floor.c`, {floor.get('scheduling')} | (C loop, no ROS) | "
+                f"{_f(floor['on_time_fraction'] * 100, '.3f')} % | {_f(floor.get('late_ticks'), '.0f')} | | "
+                f"{_f(floor.get('lateness_ms.p50'))} / {_f(floor.get('lateness_ms.p99'))} ms | p99.9 "
+                f"{_f(floor.get('lateness_ms.p999'))} ms, max {_f(floor.get('lateness_ms.max'))} ms; late in "
+                f"{_f(floor.get('late_episodes'), '.0f')} episodes; CPUs busy "
+                f"{_f(load.get('cpu_busy_fraction', math.nan) * 100, '.0f')} % |")
+        elif floor:
+            lines.append(f"| machine floor | | | | | | not measured: {floor.get('error')} |")
         lines.append("")
+        if "on_time_fraction" in floor:
+            lines += [
+                "The machine floor is a loop that only sleeps to each 1 ms deadline (C, SCHED_FIFO, memory "
+                "locked, nothing else to do). It still wakes up more than a period late, in bursts (its row above). "
+                "So the host, not the nodes, sets how many ticks can be on time. Where it is below 99.9 %, the "
+                "goal cannot be reached on this machine by any program. Compare the nodes with the floor, "
+                "not with 100 %.",
+                "",
+            ]
         fig = realtime.get("runner", {})
         msd, transfer, beam = fig.get("msd_node", {}), fig.get("transfer_node", {}), fig.get("beam_node", {})
         on_time = min(msd.get("on_time_fraction", math.nan), transfer.get("on_time_fraction", math.nan))
@@ -843,9 +888,11 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         normal_on_time = min(normal.get("msd_node", {}).get("on_time_fraction", math.nan),
                              normal.get("transfer_node", {}).get("on_time_fraction", math.nan))
         rows.append((number + "d", f"real time 1 kHz, {realtime['duration_s']:g} s (runner, SCHED_FIFO 20): samples "
-                     "on time (worst of msd, transfer); normal scheduling; nodes alone",
+                     "on time (worst of msd, transfer); normal scheduling; nodes alone; the machine's own floor",
                      f"{_f(on_time * 100, '.3f')} %; normal {_f(normal_on_time * 100, '.3f')} %; nodes alone "
-                     f"{_f(alone_on_time * 100, '.3f')} %", ">= 99.9 %", _status(on_time >= ON_TIME_GOAL)))
+                     f"{_f(alone_on_time * 100, '.3f')} %; machine floor (C loop, no ROS) "
+                     f"{_f(realtime.get('floor', {}).get('on_time_fraction', math.nan) * 100, '.3f')} %",
+                     ">= 99.9 %", _status(on_time >= ON_TIME_GOAL)))
         rows.append((number + "e", "real time: period jitter p50 / p99 (worst node, runner)",
                      f"{_f(jit50)} / {_f(jit99)} ms", "(reported)", "-"))
         rows.append((number + "f", "real time: added loop delay over the injected 17 ms (beam execution lag) "
