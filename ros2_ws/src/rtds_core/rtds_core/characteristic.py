@@ -19,7 +19,11 @@ Each loop also gives the first-order neutral state-space form
 
     d/dt [X(t) - D X(t - tau)] = A0 X(t) + A1 X(t - tau)
 
-used by the Chebyshev collocation of the infinitesimal generator (roots.py).
+used by the Chebyshev collocation of the infinitesimal generator (stability.py).
+
+``CompensatedLoop`` is a loop whose transfer system also predicts and lags (rtds_core.compensation):
+exp(-s tau) becomes E(s) = exp(-s tau) C(s) A(s), C(s) = sum_j a_j exp(-s j Delta) (polynomial forward
+prediction), A(s) = 1 / (1 + s T) (first-order actuator lag), i.e. a loop with the n + 1 delays tau + j Delta.
 """
 
 from __future__ import annotations
@@ -211,3 +215,112 @@ class MultiModeLoop:
             a0[2 + m :, 2 : 2 + m] = -(q_basis.T @ lam @ q_basis)
             a1[2 + m :, 0] = -(q_basis.T @ lam @ b) / s_sum
         return d, a0, a1
+
+
+@dataclass(frozen=True)
+class CompensatedLoop:
+    """A single-mode (eq. 2.6) or n-mode loop whose transfer system predicts and lags (compensation.py):
+
+        h(s) = (1 + s T) P(s) + Z(s) exp(-s tau) C(s),    C(s) = sum_j a_j exp(-s j Delta)
+
+    (``base`` single mode; n modes: (1 + s T) G(s) P(s) + mu exp(-s tau) C(s)), i.e. the loop's
+    characteristic function times (1 + s T), which has the same zeros and no pole at s = -1 / T.
+    ``prediction_weights`` a_j (``compensation.extrapolation_weights``), ``point_spacing`` Delta and the lag
+    ``actuator_time_constant`` T (0: none) are in the equation's time unit. With T > 0 the loop is retarded
+    (the lag removes the acceleration feed-through); with T = 0 it is neutral with the difference operator
+    1 + mu* sum_j a_j exp(-s (tau + j Delta)), strongly stable iff mu* sum_j |a_j| < 1
+    (``neutral_coefficient``; Hale and Verduyn Lunel, Introduction to Functional Differential Equations, 1993,
+    section 9.6). The lag is modelled for the single-mode base only.
+    """
+
+    base: SingleModeLoop | MultiModeLoop
+    prediction_weights: tuple[float, ...] = (1.0,)
+    point_spacing: float = 1.0
+    actuator_time_constant: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.prediction_weights:
+            raise ValueError("prediction_weights must not be empty")
+        for weight in self.prediction_weights:
+            checked_number("prediction weight", weight)
+        checked_number("point_spacing", self.point_spacing, positive=True)
+        checked_number("actuator_time_constant", self.actuator_time_constant, non_negative=True)
+        if self.actuator_time_constant > 0.0 and not isinstance(self.base, SingleModeLoop):
+            raise ValueError("actuator_time_constant > 0 is modelled for the single-mode loop only")
+
+    @property
+    def zeta(self) -> float:
+        return self.base.zeta
+
+    @property
+    def kappa(self) -> float:
+        return self.base.kappa
+
+    @property
+    def neutral_coefficient(self) -> float:
+        """mu*_eff sum_j |a_j| (T = 0; its strong-stability margin), 0 with a lag (retarded)."""
+        if self.actuator_time_constant > 0.0:
+            return 0.0
+        return float(self.base.neutral_coefficient * np.sum(np.abs(self.prediction_weights)))
+
+    def delays(self, delay: float) -> FloatArray:
+        """tau + j Delta, j = 0..n."""
+        return np.asarray(delay + self.point_spacing * np.arange(len(self.prediction_weights)), dtype=np.float64)
+
+    def _predictor(self, z: ComplexArray) -> tuple[ComplexArray, ComplexArray]:
+        """C(s) and C'(s)."""
+        lags = self.point_spacing * np.arange(len(self.prediction_weights))
+        terms = np.asarray(self.prediction_weights) * np.exp(-z[..., None] * lags)
+        return np.sum(terms, axis=-1), np.sum(-lags * terms, axis=-1)
+
+    def _parts(self, z: ComplexArray) -> tuple[ComplexArray, ComplexArray, ComplexArray, ComplexArray]:
+        """(f0, f0', f1, f1') with h = (1 + s T) f0 + f1 exp(-s tau) C(s) (f0 = P, f1 = Z, or G P and mu)."""
+        base = self.base
+        p = msd_polynomial(z, base.zeta, base.kappa)
+        dp = 2.0 * z + 2.0 * base.zeta
+        if isinstance(base, MultiModeLoop):
+            g = base.compliance(z)
+            return g * p, base._compliance_derivative(z) * p + g * dp, np.full_like(z, base.mu), np.zeros_like(z)
+        return p, dp, base.delayed_stiffness(z), base.delayed_stiffness_derivative(z)
+
+    def characteristic(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        z = np.asarray(s, dtype=np.complex128)
+        f0, _, f1, _ = self._parts(z)
+        c, _ = self._predictor(z)
+        return (1.0 + z * self.actuator_time_constant) * f0 + f1 * np.exp(-z * delay) * c
+
+    def characteristic_derivative(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        z = np.asarray(s, dtype=np.complex128)
+        t = self.actuator_time_constant
+        f0, df0, f1, df1 = self._parts(z)
+        c, dc = self._predictor(z)
+        e = np.exp(-z * delay)
+        return t * f0 + (1.0 + z * t) * df0 + (df1 * c + f1 * (dc - delay * c)) * e
+
+    def transfer(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """E(s) = exp(-s tau) C(s) A(s): actuator displacement per unit MSD command."""
+        z = np.asarray(s, dtype=np.complex128)
+        c, _ = self._predictor(z)
+        return np.exp(-z * delay) * c / (1.0 + z * self.actuator_time_constant)
+
+    def delayed_state_space(self, delay: float) -> tuple[FloatArray, list[tuple[float, FloatArray, FloatArray]]]:
+        """(A0, [(tau_j, D_j, A_j)]) of d/dt [X - sum_j D_j X(t - tau_j)] = A0 X + sum_j A_j X(t - tau_j).
+
+        No lag: the base's (D, A0, A1) with D_j = a_j D, A_j = a_j A1. Lag (single mode), X = (q, q', x_a):
+        q'' = -kappa^2 q - 2 zeta q' - (v + mu*/T^2) x_a + sum_j a_j (mu*/T^2 q_j - mu*/T q'_j),
+        x_a' = (sum_j a_j q_j - x_a) / T, q_j = q(t - tau_j); from mu* x_a'' + v x_a with T x_a' + x_a = u.
+        """
+        taus = self.delays(delay)
+        weights = self.prediction_weights
+        t = self.actuator_time_constant
+        if t == 0.0:
+            d, a0, a1 = self.base.state_space()
+            return a0, [(float(tau), w * d, w * a1) for tau, w in zip(taus, weights, strict=True)]
+        base = self.base
+        assert isinstance(base, SingleModeLoop)
+        mu = base.mu_star
+        a0 = np.array([[0.0, 1.0, 0.0],
+                       [-base.kappa**2, -2.0 * base.zeta, -(base.v + mu / t**2)],
+                       [0.0, 0.0, -1.0 / t]])
+        a1 = np.array([[0.0, 0.0, 0.0], [mu / t**2, -mu / t, 0.0], [1.0 / t, 0.0, 0.0]])
+        return a0, [(float(tau), np.zeros((3, 3)), w * a1) for tau, w in zip(taus, weights, strict=True)]

@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from rtds_core.compensation import FirstOrderActuator, PolynomialPredictor
 from rtds_core.parameters import EquationParameters, ExperimentParameters
 from rtds_core.steppers import (
     BeamStepper,
@@ -100,26 +101,34 @@ def _check_loop(msd: MsdStepper, delay_line: DelayLine, sample_count: int) -> No
         )
 
 
-def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, sample_count: int) -> LoopTrajectory:
-    """Run the loop for ``sample_count`` steps from rest (resets the delay line and the beam).
+def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, sample_count: int, *,
+                    predictor: PolynomialPredictor | None = None,
+                    actuator: FirstOrderActuator | None = None) -> LoopTrajectory:
+    """Run the loop for ``sample_count`` steps from rest (resets the delay line, the beam, and the predictor
+    and actuator when given: compensation.py, command -> predictor -> delay line -> actuator -> beam).
 
     This is THE reference: a node graph built from the same steppers must reproduce it sample for sample.
-    Returns arrays of shape (sample_count + 1,), see ``LoopTrajectory``.
+    Returns arrays of shape (sample_count + 1,), see ``LoopTrajectory`` (``delayed_*``: the actuator's motion).
     """
     _check_loop(msd, delay_line, sample_count)
     delay_line.reset()
     beam.reset()
+    for part in (predictor, actuator):
+        if part is not None:
+            part.reset()
     out = LoopTrajectory.empty(int(sample_count))
     force = 0.0
     tip = delay_line.delayed_at(0)
     command = msd.start(force)
-    delay_line.push(command)
+    delay_line.push(command if predictor is None else predictor.predict(command))
     _record(out, 0, command.time_s, command, tip, force)
     for k in range(1, int(sample_count) + 1):
         tip = delay_line.delayed_at(k)
+        if actuator is not None:
+            tip = actuator.step(tip)
         force = beam.step(tip.displacement_m, tip.velocity_m_per_s, tip.acceleration_m_per_s2)
         command = msd.advance(force)
-        delay_line.push(command)
+        delay_line.push(command if predictor is None else predictor.predict(command))
         _record(out, k, command.time_s, command, tip, force)
     return out
 

@@ -16,7 +16,9 @@ Corrected formulas (derivation in docs/theory.md; the paper's (4.1) and its dela
 * Direction: sign Re(ds/dtau) = sign Re(-(dh/dtau)/(dh/ds)) at s = i psi.
 
 The rightmost roots at one delay come from a Chebyshev collocation of the infinitesimal generator of
-the neutral equation (generalised eigenproblem, sound for neutral type) refined by Newton on h.
+the neutral equation (generalised eigenproblem, sound for neutral type) refined by Newton on h. A
+``CompensatedLoop`` (forward prediction, actuator lag) has several delays tau + j Delta: the same collocation
+on [-max delay, 0], with each delayed state read from the collocation polynomial (barycentric interpolation).
 All roots with Re s >= 0 lie in the disk |s| <= R of ``right_half_plane_root_bound``; the collocation
 degree is chosen to resolve that disk, and an argument-principle count is available as a check.
 """
@@ -32,14 +34,31 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import brentq
 
-from rtds_core.characteristic import BETA_1_POW4, Loop, MultiModeLoop, SingleModeLoop, msd_polynomial
+from rtds_core.characteristic import (
+    BETA_1_POW4,
+    CompensatedLoop,
+    Loop,
+    MultiModeLoop,
+    SingleModeLoop,
+    msd_polynomial,
+)
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
 Direction = Literal["destabilising", "stabilising"]
+#: a plain loop, or one whose transfer system predicts and lags
+AnyLoop = Loop | CompensatedLoop
 
 
-def _require_neutral_well_posed(loop: Loop) -> None:
+def _require_neutral_well_posed(loop: AnyLoop) -> None:
+    if isinstance(loop, CompensatedLoop):
+        _require_neutral_well_posed(loop.base)
+        if loop.neutral_coefficient >= 1.0:
+            raise ValueError(
+                f"the compensated loop's neutral gain mu* sum|a_j| = {loop.neutral_coefficient:g} is >= 1 without an "
+                "actuator lag: its difference operator is not strongly stable (the prediction amplifies the "
+                "acceleration feed-through at high frequency); add a lag or lower the order or horizon")
+        return
     if abs(loop.neutral_coefficient) >= 1.0:
         raise ValueError(
             f"mu_star must satisfy |mu_star| < 1 (got neutral coefficient {loop.neutral_coefficient:g}): the neutral "
@@ -158,13 +177,15 @@ def crossings(loop: Loop, max_delay: float) -> list[Crossing]:
 # --- roots ---------------------------------------------------------------------------------
 
 
-def right_half_plane_root_bound(loop: Loop) -> float:
+def right_half_plane_root_bound(loop: AnyLoop) -> float:
     """R such that every root with Re s >= 0 has |s| <= R.
 
     Single mode: for Re s >= 0, |exp(-s tau)| <= 1, so |s^2 + 2 zeta s + kappa^2| <= mu*|s|^2 + |v|,
     and |s|^2 - 2|zeta||s| - kappa^2 <= |mu*||s|^2 + |v| gives the bound. Multi mode: a generous
     bound from the large-|s| behaviour of Z, checked in tests by an argument-principle count.
     """
+    if isinstance(loop, CompensatedLoop):
+        return _compensated_root_bound(loop)
     mu = abs(loop.neutral_coefficient)
     if isinstance(loop, SingleModeLoop):
         a = 1.0 - mu
@@ -172,6 +193,25 @@ def right_half_plane_root_bound(loop: Loop) -> float:
         c = loop.kappa**2 + abs(loop.v)
         return (b + math.sqrt(b * b + 4.0 * a * c)) / (2.0 * a)
     return crossing_frequency_bound(loop)
+
+
+def _compensated_root_bound(loop: CompensatedLoop) -> float:
+    """R with every root of Re s >= 0 in |s| <= R. For Re s >= 0: |exp(-s tau) C(s)| <= S = sum|a_j| and
+    |1 + s T| >= max(1, T |s|), so a root needs max(1, T r)(r^2 - 2 zeta r - kappa^2) <= S (mu* r^2 + |v|)
+    (single mode; n modes: the base's bound times sqrt(S), generous, checked by the argument principle).
+    The inequality is scanned on a fine geometric grid of r up to 1e7."""
+    gain = float(np.sum(np.abs(loop.prediction_weights)))
+    base = loop.base
+    if not isinstance(base, SingleModeLoop):
+        return right_half_plane_root_bound(base) * math.sqrt(max(gain, 1.0))
+    r = np.geomspace(1e-3, 1e7, 20000)
+    lag = np.maximum(1.0, loop.actuator_time_constant * r)
+    msd_lower = r * r - 2.0 * abs(base.zeta) * r - base.kappa**2
+    possible = lag * msd_lower <= gain * (abs(base.mu_star) * r * r + abs(base.v))
+    if possible[-1]:
+        raise ValueError("no bound on right-half-plane roots (neutral gain >= 1 without a lag)")
+    last = int(np.flatnonzero(possible)[-1]) if possible.any() else 0
+    return float(r[min(last + 1, r.size - 1)])
 
 
 @functools.lru_cache(maxsize=64)
@@ -194,22 +234,68 @@ def _chebyshev_differentiation(n: int) -> tuple[FloatArray, FloatArray]:
     return x, d
 
 
-def collocation_degree(loop: Loop, delay: float) -> int:
-    """Chebyshev degree N that resolves all roots with |s| <= R (about R tau / 2 oscillations) and more."""
+def collocation_degree(loop: AnyLoop, delay: float) -> int:
+    """Chebyshev degree N that resolves all roots with |s| <= R (about R tau / 2 oscillations) and more
+    (tau: the longest delay; at most 160)."""
     radius = right_half_plane_root_bound(loop)
-    return int(min(160, max(16, math.ceil(1.2 * radius * delay + 14))))
+    longest = float(loop.delays(delay)[-1]) if isinstance(loop, CompensatedLoop) else delay
+    return int(min(160, max(16, math.ceil(1.2 * radius * longest + 14))))
 
 
-def generator_eigenvalues(loop: Loop, delay: float, degree: int | None = None) -> ComplexArray:
+def _interpolation_row(nodes: FloatArray, x: float) -> FloatArray:
+    """Values at x of the Lagrange basis on the Chebyshev points ``nodes`` (barycentric formula), shape (N+1,)."""
+    n = nodes.size - 1
+    weights = (-1.0) ** np.arange(n + 1)
+    weights[0] *= 0.5
+    weights[-1] *= 0.5
+    gaps = x - nodes
+    exact = np.flatnonzero(np.abs(gaps) < 1e-14)
+    if exact.size:
+        row = np.zeros(n + 1)
+        row[exact[0]] = 1.0
+        return row
+    terms = weights / gaps
+    return np.asarray(terms / terms.sum(), dtype=np.float64)
+
+
+def _multi_delay_generator_eigenvalues(loop: CompensatedLoop, delay: float, degree: int) -> ComplexArray:
+    """Collocation of d/dt [X - sum_j D_j X(t - tau_j)] = A0 X + sum_j A_j X(t - tau_j) on [-tau_max, 0]:
+    rows 1..N as in ``generator_eigenvalues``; row 0 is the splicing condition with X(-tau_j) read from the
+    collocation polynomial. Eigenproblem A v = lambda B v with B = I outside block row 0, so
+    B^-1 A = A with block row 0 replaced by B00^-1 (A_0 - B01 A_rest) (a standard eigenproblem)."""
+    a0, terms = loop.delayed_state_space(delay)
+    dim = a0.shape[0]
+    tau_max = max(tau for tau, _, _ in terms)
+    nodes, _ = _chebyshev_differentiation(degree)
+    size = dim * (degree + 1)
+    big = np.zeros((size, size))
+    np.multiply(_collocation_rows(degree, dim), 2.0 / tau_max, out=big[dim:, :])
+    big[:dim, :dim] = a0
+    lhs = np.eye(size)
+    neutral = False
+    for tau, d_j, a_j in terms:
+        row = _interpolation_row(nodes, 1.0 - 2.0 * tau / tau_max)  # theta = -tau  <->  x = 1 - 2 tau / tau_max
+        big[:dim, :] += np.kron(row[None, :], a_j)
+        if np.any(d_j):
+            neutral = True
+            lhs[:dim, :] -= np.kron(row[None, :], d_j)
+    if neutral:
+        big[:dim, :] = np.linalg.solve(lhs[:dim, :dim], big[:dim, :] - lhs[:dim, dim:] @ big[dim:, :])
+    return np.asarray(np.linalg.eigvals(big), dtype=np.complex128)
+
+
+def generator_eigenvalues(loop: AnyLoop, delay: float, degree: int | None = None) -> ComplexArray:
     """Eigenvalues of the Chebyshev collocation of the infinitesimal generator (unrefined).
 
     State phi on [-tau, 0] at N+1 Chebyshev nodes; rows 1..N: lambda phi_j = (D_N phi)_j; row 0 is the
     neutral splicing condition lambda (phi(0) - D phi(-tau)) = A0 phi(0) + A1 phi(-tau). Since the
     block matrix B = I - E with E nilpotent (E^2 = 0), B^-1 = I + E and the problem is a standard one.
     """
+    n = degree or collocation_degree(loop, delay)
+    if isinstance(loop, CompensatedLoop):
+        return _multi_delay_generator_eigenvalues(loop, delay, n)
     d_mat, a0, a1 = loop.state_space()
     dim = a0.shape[0]
-    n = degree or collocation_degree(loop, delay)
     # nodes theta_j = tau (x_j - 1) / 2 in [-tau, 0]: theta_0 = 0, theta_N = -tau; d/dtheta = (2 / tau) d/dx
     size = dim * (n + 1)
     big = np.empty((size, size))
@@ -223,7 +309,7 @@ def generator_eigenvalues(loop: Loop, delay: float, degree: int | None = None) -
 
 
 def newton_refine(
-    loop: Loop, delay: float, guesses: npt.ArrayLike, tolerance: float = 1e-13, max_iterations: int = 8
+    loop: AnyLoop, delay: float, guesses: npt.ArrayLike, tolerance: float = 1e-13, max_iterations: int = 8
 ) -> tuple[ComplexArray, npt.NDArray[np.bool_]]:
     """Newton on h for an array of guesses; returns (roots, converged).
 
@@ -251,13 +337,16 @@ class RootReport:
     neutral_asymptote: float  # ln|mu*_eff| / tau
 
 
-def neutral_spectrum_asymptote(loop: Loop, delay: float) -> float:
-    """Re s of the neutral root chain as |Im s| -> infinity: ln|mu*_eff| / tau (-inf for mu* = 0)."""
+def neutral_spectrum_asymptote(loop: AnyLoop, delay: float) -> float:
+    """Re s of the neutral root chain as |Im s| -> infinity: ln|mu*_eff| / tau (-inf for mu* = 0 and for a
+    retarded compensated loop; NaN for a neutral compensated loop, whose several delays give several chains)."""
+    if isinstance(loop, CompensatedLoop):
+        return -math.inf if loop.neutral_coefficient == 0.0 else math.nan
     mu = abs(loop.neutral_coefficient)
     return -math.inf if mu == 0.0 else math.log(mu) / delay
 
 
-def rightmost_roots(loop: Loop, delay: float, count: int = 6, degree: int | None = None) -> RootReport:
+def rightmost_roots(loop: AnyLoop, delay: float, count: int = 6, degree: int | None = None) -> RootReport:
     """The ``count`` rightmost characteristic roots with Im >= 0, refined by Newton to ~1e-13.
 
     The unstable count is taken over all refined roots (each pair with Im > 0 counts twice).
@@ -294,7 +383,7 @@ def rightmost_roots(loop: Loop, delay: float, count: int = 6, degree: int | None
 
 
 def argument_principle_count(
-    loop: Loop, delay: float, radius: float | None = None, real_offset: float = 0.0, points: int = 20000
+    loop: AnyLoop, delay: float, radius: float | None = None, real_offset: float = 0.0, points: int = 20000
 ) -> int:
     """Number of zeros of h in {Re s > real_offset, |s - real_offset| < R} by the winding number.
 
@@ -309,10 +398,11 @@ def argument_principle_count(
     segment_arc = real_offset + big_r * np.exp(1j * phi)
     contour = np.concatenate([segment_axis, segment_arc[1:], segment_axis[:1]])
     values = loop.characteristic(contour, delay)
-    if isinstance(loop, MultiModeLoop):
+    base = loop.base if isinstance(loop, CompensatedLoop) else loop
+    if isinstance(base, MultiModeLoop):
         # G(s) has poles at s = +-i beta_k^2 on the axis; multiplying by prod(s^2 + beta_k^4) gives an
         # entire function with the same zeros, so the contour may run along the axis.
-        values = values * np.prod(contour[:, None] ** 2 + loop.betas[None, :] ** 4, axis=1)
+        values = values * np.prod(contour[:, None] ** 2 + base.betas[None, :] ** 4, axis=1)
     phase = np.unwrap(np.angle(values))
     return round(float(phase[-1] - phase[0]) / (2.0 * np.pi))
 

@@ -1,0 +1,189 @@
+"""Delay compensation and actuator dynamics of the transfer system, as per-sample steppers.
+
+One sample of the transfer system, in this order (``rtds_core.closed_loop.run_closed_loop`` and transfer_node):
+
+    MSD command c_k -> ``PolynomialPredictor`` (forward prediction over tau_p) -> ``DelayLine`` (tau)
+                    -> ``FirstOrderActuator`` (lag T) -> beam
+
+The predictor stands where a lab's controller computes the command it sends; the delay and the lag stand
+for the actuator, which answers late and smoothly. ``rtds_core.characteristic.CompensatedLoop`` is the
+theory of exactly this chain.
+
+**Polynomial forward prediction** (Horiuchi et al., Earthq. Eng. Struct. Dyn. 28, 1999; the scheme of the
+paper's rig, Wallace et al., Proc. R. Soc. A 461, 2005): the polynomial of order n through the n + 1 commands
+c_k, c_{k-m}, ..., c_{k-nm} (spacing Delta = m h) is evaluated at t_k + tau_p:
+
+    p_k = sum_{j=0}^{n} a_j c_{k - j m},   a_j = prod_{i != j} (p + i) / (i - j),   p = tau_p / Delta,
+
+the Lagrange extrapolation weights (``extrapolation_weights``). The same weights act on displacement,
+velocity and acceleration: the predictor is a linear time-invariant filter, so its velocity output is the
+derivative of its displacement output. Before t = 0 the history is at rest. Transfer function
+C(s) = sum_j a_j exp(-s j Delta); C(s) exp(s tau_p) = 1 + O((s Delta)^(n+1)) for |s Delta| small, and
+sum_j |a_j| (the gain at the Nyquist-like frequency pi / Delta for n >= 1) grows fast with p and n: that is
+the noise amplification and, for a neutral loop, the high-frequency instability of over-eager prediction.
+
+**First-order actuator lag**: T x_a' + x_a = u(t), u = the delayed (predicted) command, A(s) = 1 / (1 + s T).
+Each sample integrates it exactly for an input that is linear over the sample (first-order hold, the
+approximation the MSD stepper makes for its force): x_{k+1} = u_{k+1} - T s_k + (x_k - u_k + T s_k) e^{-h/T},
+s_k = (u_{k+1} - u_k) / h; local error O(h^3) (the input's curvature), global O(h^2). Velocity and
+acceleration come from the ODE itself: v_a = (u - x_a) / T, a_a = (u' - v_a) / T, with u' the command's
+velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from rtds_core.characteristic import CompensatedLoop, MultiModeLoop, SingleModeLoop
+from rtds_core.steppers import Command
+from rtds_core.validation import checked_number
+
+FloatArray = npt.NDArray[np.float64]
+MAX_PREDICTION_ORDER = 3
+
+
+def extrapolation_weights(order: int, horizon: float, spacing: float) -> FloatArray:
+    """Lagrange weights a_j, j = 0..order, of the polynomial through samples at 0, -spacing, ..., -order spacing
+    evaluated at +horizon (same time unit for both). Shape (order + 1,); they sum to 1 (order 0: [1])."""
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 0 <= order <= MAX_PREDICTION_ORDER:
+        raise ValueError(f"prediction order must be an integer in 0..{MAX_PREDICTION_ORDER}, got {order!r}")
+    checked_number("horizon", horizon, non_negative=True)
+    checked_number("spacing", spacing, positive=True)
+    p = horizon / spacing
+    weights = np.ones(order + 1)
+    for j in range(order + 1):
+        for i in range(order + 1):
+            if i != j:
+                weights[j] *= (p + i) / (i - j)
+    return weights
+
+
+class PolynomialPredictor:
+    """Forward prediction of the MSD command over ``horizon_s`` by a polynomial of ``order`` (0-3) through
+    commands ``spacing_samples`` samples apart (see the module docstring). ``predict`` is called once per
+    sample, in order, from k = 0; it returns the predicted command stamped with the input's time."""
+
+    def __init__(self, order: int, horizon_s: float, spacing_samples: int, sample_period_s: float) -> None:
+        self.sample_period_s = checked_number("sample_period_s", sample_period_s, positive=True)
+        if isinstance(spacing_samples, bool) or not isinstance(spacing_samples, (int, np.integer)) \
+                or spacing_samples < 1:
+            raise ValueError(f"spacing_samples must be an integer >= 1, got {spacing_samples!r}")
+        self.order = int(order)
+        self.horizon_s = checked_number("horizon_s", horizon_s, non_negative=True)
+        self.spacing_samples = int(spacing_samples)
+        #: a_j, j = 0..order, on c_k, c_{k-m}, ..., c_{k - order m}
+        self.weights: FloatArray = extrapolation_weights(self.order, self.horizon_s,
+                                                         self.spacing_samples * self.sample_period_s)
+        self._weights = [float(w) for w in self.weights]
+        self._capacity = self.order * self.spacing_samples + 1
+        self._history: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)] * self._capacity
+        self._count = 0
+
+    @property
+    def spacing_s(self) -> float:
+        return self.spacing_samples * self.sample_period_s
+
+    def reset(self) -> None:
+        """Back to the at-rest history."""
+        self._history = [(0.0, 0.0, 0.0)] * self._capacity
+        self._count = 0
+
+    def predict(self, command: Command) -> Command:
+        """The prediction made at ``command``'s sample (the newest one) from it and the stored older ones."""
+        capacity = self._capacity
+        newest = self._count % capacity
+        self._history[newest] = (command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
+        self._count += 1
+        x = v = a = 0.0
+        for j, weight in enumerate(self._weights):
+            cx, cv, ca = self._history[(newest - j * self.spacing_samples) % capacity]
+            x += weight * cx
+            v += weight * cv
+            a += weight * ca
+        return Command(command.time_s, x, v, a)
+
+
+class FirstOrderActuator:
+    """Actuator lag T x_a' + x_a = u (time constant ``time_constant_s`` > 0), advanced one sample at a time from
+    rest (see the module docstring for the discretisation and its error)."""
+
+    def __init__(self, time_constant_s: float, sample_period_s: float) -> None:
+        self.time_constant_s = checked_number("time_constant_s", time_constant_s, positive=True)
+        self.sample_period_s = checked_number("sample_period_s", sample_period_s, positive=True)
+        self._decay = math.exp(-self.sample_period_s / self.time_constant_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self._x = 0.0
+        self._input = 0.0
+
+    def step(self, command: Command) -> Command:
+        """Actuator state at ``command``'s sample for the input ``command`` (u, u', u'' at that sample)."""
+        t = self.time_constant_s
+        slope = (command.displacement_m - self._input) / self.sample_period_s
+        x = command.displacement_m - t * slope + (self._x - self._input + t * slope) * self._decay
+        self._x = x
+        self._input = command.displacement_m
+        velocity = (command.displacement_m - x) / t
+        return Command(command.time_s, x, velocity, (command.velocity_m_per_s - velocity) / t)
+
+
+@dataclass(frozen=True)
+class TransferDynamics:
+    """What the transfer system does besides delaying: the compensator and the actuator lag.
+
+    ``prediction_order``: -1 = no compensation, 0-3 = polynomial forward prediction of that order;
+    ``prediction_horizon_s`` < 0: predict over the delay plus the actuator time constant (the lag's
+    low-frequency delay); ``point_spacing_samples``: m, the fit points are m samples apart;
+    ``actuator_time_constant_s``: T, 0 = no lag. Times in s (or equation time units).
+    """
+
+    prediction_order: int = -1
+    prediction_horizon_s: float = -1.0
+    point_spacing_samples: int = 1
+    actuator_time_constant_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not -1 <= self.prediction_order <= MAX_PREDICTION_ORDER:
+            raise ValueError(f"prediction order must be -1 (off) or 0..{MAX_PREDICTION_ORDER}, "
+                             f"got {self.prediction_order}")
+        checked_number("prediction_horizon_s", self.prediction_horizon_s)
+        if self.point_spacing_samples < 1:
+            raise ValueError(f"point_spacing_samples must be >= 1, got {self.point_spacing_samples}")
+        checked_number("actuator_time_constant_s", self.actuator_time_constant_s, non_negative=True)
+
+    @property
+    def compensated(self) -> bool:
+        return self.prediction_order >= 0
+
+    def horizon_s(self, delay_s: float) -> float:
+        """The prediction horizon used with this delay."""
+        if self.prediction_horizon_s >= 0.0:
+            return self.prediction_horizon_s
+        return delay_s + self.actuator_time_constant_s
+
+    def predictor(self, delay_s: float, sample_period_s: float) -> PolynomialPredictor | None:
+        if not self.compensated:
+            return None
+        return PolynomialPredictor(self.prediction_order, self.horizon_s(delay_s), self.point_spacing_samples,
+                                   sample_period_s)
+
+    def actuator(self, sample_period_s: float) -> FirstOrderActuator | None:
+        if self.actuator_time_constant_s == 0.0:
+            return None
+        return FirstOrderActuator(self.actuator_time_constant_s, sample_period_s)
+
+    def theory(self, base: SingleModeLoop | MultiModeLoop, delay: float, sample_period: float,
+               time_unit_s: float = 1.0) -> CompensatedLoop:
+        """The ``CompensatedLoop`` of this chain around ``base`` at ``delay`` (equation units; the chain's times
+        are divided by ``time_unit_s``, the seconds per equation time unit, 1 for an equation-unit setup)."""
+        spacing = self.point_spacing_samples * sample_period / time_unit_s
+        weights: tuple[float, ...] = (1.0,)
+        if self.compensated:
+            horizon = self.horizon_s(delay * time_unit_s) / time_unit_s
+            weights = tuple(float(w) for w in extrapolation_weights(self.prediction_order, horizon, spacing))
+        return CompensatedLoop(base, weights, spacing, self.actuator_time_constant_s / time_unit_s)
