@@ -4,23 +4,26 @@ characteristic.CompensatedLoop, stability.rightmost_roots on it) against indepen
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
 from rtds_core.characteristic import CompensatedLoop, MultiModeLoop, SingleModeLoop
-from rtds_core.closed_loop import run_closed_loop
+from rtds_core.closed_loop import build_loop, run_closed_loop
 from rtds_core.compensation import (
     FirstOrderActuator,
     PolynomialPredictor,
     TransferDynamics,
     extrapolation_weights,
 )
+from rtds_core.parameters import ExperimentParameters, load_parameters
 from rtds_core.stability import argument_principle_count, generator_eigenvalues, rightmost_roots
 from rtds_core.steppers import Command, DelayLine, MsdStepper, SingleModeBeamStepper
 
 SECTION5 = SingleModeLoop(zeta=0.003, kappa=5.4, mu_star=0.6)
+CONFIG = Path(__file__).resolve().parents[2] / "ros2_ws" / "src" / "rtds_bringup" / "config"
 
 
 @pytest.mark.parametrize("order", [0, 1, 2, 3])
@@ -190,3 +193,29 @@ def test_transfer_dynamics_theory_uses_the_same_weights_as_its_predictor() -> No
     assert theory.actuator_time_constant == 0.02
     with pytest.raises(ValueError, match="order"):
         TransferDynamics(4)
+
+
+def test_sampled_rig_with_failing_prediction_converges_to_the_compensated_root_as_h_squared() -> None:
+    """paper_experiment (17 ms) with a second-order prediction from points 10 ms apart and a 2 ms lag: the
+    theory's rightmost root is unstable at 33 Hz, close to the axis (Re / Im ~ 1.4 %), so the sampled loop's
+    O(h^2) phase error shows in its growth rate: the error must fall 4x per halving of h."""
+    params = load_parameters(CONFIG / "paper_experiment.yaml")
+    assert isinstance(params, ExperimentParameters)
+    equation, unit = params.to_equation(), params.time_unit_s
+    base = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
+    errors = []
+    for h in (1e-3, 5e-4, 2.5e-4):
+        dynamics = TransferDynamics(2, -1.0, round(0.01 / h), 0.002)
+        root = rightmost_roots(dynamics.theory(base, equation.delay, h, unit), equation.delay, 1).roots[0] / unit
+        assert root.real > 2.0 and root.imag == pytest.approx(209.65, rel=1e-3)
+        loop = build_loop(params, h)
+        run = run_closed_loop(loop.msd, loop.delay_line, loop.beam, round(10.0 / h),
+                              predictor=dynamics.predictor(params.delay_s, h), actuator=dynamics.actuator(h))
+        late = run.time_s >= 7.0
+        magnitude = np.abs(run.displacement_m[late])
+        peaks = np.flatnonzero((magnitude[1:-1] > magnitude[:-2]) & (magnitude[1:-1] >= magnitude[2:])) + 1
+        slope, _ = np.polyfit(run.time_s[late][peaks], np.log(magnitude[peaks]), 1)
+        errors.append(slope - root.real)
+    print(f"growth rate errors at h = 1, 0.5, 0.25 ms: {errors}")
+    assert errors[2] < 0.02 * 2.84
+    assert 3.5 < errors[0] / errors[1] < 4.5 and 3.5 < errors[1] / errors[2] < 4.5

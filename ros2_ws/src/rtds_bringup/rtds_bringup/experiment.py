@@ -164,17 +164,21 @@ def _new_bag_path(out: Path) -> Path:
     return path
 
 
+def _parameter_value(value: float | int) -> float | int:
+    return value if isinstance(value, int) and not isinstance(value, bool) else float(value)
+
+
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
               timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
               bag: bool = True, online_analysis: bool = False,
-              parameters: dict[str, float] | None = None) -> dict[str, Any]:
+              parameters: dict[str, float | int] | None = None) -> dict[str, Any]:
     """Run the three nodes as processes, record, and return the summary (also written to out/).
 
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
     on the current ROS_DOMAIN_ID and discovery settings, until every node has reported its final status.
-    ``parameters``: further ROS parameter overrides (flat names, e.g. ``forcing.frequency_hz``), given to
-    every node and recorded in the bag with the preset.
+    ``parameters``: further ROS parameter overrides (flat names, e.g. ``forcing.frequency_hz``; an int stays an
+    integer parameter), given to every node and recorded in the bag with the preset.
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -216,7 +220,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     if mode == "realtime" and rt_priority:
         overrides += ["-p", f"realtime.sched_priority:={int(rt_priority)}"]
     for key, value in (parameters or {}).items():
-        overrides += ["-p", f"{key}:={float(value)!r}"]
+        overrides += ["-p", f"{key}:={_parameter_value(value)!r}"]
     overrides += extra or []
     out.mkdir(parents=True, exist_ok=True)
     shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
@@ -238,7 +242,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             flat[delay_key] = float(delay)
         if sample_period is not None:
             flat["sample_period_s"] = float(sample_period)
-        flat.update({key: float(value) for key, value in (parameters or {}).items()})
+        flat.update({key: _parameter_value(value) for key, value in (parameters or {}).items()})
         writer.set_custom_data("rtds.parameters", json.dumps(flat))
         writer.set_custom_data("rtds.mode", mode)
         writer.set_custom_data("rtds.beam_model", beam)
@@ -460,8 +464,9 @@ def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, 
     for index, value in enumerate(values):
         frequency = float(value) if kind == "frequency" else base_frequency
         point_delay = float(value) if kind == "delay" else base_delay
-        summary = run_graph(preset, point_delay, out=out / f"point_{index:02d}",
-                            parameters=frequency_parameter(params, frequency), **graph)
+        parameters = {**graph.get("parameters", {}), **frequency_parameter(params, frequency)}
+        summary = run_graph(preset, point_delay, out=out / f"point_{index:02d}", parameters=parameters,
+                            **{k: v for k, v in graph.items() if k != "parameters"})
         point = {"index": index, "frequency": frequency, "delay": point_delay, "out": summary["out"],
                  "bag": summary.get("bag"), "samples": summary["samples"], "ok": summary["ok"]}
         manifest["points"].append(point)
@@ -474,6 +479,28 @@ def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, 
     manifest["manifest"] = str(out / MANIFEST)
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1))
     return manifest
+
+
+def _transfer_parameters(args: argparse.Namespace) -> dict[str, float | int]:
+    """The transfer_node parameters of the --compensation-* and --actuator-lag options (checked here)."""
+    chosen: dict[str, float | int] = {}
+    if args.compensation_order is not None:
+        chosen["compensation.order"] = args.compensation_order
+    elif args.compensation_horizon is not None or args.compensation_spacing is not None:
+        raise UsageError("--compensation-horizon/--compensation-spacing need --compensation-order")
+    if args.compensation_horizon is not None:
+        if not (math.isfinite(args.compensation_horizon) and args.compensation_horizon >= 0):
+            raise UsageError("--compensation-horizon must be >= 0")
+        chosen["compensation.horizon_s"] = float(args.compensation_horizon)
+    if args.compensation_spacing is not None:
+        if args.compensation_spacing < 1:
+            raise UsageError("--compensation-spacing must be >= 1")
+        chosen["compensation.point_spacing_samples"] = int(args.compensation_spacing)
+    if args.actuator_lag is not None:
+        if not (math.isfinite(args.actuator_lag) and args.actuator_lag >= 0):
+            raise UsageError("--actuator-lag must be >= 0")
+        chosen["actuator.time_constant_s"] = float(args.actuator_lag)
+    return chosen
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -499,9 +526,16 @@ def main(argv: list[str] | None = None) -> int:
                              "each recorded in OUT/point_NN, manifest OUT/sweep.json (rtds_analyze OUT)")
     parser.add_argument("--sweep-delay", type=parse_range, metavar="D1:D2:N",
                         help="one run per delay (same units as --delay), like --sweep-frequency")
+    parser.add_argument("--compensation-order", type=int, choices=(0, 1, 2, 3),
+                        help="transfer_node: polynomial forward prediction of this order (default: none)")
+    parser.add_argument("--compensation-horizon", type=float,
+                        help="prediction horizon (s or equation units; default: delay + actuator lag)")
+    parser.add_argument("--compensation-spacing", type=int, help="samples between the prediction's fit points")
+    parser.add_argument("--actuator-lag", type=float, help="first-order actuator time constant (s or equation units)")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
+        transfer = _transfer_parameters(args)
         if args.sweep_frequency and args.sweep_delay:
             raise UsageError("--sweep-frequency and --sweep-delay cannot be combined")
         if args.attach and (args.sweep_frequency or args.sweep_delay):
@@ -526,14 +560,14 @@ def main(argv: list[str] | None = None) -> int:
                 echo=None if args.json else (lambda line: print(line, flush=True)), mode=args.mode,
                 duration=args.duration, beam=args.beam, domain_id=args.domain_id, sample_period=args.sample_period,
                 timeout_s=args.timeout, rt_priority=args.rt_priority, bag=not args.no_bag,
-                online_analysis=args.online_analysis)
+                online_analysis=args.online_analysis, parameters=transfer)
             print(json.dumps(manifest) if args.json else f"sweep of {len(manifest['points'])} runs; manifest "
                   f"{manifest['manifest']} (analyse with: rtds_analyze {args.out})")
             return 0 if manifest["ok"] else 1
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
                             attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag,
-                            online_analysis=args.online_analysis)
+                            online_analysis=args.online_analysis, parameters=transfer)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2

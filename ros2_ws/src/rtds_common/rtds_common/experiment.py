@@ -14,6 +14,7 @@ from rclpy.node import Node
 
 from rtds_common.runtime import ParameterSpec, declare_parameters
 from rtds_core.closed_loop import LoopComponents, build_loop
+from rtds_core.compensation import TransferDynamics
 from rtds_core.parameters import EquationParameters, ExperimentParameters, parameters_from_mapping
 from rtds_core.validation import ParameterError
 
@@ -44,6 +45,31 @@ BEAM_MODEL_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("fe.element_count", 10, "FE beam: number of Hermite-cubic elements", 1, 200),
     ParameterSpec("fe.modal_damping_ratio", 0.0, "FE beam: damping ratio of the tip-constrained modes", 0.0, 1.0),
 )
+
+
+TRANSFER_DYNAMICS_SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("compensation.order", -1,
+                  "polynomial forward prediction of the command: -1 = off, 0-3 = order of the extrapolating polynomial",
+                  -1, 3),
+    ParameterSpec("compensation.horizon_s", -1.0,
+                  "prediction horizon (s, or equation time units); < 0: the delay plus actuator.time_constant_s",
+                  -1.0, 100.0),
+    ParameterSpec("compensation.point_spacing_samples", 1,
+                  "the prediction's fit points are this many samples apart (larger: less high-frequency gain)",
+                  1, 100000),
+    ParameterSpec("actuator.time_constant_s", 0.0,
+                  "first-order actuator lag T after the delay (s, or equation time units); 0 = none", 0.0, 100.0),
+)
+
+
+def transfer_dynamics(values: dict[str, Any]) -> TransferDynamics:
+    """The compensator and actuator lag from the declared ``TRANSFER_DYNAMICS_SPECS`` values."""
+    try:
+        return TransferDynamics(int(values["compensation.order"]), float(values["compensation.horizon_s"]),
+                                int(values["compensation.point_spacing_samples"]),
+                                float(values["actuator.time_constant_s"]))
+    except ValueError as error:
+        raise ParameterError(f"compensation/actuator parameters: {error}") from None
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,10 @@ velocity and acceleration at both ends (exact for polynomials of degree <= 5).
 * realtime: each sample k is released at its wall-clock deadline t0 + k h (t0 = the stamp of the MSD's
   sample 0); a command that has not arrived by then is late: the previous output is held and counted.
   At the end marker, samples up to the MSD's last one that are still due are released before stopping.
+Optional (rtds_core.compensation; parameters ``compensation.*`` and ``actuator.time_constant_s``): a
+polynomial forward prediction of each command before the delay line (the lab's compensator) and a first-order
+lag after it (the actuator's own dynamics); the published actuator command is then the lagged motion, the
+same chain as ``run_closed_loop(..., predictor=, actuator=)``.
 Measured and reported: the injected delay, the middleware delay of the incoming commands (arrival time
 minus stamp), late, missing (gaps) and out-of-order samples.
 """
@@ -25,6 +29,7 @@ from typing import Any
 import numpy as np
 from trajectory_msgs.msg import JointTrajectory
 
+from rtds_common.experiment import TRANSFER_DYNAMICS_SPECS, transfer_dynamics
 from rtds_common.loop_node import LoopNode, TickTimer, percentiles
 from rtds_common.runtime import run_node
 from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND
@@ -33,8 +38,11 @@ from rtds_core.steppers import Command, DelayLine
 
 class TransferNode(LoopNode):
     def __init__(self) -> None:
-        super().__init__("transfer_node")
+        super().__init__("transfer_node", TRANSFER_DYNAMICS_SPECS)
         self.setup.loop()  # validates the delay (>= one sample) with the parameter's name
+        self.dynamics = transfer_dynamics(self.options)
+        self.predictor = self.dynamics.predictor(self.setup.delay, self.setup.sample_period)
+        self.actuator = self.dynamics.actuator(self.setup.sample_period)
         # extra history: a real-time stall of up to 1 s must not overwrite samples still to be released
         self.delay_line = DelayLine(self.setup.delay, self.setup.sample_period,
                                     extra_history_samples=round(1.0 / self.setup.sample_period))
@@ -90,21 +98,26 @@ class TransferNode(LoopNode):
             self.missing += index - self.pushed - 1
             self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
             return False
-        self.delay_line.push(Command(index * self.setup.sample_period, position, velocity, acceleration))
+        command = Command(index * self.setup.sample_period, position, velocity, acceleration)
+        self.delay_line.push(command if self.predictor is None else self.predictor.predict(command))
         self.pushed = index
         return True
+
+    def _actuated(self, command: Command) -> Command:
+        """The actuator's motion for the delayed command of the next sample (each sample once, in order)."""
+        return command if self.actuator is None else self.actuator.step(command)
 
     def _release_up_to(self, last: int) -> None:
         first = self.released + 1
         if last < first:
             return
         if last == first:
-            self._publish_one_sample(first, self.delay_line.delayed_at(first))
+            self._publish_one_sample(first, self._actuated(self.delay_line.delayed_at(first)))
         else:
             count = last - first + 1
             xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
             for i in range(count):
-                command = self.delay_line.delayed_at(first + i)
+                command = self._actuated(self.delay_line.delayed_at(first + i))
                 xs[i], vs[i], accs[i] = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
             self._publish(first, xs, vs, accs)
         self.released = last
@@ -137,7 +150,12 @@ class TransferNode(LoopNode):
             "mode": self.options["mode"], "released": self.released, "injected_delay_s": self.setup.delay,
             "rejected": self.rejected, "missing": self.missing, "out_of_order": self.out_of_order,
             "late": self.late, "wall_time_s": time.perf_counter() - started,
+            "compensation_order": self.dynamics.prediction_order,
+            "actuator_time_constant_s": self.dynamics.actuator_time_constant_s,
         })
+        if self.predictor is not None:
+            values["compensation_horizon_s"] = self.predictor.horizon_s
+            values["compensation_point_spacing_s"] = self.predictor.spacing_s
         for name, value in percentiles(self.arrival_delays_ns, 1e-9).items():
             values[f"middleware_delay_s.{name}"] = value
         self.report(values)
@@ -149,6 +167,11 @@ class TransferNode(LoopNode):
         for k in range(line.whole_samples + 3):
             line.push(Command(k * self.setup.sample_period, 0.0, 0.0, 0.0))
         line.delayed_at(line.whole_samples + 2)
+        predictor, actuator = copy.deepcopy(self.predictor), copy.deepcopy(self.actuator)
+        if predictor is not None:
+            predictor.predict(Command(0.0, 0.0, 0.0, 0.0))
+        if actuator is not None:
+            actuator.step(Command(0.0, 0.0, 0.0, 0.0))
 
     def _run_realtime(self) -> dict[str, Any]:
         self.warm_up(self._exercise_delay_line)
@@ -178,7 +201,7 @@ class TransferNode(LoopNode):
                 held = self.delay_line.delayed_at(k)
             except LookupError:  # not arrived, or (after a long stall) already overwritten: hold, count
                 self.late += 1
-            self._publish_one_sample(k, held)
+            self._publish_one_sample(k, self._actuated(held))
             self.released = k
             k += 1
         gc.enable()
