@@ -99,6 +99,10 @@ def test_param_file_delay_override_is_in_seconds(capsys: pytest.CaptureFixture[s
         ["chart", *SECTION5_ARGS, "--delay-range", "3:1:10"],
         ["roots", "--params", "/no/such/file.yaml", "--delay", "1"],
         ["roots", "--params", str(PRESETS / "paper_section5.yaml"), "--zeta", "0.1"],
+        ["roots", *SECTION5_ARGS, "--delay", "0.5", "--actuator-lag", "0.1"],
+        ["roots", *SECTION5_ARGS, "--delay", "0.5", "--compensation-order", "2"],  # neutral gain >= 1, no lag
+        ["roots", *SECTION5_ARGS, "--delay", "0.5", "--compensation-order", "1", "--compensation-spacing-samples", "0"],
+        ["chart", *SECTION5_ARGS, "--compensation-order", "1", "--actuator-lag", "0.1"],  # 250000 points
         ["nonsense"],
     ],
 )
@@ -144,3 +148,54 @@ def test_report_for_section5(tmp_path: Path, capsys: pytest.CaptureFixture[str])
                                                                         rel=1e-4)
     for figure in payload["figures"].values():
         assert Path(figure).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_compensated_roots_are_those_of_the_transfer_chain(capsys: pytest.CaptureFixture[str]) -> None:
+    """--compensation-* and --actuator-lag give CompensatedLoop's roots, built as transfer_node builds its chain
+    (TransferDynamics, spacing in samples of the preset's sample period)."""
+    from rtds_core.compensation import TransferDynamics
+    from rtds_core.stability import rightmost_roots
+
+    preset = str(PRESETS / "paper_section5.yaml")
+    assert main(["roots", "--params", preset, "--delay", "0.45", "--compensation-order", "2", "--compensation-horizon",
+                 "0.1071", "--compensation-spacing-samples", "100", "--actuator-lag", "0.3", "--count", "2",
+                 "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    loop = TransferDynamics(2, 0.1071, 100, 0.3).theory(SingleModeLoop(0.003, 5.4, 0.6), 0.45, 0.001)
+    expected = rightmost_roots(loop, 0.45, 2).roots
+    np.testing.assert_allclose([complex(r["real"], r["imag"]) for r in payload["roots"]], expected, atol=1e-12)
+    assert payload["stable"] is True
+    assert payload["compensation"]["prediction_weights"] == pytest.approx(list(loop.prediction_weights))
+    assert payload["compensation"]["point_spacing"] == pytest.approx(0.1)
+    # the plain loop at that delay is unstable: the options did change the answer
+    assert main(["roots", "--params", preset, "--delay", "0.45", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["stable"] is False
+
+
+def test_physical_compensated_roots_are_in_seconds(capsys: pytest.CaptureFixture[str]) -> None:
+    preset = str(PRESETS / "paper_experiment.yaml")
+    assert main(["roots", "--params", preset, "--compensation-order", "2", "--compensation-spacing-samples", "10",
+                 "--actuator-lag", "0.002", "--count", "1", "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    root = payload["roots"][0]
+    assert root["real"] == pytest.approx(2.8368, rel=1e-3) and root["frequency_hz"] == pytest.approx(33.37, rel=1e-3)
+    assert payload["compensation"]["point_spacing"] == pytest.approx(0.01)
+    assert payload["compensation"]["actuator_time_constant"] == pytest.approx(0.002)
+
+
+def test_compensated_chart_agrees_with_roots_point_by_point(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["chart", *SECTION5_ARGS, "--delay-range", "0.3:0.6:7", "--mu-star-range", "0.2:0.6:3",
+                 "--compensation-order", "1", "--compensation-horizon", "0.05", "--compensation-spacing-samples", "200",
+                 "--actuator-lag", "0.05", "--out", str(tmp_path), "--json", "--rows"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert Path(payload["png"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    from rtds_core.compensation import TransferDynamics
+    from rtds_core.stability import rightmost_roots
+
+    stable = []
+    for mu in (0.2, 0.4, 0.6):
+        for delay in np.linspace(0.3, 0.6, 7):
+            loop = TransferDynamics(1, 0.05, 200, 0.05).theory(SingleModeLoop(0.003, 5.4, mu), float(delay), 0.001)
+            stable.append(rightmost_roots(loop, float(delay), 1).unstable_count == 0)
+    assert payload["stable_fraction"] == pytest.approx(np.mean(stable))
+    assert 0.0 < payload["stable_fraction"] < 1.0

@@ -2,7 +2,7 @@
 and paper_section5 shows what the compensated theory (rtds_core CompensatedLoop) predicts.
 
 Runs are the installed ``rtds_experiment --compensation-order N --compensation-horizon H
---compensation-spacing M --actuator-lag T --json`` (stepped mode).
+--compensation-spacing-samples M --actuator-lag T --json`` (stepped mode).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def run_case(case: Case, out: Path, domain_id: int) -> GraphRun:
     argv = [str(EXPERIMENT), "--preset", case.preset, "--delay", repr(case.delay), "--duration", repr(case.duration),
             "--mode", "stepped", "--domain-id", str(domain_id), "--out", str(out), "--json",
             "--timeout", repr(STEPPED_TIMEOUT_S - 30.0), "--compensation-order", str(case.order),
-            "--compensation-spacing", str(case.spacing_samples), "--actuator-lag", repr(case.lag)]
+            "--compensation-spacing-samples", str(case.spacing_samples), "--actuator-lag", repr(case.lag)]
     if case.horizon >= 0:
         argv += ["--compensation-horizon", repr(case.horizon)]
     result = run_isolated(argv, STEPPED_TIMEOUT_S, listing=out / "shm_after.txt")

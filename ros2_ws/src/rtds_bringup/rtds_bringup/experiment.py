@@ -486,16 +486,16 @@ def _transfer_parameters(args: argparse.Namespace) -> dict[str, float | int]:
     chosen: dict[str, float | int] = {}
     if args.compensation_order is not None:
         chosen["compensation.order"] = args.compensation_order
-    elif args.compensation_horizon is not None or args.compensation_spacing is not None:
-        raise UsageError("--compensation-horizon/--compensation-spacing need --compensation-order")
+    elif args.compensation_horizon is not None or args.compensation_spacing_samples is not None:
+        raise UsageError("--compensation-horizon/--compensation-spacing-samples need --compensation-order")
     if args.compensation_horizon is not None:
         if not (math.isfinite(args.compensation_horizon) and args.compensation_horizon >= 0):
             raise UsageError("--compensation-horizon must be >= 0")
         chosen["compensation.horizon_s"] = float(args.compensation_horizon)
-    if args.compensation_spacing is not None:
-        if args.compensation_spacing < 1:
-            raise UsageError("--compensation-spacing must be >= 1")
-        chosen["compensation.point_spacing_samples"] = int(args.compensation_spacing)
+    if args.compensation_spacing_samples is not None:
+        if args.compensation_spacing_samples < 1:
+            raise UsageError("--compensation-spacing-samples must be >= 1")
+        chosen["compensation.point_spacing_samples"] = int(args.compensation_spacing_samples)
     if args.actuator_lag is not None:
         if not (math.isfinite(args.actuator_lag) and args.actuator_lag >= 0):
             raise UsageError("--actuator-lag must be >= 0")
@@ -530,7 +530,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="transfer_node: polynomial forward prediction of this order (default: none)")
     parser.add_argument("--compensation-horizon", type=float,
                         help="prediction horizon (s or equation units; default: delay + actuator lag)")
-    parser.add_argument("--compensation-spacing", type=int, help="samples between the prediction's fit points")
+    parser.add_argument("--compensation-spacing-samples", type=int, help="samples between the prediction's fit points")
     parser.add_argument("--actuator-lag", type=float, help="first-order actuator time constant (s or equation units)")
     parser.add_argument("--json", action="store_true")
     try:

@@ -5,6 +5,10 @@ report). Parameters come from options in the equation's own time unit (``--zeta 
 [--v]``) or from a ROS 2 parameter YAML file (``--params FILE.yaml``, the file the nodes load). With a
 physical experiment file the answers are in seconds and rad/s and carry ``frequency_hz``.
 Bad arguments print one line ``rtds_theory: error: ...`` and exit with status 2.
+
+``roots`` and ``chart`` also take the transfer system's compensation (``--compensation-order N
+[--compensation-horizon H] [--compensation-spacing-samples M] [--actuator-lag T] [--sample-period h]``, the
+same chain as transfer_node's parameters): they then analyse ``CompensatedLoop`` (characteristic.py).
 """
 
 from __future__ import annotations
@@ -20,8 +24,15 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from rtds_core.characteristic import BETA_1_POW4, Loop, MultiModeLoop, SingleModeLoop
-from rtds_core.parameters import EquationParameters, ExperimentParameters, ParameterError, load_parameters
+from rtds_core.characteristic import BETA_1_POW4, CompensatedLoop, Loop, MultiModeLoop, SingleModeLoop
+from rtds_core.compensation import TransferDynamics
+from rtds_core.parameters import (
+    EquationParameters,
+    ExperimentParameters,
+    ParameterError,
+    load_parameters,
+    read_ros_parameter_file,
+)
 from rtds_core.response import exact_steady_response, multiple_scales_response
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
 
@@ -130,6 +141,66 @@ def _problem(args: argparse.Namespace) -> Problem:
     return Problem(equation, loop, time_unit)
 
 
+def _add_compensation_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--compensation-order", type=int, choices=(0, 1, 2, 3),
+                        help="analyse the loop with polynomial forward prediction of this order")
+    parser.add_argument("--compensation-horizon", type=_finite,
+                        help="prediction horizon (unit of --delay; default: delay + actuator lag)")
+    parser.add_argument("--compensation-spacing-samples", type=int, default=1,
+                        help="samples between the prediction's fit points (default 1)")
+    parser.add_argument("--actuator-lag", type=_finite, default=0.0,
+                        help="first-order actuator time constant (unit of --delay; default 0: none)")
+    parser.add_argument("--sample-period", type=_finite,
+                        help="sample period (unit of --delay; default: the preset's sample_period_s, else 0.001)")
+
+
+def _transfer_dynamics(args: argparse.Namespace) -> TransferDynamics | None:
+    """The compensation options as the transfer chain (None: the plain delay), times in the unit of --delay."""
+    if args.compensation_order is None:
+        if args.compensation_horizon is not None or args.actuator_lag:
+            raise UsageError("--compensation-horizon and --actuator-lag need --compensation-order (0 = no prediction)")
+        return None
+    if args.compensation_horizon is not None and args.compensation_horizon < 0:
+        raise UsageError("--compensation-horizon must be >= 0")
+    if args.compensation_spacing_samples < 1:
+        raise UsageError("--compensation-spacing-samples must be >= 1")
+    if args.actuator_lag < 0:
+        raise UsageError("--actuator-lag must be >= 0")
+    horizon = -1.0 if args.compensation_horizon is None else args.compensation_horizon
+    return TransferDynamics(args.compensation_order, horizon, args.compensation_spacing_samples, args.actuator_lag)
+
+
+def _sample_period(args: argparse.Namespace) -> float:
+    if args.sample_period is not None:
+        if not args.sample_period > 0:
+            raise UsageError("--sample-period must be > 0")
+        return float(args.sample_period)
+    if args.params is not None:
+        return float(read_ros_parameter_file(args.params).get("sample_period_s", 1e-3))
+    return 1e-3
+
+
+def _analysed_loop(problem: Problem, args: argparse.Namespace, delay: float,
+                   base: SingleModeLoop | MultiModeLoop | None = None) -> Loop | CompensatedLoop:
+    """The problem's loop (or ``base``) at ``delay`` (equation units), compensated if the options ask for it."""
+    dynamics = _transfer_dynamics(args)
+    loop = base if base is not None else problem.loop
+    if dynamics is None:
+        return loop
+    assert isinstance(loop, (SingleModeLoop, MultiModeLoop))
+    unit = problem.time_unit_s if problem.time_unit_s is not None else 1.0
+    return dynamics.theory(loop, delay, _sample_period(args), unit)
+
+
+def _compensation_record(problem: Problem, loop: Loop | CompensatedLoop) -> dict[str, Any] | None:
+    if not isinstance(loop, CompensatedLoop):
+        return None
+    return {"prediction_weights": list(loop.prediction_weights),
+            "point_spacing": problem.delay_out(loop.point_spacing),
+            "actuator_time_constant": problem.delay_out(loop.actuator_time_constant),
+            "neutral_gain": loop.neutral_coefficient}
+
+
 def _delay_argument(args: argparse.Namespace, problem: Problem) -> float:
     if args.delay is not None:
         return problem.delay_in(args.delay)
@@ -165,7 +236,8 @@ def _cmd_roots(args: argparse.Namespace) -> dict[str, Any]:
         raise UsageError("--delay must be > 0")
     if args.count < 1:
         raise UsageError("--count must be >= 1")
-    report = rightmost_roots(problem.loop, delay, args.count)
+    loop = _analysed_loop(problem, args, delay)
+    report = rightmost_roots(loop, delay, args.count)
     roots = []
     for root in report.roots:
         record = {"real": problem.rate_out(root.real), "imag": problem.rate_out(root.imag)}
@@ -177,6 +249,7 @@ def _cmd_roots(args: argparse.Namespace) -> dict[str, Any]:
         "stable": report.unstable_count == 0,
         "neutral_asymptote_real": problem.rate_out(report.neutral_asymptote) if math.isfinite(
             report.neutral_asymptote) else None,
+        "compensation": _compensation_record(problem, loop),
         "units": _units(problem),
     }
 
@@ -199,27 +272,61 @@ def _cmd_chart(args: argparse.Namespace) -> dict[str, Any]:
     delays = np.array([problem.delay_in(d) for d in delays_out])
     mus = np.linspace(m0, m1, nm)
     v_ratio = problem.equation.v / problem.equation.mu_star if problem.equation.mu_star > 0 else BETA_1_POW4
-    chart = stability_chart(problem.equation.zeta, problem.equation.kappa, delays, mus, v_ratio)
+    if _transfer_dynamics(args) is None:
+        stable = stability_chart(problem.equation.zeta, problem.equation.kappa, delays, mus, v_ratio).stable
+        title = f"Stability chart, zeta={problem.equation.zeta:g}, kappa={problem.equation.kappa:g} (shaded: stable)"
+    else:
+        stable = _compensated_chart(problem, args, delays, mus, v_ratio)
+        title = (f"Compensated stability chart (order {args.compensation_order}), zeta={problem.equation.zeta:g}, "
+                 f"kappa={problem.equation.kappa:g} (shaded: stable)")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     unit = "s" if problem.time_unit_s is not None else "equation time unit"
     png = plot_stability_chart(
-        delays_out, mus, chart.stable, out / "stability_chart.png",
-        f"Stability chart, zeta={problem.equation.zeta:g}, kappa={problem.equation.kappa:g} (shaded: stable)",
+        delays_out, mus, stable, out / "stability_chart.png", title,
         delay_label=f"delay ({unit})",
         marker=(problem.delay_out(problem.equation.delay), problem.equation.mu_star) if args.params else None,
     )
     # Boundaries: for each mu*, the delay intervals where the loop is stable.
     intervals = []
     for i, mu in enumerate(mus):
-        row = chart.stable[i]
+        row = stable[i]
         edges = np.flatnonzero(np.diff(row.astype(int)))
         intervals.append({"mu_star": float(mu), "stable_fraction": float(row.mean()),
                           "switch_delays": [float(delays_out[e + 1]) for e in edges]})
-    result = {"png": str(png), "grid": [nd, nm], "stable_fraction": float(chart.stable.mean()),
+    result = {"png": str(png), "grid": [nd, nm], "stable_fraction": float(stable.mean()),
               "delay_unit": unit, "rows": intervals if args.rows else None}
     (out / "stability_chart.json").write_text(json.dumps(result, indent=1))
     return result
+
+
+MAX_COMPENSATED_CHART_POINTS = 4000
+
+
+def _compensated_chart(problem: Problem, args: argparse.Namespace, delays: np.ndarray, mus: np.ndarray,
+                       v_ratio: float) -> np.ndarray:
+    """stable[i, j] of the compensated single-mode loop at mu_star[i], delay[j]: the rightmost roots at every
+    grid point (no closed form; ~10-100 ms a point), with a progress bar on stderr."""
+    from tqdm import tqdm
+
+    if delays.size * mus.size > MAX_COMPENSATED_CHART_POINTS:
+        raise UsageError(f"a compensated chart computes roots point by point: use at most "
+                         f"{MAX_COMPENSATED_CHART_POINTS} grid points (e.g. --delay-range A:B:60 "
+                         "--mu-star-range C:D:60)")
+    if getattr(args, "modes", 1) != 1:
+        raise UsageError("a compensated chart supports the single-mode equation (--modes 1)")
+    stable = np.zeros((mus.size, delays.size), dtype=bool)
+    with tqdm(total=stable.size, desc="compensated chart", unit="point", file=sys.stderr) as bar:
+        for i, mu in enumerate(mus):
+            base = SingleModeLoop(problem.equation.zeta, problem.equation.kappa, float(mu), float(mu) * v_ratio)
+            for j, delay in enumerate(delays):
+                try:
+                    loop = _analysed_loop(problem, args, float(delay), base)
+                    stable[i, j] = rightmost_roots(loop, float(delay), 1).unstable_count == 0
+                except ValueError:  # neutral gain >= 1 without a lag: not strongly stable
+                    stable[i, j] = False
+                bar.update(1)
+    return stable
 
 
 def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
@@ -290,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_loop_options(p)
     p.add_argument("--delay", type=_finite, help="delay (equation units, or s with a physical --params)")
     p.add_argument("--count", type=int, default=6, help="number of roots (Im >= 0) to print")
+    _add_compensation_options(p)
     p.set_defaults(handler=_cmd_roots)
 
     p = sub.add_parser("chart", help="stability chart over a (delay, mu*) grid, PNG + JSON")
@@ -297,6 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--delay-range", type=parse_range, default=(0.01, 3.0, 500), help="START:STOP:COUNT")
     p.add_argument("--mu-star-range", type=parse_range, default=(0.0, 0.99, 500), help="START:STOP:COUNT")
     p.add_argument("--rows", action="store_true", help="include the switch delays of every mu* row in the JSON")
+    _add_compensation_options(p)
     p.add_argument("--out", type=Path, default=Path("out/theory"), help="output folder")
     p.set_defaults(handler=_cmd_chart)
 
