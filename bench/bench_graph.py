@@ -372,11 +372,13 @@ LOST: dict[str, int] = {"runs": 0, "msd_status_lost": 0, "other_status_lost": 0,
 
 
 def nodes_stepped(delay_samples: int, samples: int, sensors: bool, logdir: Path, attempts: int = 3,
-                  pythonpath: Path | None = None, extra_env: dict[str, str] | None = None) -> dict[str, Any]:
+                  pythonpath: Path | None = None, extra_env: dict[str, str] | None = None,
+                  extra_overrides: Sequence[str] = ()) -> dict[str, Any]:
     """One stepped run of the nodes alone; repeated (up to ``attempts``) when msd_node's final status was lost."""
     result: dict[str, Any] = {}
     for attempt in range(attempts):
-        result = run_nodes("paper_section5", stepped_overrides(delay_samples, samples, sensors),
+        overrides = stepped_overrides(delay_samples, samples, sensors) + list(extra_overrides)
+        result = run_nodes("paper_section5", overrides,
                            timeout_s=60.0 + samples / 200.0, logdir=logdir / f"attempt{attempt}",
                            pythonpath=pythonpath, extra_env=extra_env)
         result["samples_per_s"] = _samples_per_s(result)
@@ -485,6 +487,33 @@ def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
         result[f"ratio_{key}"] = median(periods) / median(ring_mean)
         result[f"pair_ratios_{key}"] = [p / r for p, r in zip(periods, ring_mean, strict=True)]
     return result
+
+
+#: transfer_node's chain in the compensation part: first-order prediction over the delay + lag from points
+#: 100 samples apart (1 at d = 1) and a lag of 0.3 (equation units): the design that is stable at both delays
+COMPENSATION_OVERRIDES = {1: ["-p", "compensation.order:=1", "-p", "compensation.point_spacing_samples:=1",
+                              "-p", "actuator.time_constant_s:=0.3"],
+                          100: ["-p", "compensation.order:=1", "-p", "compensation.point_spacing_samples:=100",
+                                "-p", "actuator.time_constant_s:=0.3"]}
+COMPENSATION_COST_GOAL = 1.10
+
+
+def part_compensation(settings: Settings, work: Path) -> dict[str, Any]:
+    """Stepped sample period with transfer_node's predictor and actuator lag on and off, alternating (nodes alone,
+    sensor topics off), at d = 1 and d = 100."""
+    periods: dict[str, dict[str, list[float]]] = {}
+    for d in (1, 100):
+        samples = settings.ratio_samples if d == 1 else settings.throughput_samples[100]
+        periods[str(d)] = {"off": [], "on": []}
+        for pair in range(settings.ratio_pairs):
+            for key, extra in (("off", []), ("on", COMPENSATION_OVERRIDES[d])):
+                run = nodes_stepped(d, samples, False, work / f"compensation_d{d}_{key}_{pair}", extra_overrides=extra)
+                rate = run.get("samples_per_s", math.nan)
+                periods[str(d)][key].append(1e6 / rate if rate and math.isfinite(rate) else math.nan)
+            print(f"[bench_graph] compensation d={d} pair {pair + 1}: off {periods[str(d)]['off'][-1]:.1f} us, on "
+                  f"{periods[str(d)]['on'][-1]:.1f} us", file=sys.stderr, flush=True)
+    ratios = {d: median(v["on"]) / median(v["off"]) for d, v in periods.items()}
+    return {"period_us": periods, "ratio": ratios, "overrides": {str(k): v for k, v in COMPENSATION_OVERRIDES.items()}}
 
 
 def part_throughput(settings: Settings, work: Path) -> dict[str, Any]:
@@ -643,7 +672,7 @@ def part_codec(settings: Settings, work: Path) -> dict[str, Any]:
     return {"per_call_us": rows, "has_general_path": general}
 
 
-PARTS = ("codec", "ratio", "throughput", "reference", "realtime")
+PARTS = ("codec", "ratio", "throughput", "reference", "compensation", "realtime")
 #: --baseline: a folder put first on the nodes' PYTHONPATH for an extra graph variant in the ratio part
 BASELINE: Path | None = None
 
@@ -654,7 +683,8 @@ def run(settings: Settings, parts: Sequence[str], work: Path) -> dict[str, Any]:
     for part in parts:
         print(f"[bench_graph] {part} ...", file=sys.stderr, flush=True)
         function = {"codec": part_codec, "ratio": part_ratio, "throughput": part_throughput,
-                    "reference": part_reference, "realtime": part_realtime}[part]
+                    "reference": part_reference, "compensation": part_compensation,
+                    "realtime": part_realtime}[part]
         result[part] = function(settings, work)
     result["elapsed_s"] = time.perf_counter() - started
     result["lost_messages"] = dict(LOST)
@@ -806,6 +836,24 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                          "bit for bit" if reference["bit_identical"] else
                          "max diff " + ", ".join(f"{k} {v:.1e}" for k, v in diffs.items()),
                          "equal", _status(bool(reference["bit_identical"]))))
+    compensation = result.get("compensation")
+    if compensation:
+        lines += ["**Compensation cost** (issue 5): stepped sample period with transfer_node's forward prediction "
+                  "(order 1, over the delay + lag) and first-order actuator lag (0.3) on and off, runs alternating, "
+                  "nodes alone, sensor topics off; medians of the pairs.", "",
+                  "| d | period off (us) | period on (us) | on / off |", "|---|---|---|---|"]
+        for d, values in compensation["period_us"].items():
+            off, on = values["off"], values["on"]
+            lines.append(f"| {d} | {_f(median(off), '.1f')} ({', '.join(_f(v, '.1f') for v in off)}) "
+                         f"| {_f(median(on), '.1f')} ({', '.join(_f(v, '.1f') for v in on)}) | "
+                         f"{_f(compensation['ratio'][d], '.3f')} |")
+        lines.append("")
+        worst = max(compensation["ratio"].values())
+        ratio = compensation["ratio"]
+        by_delay = f"d = 1: {_f(ratio.get('1'), '.3f')}; d = 100: {_f(ratio.get('100'), '.3f')}"
+        rows.append((number + "h", "compensator + actuator lag in transfer_node: stepped sample period on / off "
+                     "(worst of d = 1, 100)", f"{_f(worst, '.3f')} ({by_delay})", "<= 1.10",
+                     _status(worst <= COMPENSATION_COST_GOAL)))
     realtime = result.get("realtime")
     if realtime:
         lines += [

@@ -78,10 +78,10 @@ class PolynomialPredictor:
         #: a_j, j = 0..order, on c_k, c_{k-m}, ..., c_{k - order m}
         self.weights: FloatArray = extrapolation_weights(self.order, self.horizon_s,
                                                          self.spacing_samples * self.sample_period_s)
-        self._weights = [float(w) for w in self.weights]
+        #: (weight, lag in samples) of each fit point
+        self._taps = [(float(w), j * self.spacing_samples) for j, w in enumerate(self.weights)]
         self._capacity = self.order * self.spacing_samples + 1
-        self._history: list[tuple[float, float, float]] = [(0.0, 0.0, 0.0)] * self._capacity
-        self._count = 0
+        self.reset()
 
     @property
     def spacing_s(self) -> float:
@@ -89,21 +89,32 @@ class PolynomialPredictor:
 
     def reset(self) -> None:
         """Back to the at-rest history."""
-        self._history = [(0.0, 0.0, 0.0)] * self._capacity
-        self._count = 0
+        self._x = [0.0] * self._capacity
+        self._v = [0.0] * self._capacity
+        self._a = [0.0] * self._capacity
+        self._newest = self._capacity - 1  # the slot of the newest command (the next goes to 0)
+
+    def predict_values(self, displacement: float, velocity: float, acceleration: float) -> tuple[float, float, float]:
+        """``predict`` on plain numbers: the predicted (displacement, velocity, acceleration)."""
+        newest = self._newest + 1
+        if newest == self._capacity:
+            newest = 0
+        self._newest = newest
+        xs, vs, accs = self._x, self._v, self._a
+        xs[newest] = displacement
+        vs[newest] = velocity
+        accs[newest] = acceleration
+        x = v = a = 0.0
+        for weight, lag in self._taps:
+            slot = newest - lag  # in (-capacity, capacity): a negative index wraps around the ring
+            x += weight * xs[slot]
+            v += weight * vs[slot]
+            a += weight * accs[slot]
+        return x, v, a
 
     def predict(self, command: Command) -> Command:
         """The prediction made at ``command``'s sample (the newest one) from it and the stored older ones."""
-        capacity = self._capacity
-        newest = self._count % capacity
-        self._history[newest] = (command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
-        self._count += 1
-        x = v = a = 0.0
-        for j, weight in enumerate(self._weights):
-            cx, cv, ca = self._history[(newest - j * self.spacing_samples) % capacity]
-            x += weight * cx
-            v += weight * cv
-            a += weight * ca
+        x, v, a = self.predict_values(command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
         return Command(command.time_s, x, v, a)
 
 
@@ -121,15 +132,21 @@ class FirstOrderActuator:
         self._x = 0.0
         self._input = 0.0
 
+    def step_values(self, displacement: float, velocity: float) -> tuple[float, float, float]:
+        """``step`` on plain numbers: the input's displacement and velocity at the sample in, the actuator's
+        (displacement, velocity, acceleration) out."""
+        t = self.time_constant_s
+        slope = (displacement - self._input) / self.sample_period_s
+        x = displacement - t * slope + (self._x - self._input + t * slope) * self._decay
+        self._x = x
+        self._input = displacement
+        actuator_velocity = (displacement - x) / t
+        return x, actuator_velocity, (velocity - actuator_velocity) / t
+
     def step(self, command: Command) -> Command:
         """Actuator state at ``command``'s sample for the input ``command`` (u, u', u'' at that sample)."""
-        t = self.time_constant_s
-        slope = (command.displacement_m - self._input) / self.sample_period_s
-        x = command.displacement_m - t * slope + (self._x - self._input + t * slope) * self._decay
-        self._x = x
-        self._input = command.displacement_m
-        velocity = (command.displacement_m - x) / t
-        return Command(command.time_s, x, velocity, (command.velocity_m_per_s - velocity) / t)
+        x, v, a = self.step_values(command.displacement_m, command.velocity_m_per_s)
+        return Command(command.time_s, x, v, a)
 
 
 @dataclass(frozen=True)

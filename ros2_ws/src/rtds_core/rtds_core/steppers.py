@@ -387,14 +387,12 @@ class DelayLine:
                 f"DelayLine.push: expected the command of sample {index} (t = {index * self.sample_period_s:g} s), "
                 f"got t = {command.time_s:g} s"
             )
-        ring_push(
-            self._ring,
-            self.mask,
-            index,
-            command.displacement_m,
-            command.velocity_m_per_s,
-            command.acceleration_m_per_s2,
-        )
+        self.push_values(command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
+
+    def push_values(self, displacement: float, velocity: float, acceleration: float) -> None:
+        """``push`` of the command of sample ``count`` as plain numbers (the caller keeps the samples in order)."""
+        index = self._count
+        ring_push(self._ring, self.mask, index, displacement, velocity, acceleration)
         self._count = index + 1
 
     def _check_available(self, first: int, last: int, time_s: float) -> None:

@@ -98,14 +98,22 @@ class TransferNode(LoopNode):
             self.missing += index - self.pushed - 1
             self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
             return False
-        command = Command(index * self.setup.sample_period, position, velocity, acceleration)
-        self.delay_line.push(command if self.predictor is None else self.predictor.predict(command))
+        if self.predictor is not None:
+            position, velocity, acceleration = self.predictor.predict_values(position, velocity, acceleration)
+        self.delay_line.push_values(position, velocity, acceleration)  # sample `index`: _push keeps the order
         self.pushed = index
         return True
 
     def _actuated(self, command: Command) -> Command:
         """The actuator's motion for the delayed command of the next sample (each sample once, in order)."""
         return command if self.actuator is None else self.actuator.step(command)
+
+    def _actuated_values(self, k: int) -> tuple[float, float, float]:
+        """``_actuated(delay_line.delayed_at(k))`` as plain numbers (stepped release)."""
+        command = self.delay_line.delayed_at(k)
+        if self.actuator is None:
+            return command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
+        return self.actuator.step_values(command.displacement_m, command.velocity_m_per_s)
 
     def _release_up_to(self, last: int) -> None:
         first = self.released + 1
@@ -117,8 +125,7 @@ class TransferNode(LoopNode):
             count = last - first + 1
             xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
             for i in range(count):
-                command = self._actuated(self.delay_line.delayed_at(first + i))
-                xs[i], vs[i], accs[i] = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
+                xs[i], vs[i], accs[i] = self._actuated_values(first + i)
             self._publish(first, xs, vs, accs)
         self.released = last
 
