@@ -3,8 +3,18 @@
     ros2 run rtds_analysis analysis_node --ros-args --params-file PRESET [-p window_s:=10.0]
 
 Subscribes ``encoder`` (sensor_msgs/JointState: tip displacement), ``load_cell`` (geometry_msgs/
-WrenchStamped: force.z) and ``interface_force`` (the loop's force messages, for the loop delay from their
-stamps). Keeps the last ``window_s`` of both signals; every ``publish_period_s`` it publishes
+WrenchStamped: force.z), ``interface_force`` (the loop's force messages, for the loop delay from their
+stamps) and ``interface_command`` (the MSD's commanded displacement, for the delay estimate). Keeps the last
+``window_s`` of the signals; every ``publish_period_s`` it publishes
+
+* ``estimated_loop_delay`` (std_msgs/Float64, s or equation time units): the delay of the transfer system
+  estimated from the signals, J1 of the RTHS benchmark (``rtds_analysis.signals.tracking_criteria``: the lag
+  that maximises the cross-correlation of the measured tip displacement with the commanded displacement, both
+  by sample time, refined below one sample by a parabola). It sees what the actuator really does: the
+  injected delay, plus the lag's, minus what a compensator predicts. Lags up to ``delay_estimation.max_lag_s``
+  are searched (default: 0.45 of the forcing period, as a sinusoid repeats itself after one, and at most a
+  quarter of the window). The status carries it as ``estimated_delay`` with J2 and J3 (tracking errors, %)
+  and, in real time, ``estimated_total_delay`` = the estimate plus the actuator's median execution lag;
 
 * ``tip_spectrum`` (std_msgs/Float64MultiArray): the single-sided amplitude spectrum of the tip
   displacement over the window. Layout: ``data = [f_0 .. f_{n-1}, A_0 .. A_{n-1}]``, two dims:
@@ -36,14 +46,14 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_analysis.analyze import forcing_frequency, spectral_summary, theory
-from rtds_analysis.signals import AnalysisError
+from rtds_analysis.signals import AnalysisError, tracking_criteria
 from rtds_common.experiment import declare_experiment
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
-from rtds_common.topics import ENCODER, INTERFACE_FORCE, LOAD_CELL
+from rtds_common.topics import ENCODER, ESTIMATED_LOOP_DELAY, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
 from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
 from rtds_core.validation import ParameterError
 
@@ -55,6 +65,9 @@ SPECS = (
     ParameterSpec("window_function", "hann", "spectral window (scipy.signal.get_window name)"),
     ParameterSpec("peak_threshold", 0.02, "peaks below this fraction of the largest are ignored", 1e-6, 1.0),
     ParameterSpec("peak_count", 5, "dominant peaks reported", 1, 50),
+    ParameterSpec("delay_estimation.max_lag_s", -1.0,
+                  "longest delay searched by the online estimate (s, or equation time units); < 0: 0.45 of the "
+                  "forcing period, at most window_s / 4", -1.0, 1e5),
 )
 
 
@@ -79,13 +92,21 @@ class AnalysisNode(Node):
         size = max(16, round(window / self.setup.sample_period))
         self.tip: deque[tuple[int, float]] = deque(maxlen=size)
         self.force: deque[tuple[int, float]] = deque(maxlen=size)
+        self.commanded: deque[tuple[int, float]] = deque(maxlen=size)
+        self.sample_period_ns = round(self.setup.sample_period * 1e9)
+        max_lag = float(self.options["delay_estimation.max_lag_s"])
+        if max_lag < 0:
+            max_lag = 0.45 / self.forcing if self.forcing else window / 4.0
+        self.max_lag = min(max_lag, window / 4.0)
         self.delays: deque[float] = deque(maxlen=size)
         self.lateness: deque[float] = deque(maxlen=size)
         self.loop = LeanLoop(self)
         self.loop.subscribe_raw(JointState, ENCODER, self._on_encoder)
         self.loop.subscribe_raw(WrenchStamped, LOAD_CELL, self._on_load_cell)
         self.loop.subscribe_raw_with_info(JointTrajectory, INTERFACE_FORCE, self._on_force)
+        self.loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, self._on_command)
         self.spectrum_publisher = self.create_publisher(Float64MultiArray, TIP_SPECTRUM, 10)
+        self.delay_publisher = self.create_publisher(Float64, ESTIMATED_LOOP_DELAY, 10)
         self.diagnostics = DiagnosticsPublisher(self, "analysis_node")
         self.end_seen = False
         self.published = 0
@@ -101,6 +122,59 @@ class AnalysisNode(Node):
         message = deserialize_message(data, WrenchStamped)
         self.force.append((message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec,
                            float(message.wrench.force.z)))
+
+    def _on_command(self, data: bytes) -> None:
+        try:
+            batch = decode_trajectory(data)
+        except TrajectoryFormatError:
+            return
+        if batch.size == 0 or batch.positions is None:
+            return
+        for time_ns, position in zip(batch.sample_times_ns().tolist(), batch.positions.tolist(), strict=True):
+            self.commanded.append((int(time_ns), float(position)))
+
+    def estimate_delay(self) -> dict[str, Any]:
+        """J1 (delay), J2, J3 of the measured tip against the commanded displacement over the window, on the
+        longest stretch of consecutive samples both have ({} while too few; else a note why not)."""
+        if len(self.commanded) < 64 or len(self.tip) < 64:
+            return {}
+        h = self.sample_period_ns
+        series = []
+        for samples in (self.commanded, self.tip):
+            index = np.array([round(stamp / h) for stamp, _ in samples], dtype=np.int64)
+            values = np.array([value for _, value in samples])
+            order = np.argsort(index, kind="stable")
+            series.append((index[order], values[order]))
+        (command_index, command), (tip_index, tip) = series
+        # the longest run of consecutive sample times that both have (an observer can miss samples: in stepped
+        # mode the loop does not wait for it)
+        common, in_command, in_tip = np.intersect1d(command_index, tip_index, assume_unique=False,
+                                                    return_indices=True)
+        if common.size < 64:
+            return {"delay_estimation": f"only {common.size} sample times in common"}
+        breaks = np.flatnonzero(np.diff(common) != 1)
+        starts = np.concatenate([[0], breaks + 1])
+        ends = np.concatenate([breaks + 1, [common.size]])
+        longest = int(np.argmax(ends - starts))
+        run = slice(int(starts[longest]), int(ends[longest]))
+        count = int(ends[longest] - starts[longest])
+        if count < max(64, 4 * round(self.max_lag / self.setup.sample_period)):
+            return {"delay_estimation": f"the longest stretch of consecutive samples both have is {count} long"}
+        command_run, tip_run = command[in_command[run]], tip[in_tip[run]]
+        rate = 1.0 / self.setup.sample_period
+        try:
+            tracking = tracking_criteria(command_run, tip_run, rate, self.max_lag)
+        except AnalysisError as error:
+            return {"delay_estimation": str(error)}
+        values: dict[str, Any] = {"estimated_delay": tracking.delay, "estimation_missed_samples":
+                                  int(common[-1] - common[0] + 1 - common.size),
+                                  "tracking_rms_error_percent": tracking.rms_error_percent,
+                                  "tracking_peak_error_percent": tracking.peak_error_percent,
+                                  "estimation_samples": count}
+        if self.lateness:
+            values["estimated_total_delay"] = tracking.delay + max(float(np.median(self.lateness)), 0.0)
+        self.delay_publisher.publish(Float64(data=float(tracking.delay)))
+        return values
 
     def _on_force(self, data: bytes, info: dict[str, Any]) -> None:
         try:
@@ -155,6 +229,7 @@ class AnalysisNode(Node):
         values.update({"forcing_frequency": summary["forcing_frequency"],
                        "hopf_frequency": hopf.frequency if hopf is not None else "none",
                        "growth_rate": summary["growth_rate"], "regime": summary["regime"]})
+        values.update(self.estimate_delay())
         if self.delays:
             lag = float(np.median(self.lateness)) if self.lateness else 0.0
             delay = float(np.median(self.delays)) + max(lag, 0.0)

@@ -6,6 +6,7 @@ INTERFACE_FORCE = "interface_force"  # beam_node -> msd_node: trajectory_msgs/Jo
 LOAD_CELL = "load_cell"  # beam_node: geometry_msgs/WrenchStamped, force.z in N, one per sample
 ENCODER = "encoder"  # beam_node: sensor_msgs/JointState, tip displacement (m) and velocity (m/s)
 BEAM_PROFILE = "beam_profile"  # beam_node (FE beam): sensor_msgs/JointState, one joint "x=<pos>m" per FE node
+ESTIMATED_LOOP_DELAY = "estimated_loop_delay"  # analysis_node: std_msgs/Float64, the transfer delay (s) from J1
 RUN_STATUS = "run_status"  # every node: diagnostic_msgs/DiagnosticStatus when it finishes (latched)
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
 JOINT_NAME = "interface"

@@ -1,0 +1,66 @@
+"""analysis_node's online delay estimate (J1: cross-correlation of measured tip against commanded displacement),
+on stepped runs of the graph (``rtds_experiment --online-analysis``): for a constant delay it must equal the
+injected delay within one sample period, also for a delay that is not a whole number of samples; with forward
+prediction it must see the smaller delay the actuator really has, as the compensated theory says."""
+
+from __future__ import annotations
+
+import cmath
+import json
+from pathlib import Path
+
+import pytest
+from test_graph_stepped import CONFIG, EXPERIMENT, run_isolated
+
+from rtds_core.characteristic import SingleModeLoop
+from rtds_core.compensation import TransferDynamics
+from rtds_core.parameters import ExperimentParameters, load_parameters
+
+SAMPLE_PERIOD_S = 1e-3
+
+
+def run_with_analysis(tmp_path: Path, domain_id: int, delay: float, extra: list[str]) -> dict[str, str]:
+    out = tmp_path / "run"
+    argv = [str(EXPERIMENT), "--preset", "paper_experiment", "--mode", "stepped", "--delay", repr(delay),
+            "--duration", "12", "--online-analysis", "--domain-id", str(domain_id), "--out", str(out), "--json",
+            "--timeout", "90", *extra]
+    result = run_isolated(argv, 150.0, listing=tmp_path / "shm_after.txt")
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    summary = json.loads(result.stdout.strip().splitlines()[-1])
+    status: dict[str, str] = summary["nodes"]["analysis_node"]
+    assert status["message"] == "finished", status
+    return status
+
+
+@pytest.mark.parametrize("delay", [0.017, 0.0125])
+def test_online_estimate_equals_a_constant_delay_within_one_sample(tmp_path: Path, ros_domain_id: int,
+                                                                    delay: float) -> None:
+    status = run_with_analysis(tmp_path, ros_domain_id, delay, [])
+    estimate = float(status["estimated_delay"])
+    print(f"delay {delay}: estimated {estimate:.6f} from {status['estimation_samples']} samples; J2 "
+          f"{status['tracking_rms_error_percent']} %")
+    assert int(status["estimation_samples"]) >= 1000  # the longest gap-free stretch (an observer may miss samples)
+    assert abs(estimate - delay) < SAMPLE_PERIOD_S
+
+
+def test_online_estimate_sees_what_the_prediction_removes(tmp_path: Path, ros_domain_id: int) -> None:
+    """17 ms + a 5 ms lag, predicted over 12 ms (order 2, points 20 ms apart): at the forcing frequency the
+    transfer's phase delay -arg E(i w) / w (CompensatedLoop.transfer) is ~10 ms; the estimate must be within
+    one sample of it, and well below the 17 ms injected. (J1 searches lags >= 0: a prediction over the whole
+    22 ms leads by 1.4 ms, which J1 reports as 0.)"""
+    params = load_parameters(CONFIG / "paper_experiment.yaml")
+    assert isinstance(params, ExperimentParameters)
+    equation, unit = params.to_equation(), params.time_unit_s
+    base = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
+    loop = TransferDynamics(2, 0.012, 20, 0.005).theory(base, equation.delay, SAMPLE_PERIOD_S, unit)
+    omega = 2 * cmath.pi * params.forcing_frequency_hz
+    phase_delay = -cmath.phase(complex(loop.transfer(1j * omega * unit, equation.delay))) / omega
+    status = run_with_analysis(tmp_path, ros_domain_id, 0.017, ["--compensation-order", "2",
+                                                               "--compensation-horizon", "0.012",
+                                                               "--compensation-spacing-samples", "20",
+                                                               "--actuator-lag", "0.005"])
+    assert "estimated_delay" in status, status.get("delay_estimation")
+    estimate = float(status["estimated_delay"])
+    print(f"compensated: estimated {estimate:.6f} s, theory's phase delay at the forcing {phase_delay:.6f} s")
+    assert abs(estimate - phase_delay) < SAMPLE_PERIOD_S
+    assert estimate < 0.017 - 5 * SAMPLE_PERIOD_S
