@@ -219,3 +219,31 @@ def test_sampled_rig_with_failing_prediction_converges_to_the_compensated_root_a
     print(f"growth rate errors at h = 1, 0.5, 0.25 ms: {errors}")
     assert errors[2] < 0.02 * 2.84
     assert 3.5 < errors[0] / errors[1] < 4.5 and 3.5 < errors[1] / errors[2] < 4.5
+
+
+def test_adaptive_horizon_moves_towards_the_actuators_delay_and_resets() -> None:
+    """The rig at 17 ms (pure delay) with the horizon starting at 0: after 20 s it is within one sample of
+    17 ms; with a 5 ms lag it settles above (the lag's delay adds); reset() returns to the initial horizon;
+    a gain of 0 never moves it."""
+    params = load_parameters(CONFIG / "paper_experiment.yaml")
+    assert isinstance(params, ExperimentParameters)
+    h = 1e-3
+    finals = {}
+    for lag in (0.0, 0.005):
+        dynamics = TransferDynamics(1, 0.0, 10, lag, 0.002)
+        loop = build_loop(params, h)
+        predictor = dynamics.predictor(params.delay_s, h)
+        assert predictor is not None and predictor.horizon_s == 0.0
+        run_closed_loop(loop.msd, loop.delay_line, loop.beam, 20000, predictor=predictor,
+                        actuator=dynamics.actuator(h))
+        finals[lag] = predictor.horizon_s
+        predictor.reset()
+        assert predictor.horizon_s == 0.0
+    print(f"adapted horizons: {finals}")
+    assert abs(finals[0.0] - 0.017) < h
+    assert finals[0.005] > finals[0.0] + 0.002
+    fixed = TransferDynamics(1, 0.01, 10, 0.0, 0.0).predictor(0.017, h)
+    assert fixed is not None
+    loop = build_loop(params, h)
+    run_closed_loop(loop.msd, loop.delay_line, loop.beam, 2000, predictor=fixed)
+    assert fixed.horizon_s == 0.01

@@ -42,10 +42,11 @@ class Case:
     horizon: float  # < 0: the default (delay + lag)
     spacing_samples: int
     lag: float
+    adaptation_gain: float = 0.0
 
     @property
     def dynamics(self) -> TransferDynamics:
-        return TransferDynamics(self.order, self.horizon, self.spacing_samples, self.lag)
+        return TransferDynamics(self.order, self.horizon, self.spacing_samples, self.lag, self.adaptation_gain)
 
 
 # paper_section5 just past its critical delay (0.426): the uncompensated loop grows; a second-order prediction
@@ -58,6 +59,8 @@ RIG = Case("paper_experiment", 0.017, 20.0, 2, -1.0, 20, 0.005)
 # the same rig predicting from points 10 ms apart with a 2 ms lag: the prediction's high-frequency gain makes a
 # 33 Hz root grow (2.84 /s); the sampled loop converges to that root as h^2 (tests/core/test_compensation.py)
 RIG_FAILING = Case("paper_experiment", 0.017, 10.0, 2, -1.0, 10, 0.002)
+# the rig with an adaptive horizon that starts from 0 (first order, points 10 ms apart, no lag)
+ADAPTIVE = Case("paper_experiment", 0.017, 20.0, 1, 0.0, 10, 0.0, 0.002)
 
 
 def run_case(case: Case, out: Path, domain_id: int) -> GraphRun:
@@ -68,6 +71,8 @@ def run_case(case: Case, out: Path, domain_id: int) -> GraphRun:
             "--compensation-spacing-samples", str(case.spacing_samples), "--actuator-lag", repr(case.lag)]
     if case.horizon >= 0:
         argv += ["--compensation-horizon", repr(case.horizon)]
+    if case.adaptation_gain:
+        argv += ["--compensation-adaptation-gain", repr(case.adaptation_gain)]
     result = run_isolated(argv, STEPPED_TIMEOUT_S, listing=out / "shm_after.txt")
     graph = GraphRun(_summary_from(result, out), result, out)
     graph.check_completed()
@@ -114,8 +119,8 @@ def theory(case: Case):  # type: ignore[no-untyped-def]
     return equation, base, case.dynamics.theory(base, equation.delay, SAMPLE_PERIOD, unit)
 
 
-@pytest.mark.parametrize("case", [STABILISED, FAILING, RIG, RIG_FAILING],
-                         ids=["stabilised", "failing", "rig", "rig_failing"])
+@pytest.mark.parametrize("case", [STABILISED, FAILING, RIG, RIG_FAILING, ADAPTIVE],
+                         ids=["stabilised", "failing", "rig", "rig_failing", "adaptive"])
 def test_compensated_graph_equals_the_compensated_reference(case_run, case: Case) -> None:  # type: ignore[no-untyped-def]
     """Predictor before the delay line and lag after it, in transfer_node, sample for sample as
     ``run_closed_loop(..., predictor=, actuator=)`` (<= 1e-9 of the running amplitude)."""
@@ -222,3 +227,19 @@ def test_rig_compensation_amplitude_matches_the_compensated_theory(case_run) -> 
     print(f"rig graph: forced amplitude {measured:.6e} m, fit rms {residual:.2e} m")
     assert residual < 0.01 * expected  # the model explains the window to the precision the claim needs
     assert measured == pytest.approx(expected, rel=0.01)
+
+
+def test_adaptive_horizon_converges_to_the_rig_delay(case_run) -> None:  # type: ignore[no-untyped-def]
+    """The horizon starts at 0 and adapts from the actuator's displacement: after 20 s it is within one sample
+    (1 ms) of the 17 ms the actuator has, and it is the reference loop's final horizon to the last bit."""
+    run = case_run(ADAPTIVE)
+    transfer = run.summary["nodes"]["transfer_node"]
+    horizon = float(transfer["compensation_horizon_s"])
+    assert float(transfer["compensation_unobserved"]) == 0.0
+    loop = build_loop(preset_parameters(ADAPTIVE.preset, ADAPTIVE.delay), SAMPLE_PERIOD)  # type: ignore[arg-type]
+    predictor = ADAPTIVE.dynamics.predictor(ADAPTIVE.delay, SAMPLE_PERIOD)
+    assert predictor is not None
+    run_closed_loop(loop.msd, loop.delay_line, loop.beam, int(run.summary["samples"]), predictor=predictor)
+    print(f"adaptive horizon: graph {horizon:.9g} s, reference {predictor.horizon_s:.9g} s (started at 0)")
+    assert horizon == pytest.approx(predictor.horizon_s, rel=1e-8)  # the status prints 9 significant digits
+    assert abs(horizon - ADAPTIVE.delay) < SAMPLE_PERIOD

@@ -486,8 +486,13 @@ def _transfer_parameters(args: argparse.Namespace) -> dict[str, float | int]:
     chosen: dict[str, float | int] = {}
     if args.compensation_order is not None:
         chosen["compensation.order"] = args.compensation_order
-    elif args.compensation_horizon is not None or args.compensation_spacing_samples is not None:
-        raise UsageError("--compensation-horizon/--compensation-spacing-samples need --compensation-order")
+    elif (args.compensation_horizon is not None or args.compensation_spacing_samples is not None
+          or args.compensation_adaptation_gain is not None):
+        raise UsageError("--compensation-horizon/-spacing-samples/-adaptation-gain need --compensation-order")
+    if args.compensation_adaptation_gain is not None:
+        if not (math.isfinite(args.compensation_adaptation_gain) and 0 <= args.compensation_adaptation_gain <= 1):
+            raise UsageError("--compensation-adaptation-gain must be in 0..1")
+        chosen["compensation.adaptation_gain"] = float(args.compensation_adaptation_gain)
     if args.compensation_horizon is not None:
         if not (math.isfinite(args.compensation_horizon) and args.compensation_horizon >= 0):
             raise UsageError("--compensation-horizon must be >= 0")
@@ -531,6 +536,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compensation-horizon", type=float,
                         help="prediction horizon (s or equation units; default: delay + actuator lag)")
     parser.add_argument("--compensation-spacing-samples", type=int, help="samples between the prediction's fit points")
+    parser.add_argument("--compensation-adaptation-gain", type=float,
+                        help="> 0: the prediction horizon adapts online (e.g. 0.002; time constant ~1/gain samples)")
     parser.add_argument("--actuator-lag", type=float, help="first-order actuator time constant (s or equation units)")
     parser.add_argument("--json", action="store_true")
     try:

@@ -57,6 +57,12 @@ TRANSFER_DYNAMICS_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("compensation.point_spacing_samples", 1,
                   "the prediction's fit points are this many samples apart (larger: less high-frequency gain)",
                   1, 100000),
+    ParameterSpec("compensation.adaptation_gain", 0.0,
+                  "> 0: the prediction horizon adapts online to the actuator's delay (time constant ~1 / gain "
+                  "samples; e.g. 0.002); 0 = fixed horizon", 0.0, 1.0),
+    ParameterSpec("compensation.max_horizon_s", -1.0,
+                  "upper bound of the adapted horizon (s, or equation time units); < 0: 4 x (delay + lag)",
+                  -1.0, 100.0),
     ParameterSpec("actuator.time_constant_s", 0.0,
                   "first-order actuator lag T after the delay (s, or equation time units); 0 = none", 0.0, 100.0),
 )
@@ -67,7 +73,9 @@ def transfer_dynamics(values: dict[str, Any]) -> TransferDynamics:
     try:
         return TransferDynamics(int(values["compensation.order"]), float(values["compensation.horizon_s"]),
                                 int(values["compensation.point_spacing_samples"]),
-                                float(values["actuator.time_constant_s"]))
+                                float(values["actuator.time_constant_s"]),
+                                float(values["compensation.adaptation_gain"]),
+                                float(values["compensation.max_horizon_s"]))
     except ValueError as error:
         raise ParameterError(f"compensation/actuator parameters: {error}") from None
 

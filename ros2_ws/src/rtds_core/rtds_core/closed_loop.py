@@ -128,7 +128,11 @@ def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, s
             tip = actuator.step(tip)
         force = beam.step(tip.displacement_m, tip.velocity_m_per_s, tip.acceleration_m_per_s2)
         command = msd.advance(force)
-        delay_line.push(command if predictor is None else predictor.predict(command))
+        if predictor is None:
+            delay_line.push(command)
+        else:
+            delay_line.push(predictor.predict(command))
+            predictor.observe(tip.displacement_m)  # the actuator at this same sample k (adaptive horizon)
         _record(out, k, command.time_s, command, tip, force)
     return out
 

@@ -46,6 +46,19 @@ FloatArray = npt.NDArray[np.float64]
 MAX_PREDICTION_ORDER = 3
 
 
+def _lagrange_weights(order: int, p: float) -> list[float]:
+    """a_j = prod_{i != j} (p + i) / (i - j), j = 0..order (plain floats: the adaptive predictor's per-sample
+    update uses it too)."""
+    weights = []
+    for j in range(order + 1):
+        weight = 1.0
+        for i in range(order + 1):
+            if i != j:
+                weight *= (p + i) / (i - j)
+        weights.append(weight)
+    return weights
+
+
 def extrapolation_weights(order: int, horizon: float, spacing: float) -> FloatArray:
     """Lagrange weights a_j, j = 0..order, of the polynomial through samples at 0, -spacing, ..., -order spacing
     evaluated at +horizon (same time unit for both). Shape (order + 1,); they sum to 1 (order 0: [1])."""
@@ -53,21 +66,28 @@ def extrapolation_weights(order: int, horizon: float, spacing: float) -> FloatAr
         raise ValueError(f"prediction order must be an integer in 0..{MAX_PREDICTION_ORDER}, got {order!r}")
     checked_number("horizon", horizon, non_negative=True)
     checked_number("spacing", spacing, positive=True)
-    p = horizon / spacing
-    weights = np.ones(order + 1)
-    for j in range(order + 1):
-        for i in range(order + 1):
-            if i != j:
-                weights[j] *= (p + i) / (i - j)
-    return weights
+    return np.array(_lagrange_weights(int(order), horizon / spacing))
 
 
 class PolynomialPredictor:
     """Forward prediction of the MSD command over ``horizon_s`` by a polynomial of ``order`` (0-3) through
     commands ``spacing_samples`` samples apart (see the module docstring). ``predict`` is called once per
-    sample, in order, from k = 0; it returns the predicted command stamped with the input's time."""
+    sample, in order, from k = 0; it returns the predicted command stamped with the input's time.
 
-    def __init__(self, order: int, horizon_s: float, spacing_samples: int, sample_period_s: float) -> None:
+    **Adaptive horizon** (``adaptation_gain`` > 0), after the adaptive forward prediction of the paper's authors
+    (Wallace, Wagg and Neild, Proc. R. Soc. A 461, 3807-3826, 2005), here with a normalised-gradient law:
+    after each ``predict`` the loop gives ``observe`` the actuator's displacement x_m at that same sample. With
+    x_d the desired (MSD) displacement and v_d its velocity, a residual delay delta leaves the error
+    e = x_d - x_m ~ delta v_d, so
+
+        tau_p <- clip(tau_p + gain e v_d / P, 0, max_horizon),   P <- 0.999 P + 0.001 v_d^2
+
+    moves the horizon towards the delay the actuator really has (injected + lag), with a time constant of
+    about 1 / gain samples; the weights follow the horizon.
+    """
+
+    def __init__(self, order: int, horizon_s: float, spacing_samples: int, sample_period_s: float,
+                 adaptation_gain: float = 0.0, max_horizon_s: float = math.inf) -> None:
         self.sample_period_s = checked_number("sample_period_s", sample_period_s, positive=True)
         if isinstance(spacing_samples, bool) or not isinstance(spacing_samples, (int, np.integer)) \
                 or spacing_samples < 1:
@@ -78,8 +98,11 @@ class PolynomialPredictor:
         #: a_j, j = 0..order, on c_k, c_{k-m}, ..., c_{k - order m}
         self.weights: FloatArray = extrapolation_weights(self.order, self.horizon_s,
                                                          self.spacing_samples * self.sample_period_s)
-        #: (weight, lag in samples) of each fit point
-        self._taps = [(float(w), j * self.spacing_samples) for j, w in enumerate(self.weights)]
+        self.adaptation_gain = checked_number("adaptation_gain", adaptation_gain, non_negative=True)
+        if not max_horizon_s >= self.horizon_s:
+            raise ValueError(f"max_horizon_s ({max_horizon_s:g}) must be >= horizon_s ({self.horizon_s:g})")
+        self.max_horizon_s = float(max_horizon_s)
+        self.initial_horizon_s = self.horizon_s
         self._capacity = self.order * self.spacing_samples + 1
         self.reset()
 
@@ -87,8 +110,16 @@ class PolynomialPredictor:
     def spacing_s(self) -> float:
         return self.spacing_samples * self.sample_period_s
 
+    def _set_horizon(self, horizon_s: float) -> None:
+        self.horizon_s = horizon_s
+        weights = _lagrange_weights(self.order, horizon_s / self.spacing_s)
+        #: (weight, lag in samples) of each fit point
+        self._taps = [(w, j * self.spacing_samples) for j, w in enumerate(weights)]
+
     def reset(self) -> None:
-        """Back to the at-rest history."""
+        """Back to the at-rest history (and the initial horizon)."""
+        self._set_horizon(self.initial_horizon_s)
+        self._power = 0.0
         self._x = [0.0] * self._capacity
         self._v = [0.0] * self._capacity
         self._a = [0.0] * self._capacity
@@ -111,6 +142,18 @@ class PolynomialPredictor:
             v += weight * vs[slot]
             a += weight * accs[slot]
         return x, v, a
+
+    def observe(self, measured_displacement: float) -> None:
+        """The actuator's displacement at the sample last predicted: adapts the horizon (no-op if not adaptive)."""
+        if self.adaptation_gain == 0.0:
+            return
+        velocity = self._v[self._newest]
+        self._power = 0.999 * self._power + 0.001 * velocity * velocity
+        if self._power <= 0.0:
+            return
+        error = self._x[self._newest] - measured_displacement
+        horizon = self.horizon_s + self.adaptation_gain * error * velocity / self._power
+        self._set_horizon(min(max(horizon, 0.0), self.max_horizon_s))
 
     def predict(self, command: Command) -> Command:
         """The prediction made at ``command``'s sample (the newest one) from it and the stored older ones."""
@@ -156,13 +199,16 @@ class TransferDynamics:
     ``prediction_order``: -1 = no compensation, 0-3 = polynomial forward prediction of that order;
     ``prediction_horizon_s`` < 0: predict over the delay plus the actuator time constant (the lag's
     low-frequency delay); ``point_spacing_samples``: m, the fit points are m samples apart;
-    ``actuator_time_constant_s``: T, 0 = no lag. Times in s (or equation time units).
+    ``actuator_time_constant_s``: T, 0 = no lag; ``adaptation_gain`` > 0: the horizon adapts online (starting
+    from the one above, within [0, ``max_horizon_s``]; < 0: 4 x (delay + T)). Times in s (or equation units).
     """
 
     prediction_order: int = -1
     prediction_horizon_s: float = -1.0
     point_spacing_samples: int = 1
     actuator_time_constant_s: float = 0.0
+    adaptation_gain: float = 0.0
+    max_horizon_s: float = -1.0
 
     def __post_init__(self) -> None:
         if not -1 <= self.prediction_order <= MAX_PREDICTION_ORDER:
@@ -172,6 +218,8 @@ class TransferDynamics:
         if self.point_spacing_samples < 1:
             raise ValueError(f"point_spacing_samples must be >= 1, got {self.point_spacing_samples}")
         checked_number("actuator_time_constant_s", self.actuator_time_constant_s, non_negative=True)
+        checked_number("adaptation_gain", self.adaptation_gain, non_negative=True)
+        checked_number("max_horizon_s", self.max_horizon_s)
 
     @property
     def compensated(self) -> bool:
@@ -186,8 +234,10 @@ class TransferDynamics:
     def predictor(self, delay_s: float, sample_period_s: float) -> PolynomialPredictor | None:
         if not self.compensated:
             return None
-        return PolynomialPredictor(self.prediction_order, self.horizon_s(delay_s), self.point_spacing_samples,
-                                   sample_period_s)
+        horizon = self.horizon_s(delay_s)
+        most = self.max_horizon_s if self.max_horizon_s >= 0 else 4.0 * (delay_s + self.actuator_time_constant_s)
+        return PolynomialPredictor(self.prediction_order, horizon, self.point_spacing_samples, sample_period_s,
+                                   self.adaptation_gain, max(most, horizon))
 
     def actuator(self, sample_period_s: float) -> FirstOrderActuator | None:
         if self.actuator_time_constant_s == 0.0:

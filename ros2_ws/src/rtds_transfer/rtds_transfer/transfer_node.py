@@ -46,6 +46,8 @@ class TransferNode(LoopNode):
         # extra history: a real-time stall of up to 1 s must not overwrite samples still to be released
         self.delay_line = DelayLine(self.setup.delay, self.setup.sample_period,
                                     extra_history_samples=round(1.0 / self.setup.sample_period))
+        self.executed_positions = [0.0] * self.delay_line.capacity  # actuator displacement by sample (ring)
+        self.unobserved = 0  # adaptive predictor: samples whose actuator displacement was not there in time
         self.delay_ns = round(self.setup.delay * 1e9)
         self.publisher = self.raw_publisher(ACTUATOR_COMMAND)
         self.probe_forward = self.publisher
@@ -98,29 +100,45 @@ class TransferNode(LoopNode):
             self.missing += index - self.pushed - 1
             self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
             return False
-        if self.predictor is not None:
-            position, velocity, acceleration = self.predictor.predict_values(position, velocity, acceleration)
-        self.delay_line.push_values(position, velocity, acceleration)  # sample `index`: _push keeps the order
+        predictor = self.predictor
+        if predictor is None:
+            self.delay_line.push_values(position, velocity, acceleration)  # sample `index`: _push keeps the order
+        else:
+            self.delay_line.push_values(*predictor.predict_values(position, velocity, acceleration))
+            if predictor.adaptation_gain and index >= 1:
+                # the actuator's displacement at this same sample (run_closed_loop's order); in real time it may
+                # not be released yet: that observation is skipped (counted)
+                if index <= self.released:
+                    predictor.observe(self.executed_positions[index & self.delay_line.mask])
+                else:
+                    self.unobserved += 1
         self.pushed = index
         return True
 
-    def _actuated(self, command: Command) -> Command:
-        """The actuator's motion for the delayed command of the next sample (each sample once, in order)."""
-        return command if self.actuator is None else self.actuator.step(command)
+    def _actuated(self, k: int, command: Command) -> Command:
+        """The actuator's motion at sample k for its delayed command (each sample once, in order); kept for the
+        adaptive predictor."""
+        if self.actuator is not None:
+            command = self.actuator.step(command)
+        self.executed_positions[k & self.delay_line.mask] = command.displacement_m
+        return command
 
     def _actuated_values(self, k: int) -> tuple[float, float, float]:
-        """``_actuated(delay_line.delayed_at(k))`` as plain numbers (stepped release)."""
+        """``_actuated(k, delay_line.delayed_at(k))`` as plain numbers (stepped release)."""
         command = self.delay_line.delayed_at(k)
         if self.actuator is None:
-            return command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
-        return self.actuator.step_values(command.displacement_m, command.velocity_m_per_s)
+            x, v, a = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
+        else:
+            x, v, a = self.actuator.step_values(command.displacement_m, command.velocity_m_per_s)
+        self.executed_positions[k & self.delay_line.mask] = x
+        return x, v, a
 
     def _release_up_to(self, last: int) -> None:
         first = self.released + 1
         if last < first:
             return
         if last == first:
-            self._publish_one_sample(first, self._actuated(self.delay_line.delayed_at(first)))
+            self._publish_one_sample(first, self._actuated(first, self.delay_line.delayed_at(first)))
         else:
             count = last - first + 1
             xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
@@ -161,7 +179,9 @@ class TransferNode(LoopNode):
             "actuator_time_constant_s": self.dynamics.actuator_time_constant_s,
         })
         if self.predictor is not None:
-            values["compensation_horizon_s"] = self.predictor.horizon_s
+            values["compensation_horizon_s"] = self.predictor.horizon_s  # the final one when it adapts
+            values["compensation_adaptation_gain"] = self.predictor.adaptation_gain
+            values["compensation_unobserved"] = self.unobserved
             values["compensation_point_spacing_s"] = self.predictor.spacing_s
         for name, value in percentiles(self.arrival_delays_ns, 1e-9).items():
             values[f"middleware_delay_s.{name}"] = value
@@ -208,7 +228,7 @@ class TransferNode(LoopNode):
                 held = self.delay_line.delayed_at(k)
             except LookupError:  # not arrived, or (after a long stall) already overwritten: hold, count
                 self.late += 1
-            self._publish_one_sample(k, self._actuated(held))
+            self._publish_one_sample(k, self._actuated(k, held))
             self.released = k
             k += 1
         gc.enable()
