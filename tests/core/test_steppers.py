@@ -326,3 +326,22 @@ def test_single_mode_beam_force() -> None:
         SingleModeBeamStepper(-1.0, 1.0)
     with pytest.raises(ValueError, match="tip_stiffness_n_per_m"):
         SingleModeBeamStepper(1.0, math.nan)
+
+
+def test_delayed_by_a_per_sample_delay_equals_the_fixed_delay_reads() -> None:
+    """DelayLine.delayed_by(k, tau) is the read of a line built for tau: bit for bit on the grid, to rounding
+    off it (the fraction of a sample is computed in another order)."""
+    h = 1e-3
+    line = DelayLine(0.0125, h, extra_history_samples=64)
+    signal = np.sin(0.01 * np.arange(200))
+    for k in range(200):
+        line.push(Command(k * h, float(signal[k]), 0.01 * math.cos(0.01 * k) / h, -1e-4 * float(signal[k]) / h**2))
+    for tau in (0.0125, 0.017, 0.0203):
+        fixed = DelayLine(tau, h, extra_history_samples=64)
+        for k in range(200):
+            fixed.push(Command(k * h, float(signal[k]), 0.01 * math.cos(0.01 * k) / h, -1e-4 * float(signal[k]) / h**2))
+        for k in (150, 177, 199):  # both rings still hold what these reads need
+            if fixed.on_grid:
+                assert line.delayed_by(k, tau) == fixed.delayed_at(k)
+            else:
+                np.testing.assert_allclose(line.delayed_by(k, tau), fixed.delayed_at(k), rtol=1e-12, atol=1e-12)

@@ -539,10 +539,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compensation-adaptation-gain", type=float,
                         help="> 0: the prediction horizon adapts online (e.g. 0.002; time constant ~1/gain samples)")
     parser.add_argument("--actuator-lag", type=float, help="first-order actuator time constant (s or equation units)")
+    parser.add_argument("--ros-param", action="append", default=[], metavar="NAME:=VALUE",
+                        help="any further ROS parameter for the nodes (repeatable), e.g. delay.model:=jitter")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
         transfer = _transfer_parameters(args)
+        extra: list[str] = []
+        for assignment in args.ros_param:
+            if ":=" not in assignment or not assignment.split(":=", 1)[0]:
+                raise UsageError(f"--ros-param expects NAME:=VALUE, got {assignment!r}")
+            extra += ["-p", assignment]
         if args.sweep_frequency and args.sweep_delay:
             raise UsageError("--sweep-frequency and --sweep-delay cannot be combined")
         if args.attach and (args.sweep_frequency or args.sweep_delay):
@@ -567,14 +574,14 @@ def main(argv: list[str] | None = None) -> int:
                 echo=None if args.json else (lambda line: print(line, flush=True)), mode=args.mode,
                 duration=args.duration, beam=args.beam, domain_id=args.domain_id, sample_period=args.sample_period,
                 timeout_s=args.timeout, rt_priority=args.rt_priority, bag=not args.no_bag,
-                online_analysis=args.online_analysis, parameters=transfer)
+                online_analysis=args.online_analysis, parameters=transfer, extra=extra)
             print(json.dumps(manifest) if args.json else f"sweep of {len(manifest['points'])} runs; manifest "
                   f"{manifest['manifest']} (analyse with: rtds_analyze {args.out})")
             return 0 if manifest["ok"] else 1
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
                             attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag,
-                            online_analysis=args.online_analysis, parameters=transfer)
+                            online_analysis=args.online_analysis, parameters=transfer, extra=extra)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2

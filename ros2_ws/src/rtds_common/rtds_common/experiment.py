@@ -16,6 +16,7 @@ from rtds_common.runtime import ParameterSpec, declare_parameters
 from rtds_core.closed_loop import LoopComponents, build_loop
 from rtds_core.compensation import TransferDynamics
 from rtds_core.parameters import EquationParameters, ExperimentParameters, parameters_from_mapping
+from rtds_core.transfer_models import MISSING_SAMPLE_POLICIES, DelayProfile, SampleLoss
 from rtds_core.validation import ParameterError
 
 EXPERIMENT_SPECS: tuple[ParameterSpec, ...] = (
@@ -66,6 +67,48 @@ TRANSFER_DYNAMICS_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("actuator.time_constant_s", 0.0,
                   "first-order actuator lag T after the delay (s, or equation time units); 0 = none", 0.0, 100.0),
 )
+
+
+TRANSFER_MODEL_SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("delay.model", "constant",
+                  "'constant' (the delay), 'jitter' (delay + bounded seeded jitter) or 'trace' (delay.trace_file)"),
+    ParameterSpec("delay.jitter_s", 0.0, "jitter bound J: tau_k = delay + J u_k, u_k uniform in [-1, 1] (s, or "
+                  "equation time units)", 0.0, 100.0),
+    ParameterSpec("delay.seed", 0, "seed of the jitter", 0, 2**31 - 1),
+    ParameterSpec("delay.trace_file", "", "text file of 'time delay' rows (s, or equation time units), linear "
+                  "between rows, held beyond the ends"),
+    ParameterSpec("loss.drop_probability", 0.0, "test option: each MSD command is lost with this probability",
+                  0.0, 0.99),
+    ParameterSpec("loss.seed", 0, "seed of the losses", 0, 2**31 - 1),
+    ParameterSpec("loss.missing_sample", "hold", "what replaces a lost command: 'hold' (the last position, at rest) "
+                  "or 'extrapolate' (the last command carried on at constant acceleration)"),
+)
+
+
+def transfer_models(values: dict[str, Any], delay_s: float,
+                    sample_period_s: float) -> tuple[DelayProfile | None, SampleLoss | None]:
+    """The delay profile (None for a constant delay) and the sample loss (None without losses) from the
+    declared ``TRANSFER_MODEL_SPECS`` values."""
+    try:
+        model = values["delay.model"]
+        if model == "constant" and float(values["delay.jitter_s"]) != 0.0:
+            raise ValueError("delay.jitter_s is set but delay.model is 'constant' (set delay.model:=jitter)")
+        if model != "trace" and values["delay.trace_file"]:
+            raise ValueError("delay.trace_file is set but delay.model is not 'trace'")
+        profile = None
+        if model != "constant":
+            profile = DelayProfile(model, delay_s, sample_period_s, float(values["delay.jitter_s"]),
+                                   int(values["delay.seed"]), values["delay.trace_file"] or None)
+        if values["loss.missing_sample"] not in MISSING_SAMPLE_POLICIES:
+            raise ValueError(f"loss.missing_sample must be one of {', '.join(MISSING_SAMPLE_POLICIES)}, got "
+                             f"{values['loss.missing_sample']!r}")
+        loss = None
+        if float(values["loss.drop_probability"]) > 0.0:
+            loss = SampleLoss(float(values["loss.drop_probability"]), int(values["loss.seed"]),
+                              values["loss.missing_sample"], sample_period_s)
+    except ValueError as error:
+        raise ParameterError(f"delay/loss parameters: {error}") from None
+    return profile, loss
 
 
 def transfer_dynamics(values: dict[str, Any]) -> TransferDynamics:

@@ -46,6 +46,7 @@ from rtds_core.steppers import (
     single_mode_force,
     typed_njit,
 )
+from rtds_core.transfer_models import DelayProfile, SampleLoss
 
 FloatArray = npt.NDArray[np.float64]
 BeamKind = Literal["single_mode", "fe"]
@@ -103,17 +104,23 @@ def _check_loop(msd: MsdStepper, delay_line: DelayLine, sample_count: int) -> No
 
 def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, sample_count: int, *,
                     predictor: PolynomialPredictor | None = None,
-                    actuator: FirstOrderActuator | None = None) -> LoopTrajectory:
-    """Run the loop for ``sample_count`` steps from rest (resets the delay line, the beam, and the predictor
-    and actuator when given: compensation.py, command -> predictor -> delay line -> actuator -> beam).
+                    actuator: FirstOrderActuator | None = None,
+                    delay_profile: DelayProfile | None = None,
+                    loss: SampleLoss | None = None) -> LoopTrajectory:
+    """Run the loop for ``sample_count`` steps from rest (resets the delay line, the beam, and the predictor,
+    actuator and loss when given: command -> loss -> predictor -> delay line (``delay_profile``: tau_k per
+    sample, else the line's own delay) -> actuator -> beam; compensation.py, transfer_models.py).
 
     This is THE reference: a node graph built from the same steppers must reproduce it sample for sample.
     Returns arrays of shape (sample_count + 1,), see ``LoopTrajectory`` (``delayed_*``: the actuator's motion).
     """
     _check_loop(msd, delay_line, sample_count)
+    if delay_profile is not None and delay_line.capacity < delay_profile.max_delay_s / delay_line.sample_period_s + 2:
+        raise ValueError(f"the delay line keeps {delay_line.capacity} samples, the delay profile reaches "
+                         f"{delay_profile.max_delay_s:g}: give it extra_history_samples")
     delay_line.reset()
     beam.reset()
-    for part in (predictor, actuator):
+    for part in (predictor, actuator, loss):
         if part is not None:
             part.reset()
     out = LoopTrajectory.empty(int(sample_count))
@@ -123,15 +130,16 @@ def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, s
     delay_line.push(command if predictor is None else predictor.predict(command))
     _record(out, 0, command.time_s, command, tip, force)
     for k in range(1, int(sample_count) + 1):
-        tip = delay_line.delayed_at(k)
+        tip = delay_line.delayed_at(k) if delay_profile is None else delay_line.delayed_by(k, delay_profile.delay_at(k))
         if actuator is not None:
             tip = actuator.step(tip)
         force = beam.step(tip.displacement_m, tip.velocity_m_per_s, tip.acceleration_m_per_s2)
         command = msd.advance(force)
+        sent = command if loss is None else loss.pass_command(k, command)
         if predictor is None:
-            delay_line.push(command)
+            delay_line.push(sent)
         else:
-            delay_line.push(predictor.predict(command))
+            delay_line.push(predictor.predict(sent))
             predictor.observe(tip.displacement_m)  # the actuator at this same sample k (adaptive horizon)
         _record(out, k, command.time_s, command, tip, force)
     return out

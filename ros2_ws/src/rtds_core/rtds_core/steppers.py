@@ -427,7 +427,15 @@ class DelayLine:
         nearest = round(position)
         if abs(position - nearest) < QUERY_TOLERANCE_SAMPLES:
             return self.delayed_at(int(nearest))
-        delayed_position = (time_s - self.delay_s) / self.sample_period_s
+        return self._read((time_s - self.delay_s) / self.sample_period_s, time_s)
+
+    def delayed_by(self, index: int, delay_s: float) -> Command:
+        """Command at t_index - ``delay_s`` for a delay that changes from sample to sample (jitter, a trace);
+        ``delay_s`` must be >= one sample period for the command to have been pushed."""
+        return self._read(index - delay_s / self.sample_period_s, index * self.sample_period_s)
+
+    def _read(self, delayed_position: float, time_s: float) -> Command:
+        """The command at sample position ``delayed_position`` (fractional; rest before 0), stamped ``time_s``."""
         if delayed_position < 0.0:
             return Command(time_s, 0.0, 0.0, 0.0)
         source = math.floor(delayed_position)

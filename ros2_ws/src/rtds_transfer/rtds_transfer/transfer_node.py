@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_common.experiment import TRANSFER_DYNAMICS_SPECS, transfer_dynamics
+from rtds_common.experiment import TRANSFER_DYNAMICS_SPECS, TRANSFER_MODEL_SPECS, transfer_dynamics, transfer_models
 from rtds_common.loop_node import LoopNode, TickTimer, percentiles
 from rtds_common.runtime import run_node
 from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND
@@ -38,14 +38,21 @@ from rtds_core.steppers import Command, DelayLine
 
 class TransferNode(LoopNode):
     def __init__(self) -> None:
-        super().__init__("transfer_node", TRANSFER_DYNAMICS_SPECS)
+        super().__init__("transfer_node", TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS)
         self.setup.loop()  # validates the delay (>= one sample) with the parameter's name
         self.dynamics = transfer_dynamics(self.options)
         self.predictor = self.dynamics.predictor(self.setup.delay, self.setup.sample_period)
         self.actuator = self.dynamics.actuator(self.setup.sample_period)
-        # extra history: a real-time stall of up to 1 s must not overwrite samples still to be released
+        self.delay_profile, self.loss = transfer_models(self.options, self.setup.delay, self.setup.sample_period)
+        longest = self.setup.delay if self.delay_profile is None else self.delay_profile.max_delay_s
+        # extra history: a real-time stall of up to 1 s must not overwrite samples still to be released (and
+        # room for the longest delay of a profile)
         self.delay_line = DelayLine(self.setup.delay, self.setup.sample_period,
-                                    extra_history_samples=round(1.0 / self.setup.sample_period))
+                                    extra_history_samples=round((1.0 + max(longest - self.setup.delay, 0.0))
+                                                                / self.setup.sample_period))
+        #: commands up to k - lookahead are all sample k needs (the shortest delay of a profile)
+        self.lookahead = (self.delay_line.whole_samples if self.delay_profile is None
+                          else self.delay_profile.min_whole_samples)
         self.executed_positions = [0.0] * self.delay_line.capacity  # actuator displacement by sample (ring)
         self.unobserved = 0  # adaptive predictor: samples whose actuator displacement was not there in time
         self.delay_ns = round(self.setup.delay * 1e9)
@@ -72,7 +79,7 @@ class TransferNode(LoopNode):
                 self.arrival_delays_ns.append(time.time_ns() - time_ns)
             if self._push(round((time_ns - self.epoch_ns) / h), point.position, point.velocity, point.acceleration) \
                     and self.stepped:
-                self._release_up_to(self.pushed + self.delay_line.whole_samples)
+                self._release_up_to(self.pushed + self.lookahead)
             return
         batch = self.take_batch(data, INTERFACE_COMMAND, ("positions", "velocities", "accelerations"))
         if batch is None:
@@ -88,7 +95,7 @@ class TransferNode(LoopNode):
                               float(batch.accelerations[i])):
                 return
         if self.stepped:
-            self._release_up_to(self.pushed + self.delay_line.whole_samples)
+            self._release_up_to(self.pushed + self.lookahead)
 
     def _push(self, index: int, position: float, velocity: float, acceleration: float) -> bool:
         """Command ``index`` into the delay line: a repeated or older one is skipped (out_of_order), a gap is
@@ -100,6 +107,8 @@ class TransferNode(LoopNode):
             self.missing += index - self.pushed - 1
             self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
             return False
+        if self.loss is not None:
+            position, velocity, acceleration = self.loss.pass_values(index, position, velocity, acceleration)
         predictor = self.predictor
         if predictor is None:
             self.delay_line.push_values(position, velocity, acceleration)  # sample `index`: _push keeps the order
@@ -123,9 +132,15 @@ class TransferNode(LoopNode):
         self.executed_positions[k & self.delay_line.mask] = command.displacement_m
         return command
 
+    def _delayed(self, k: int) -> Command:
+        """The (predicted) command at t_k minus the delay of sample k."""
+        if self.delay_profile is None:
+            return self.delay_line.delayed_at(k)
+        return self.delay_line.delayed_by(k, self.delay_profile.delay_at(k))
+
     def _actuated_values(self, k: int) -> tuple[float, float, float]:
-        """``_actuated(k, delay_line.delayed_at(k))`` as plain numbers (stepped release)."""
-        command = self.delay_line.delayed_at(k)
+        """``_actuated(k, _delayed(k))`` as plain numbers (stepped release)."""
+        command = self._delayed(k)
         if self.actuator is None:
             x, v, a = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
         else:
@@ -138,7 +153,7 @@ class TransferNode(LoopNode):
         if last < first:
             return
         if last == first:
-            self._publish_one_sample(first, self._actuated(first, self.delay_line.delayed_at(first)))
+            self._publish_one_sample(first, self._actuated(first, self._delayed(first)))
         else:
             count = last - first + 1
             xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
@@ -183,6 +198,13 @@ class TransferNode(LoopNode):
             values["compensation_adaptation_gain"] = self.predictor.adaptation_gain
             values["compensation_unobserved"] = self.unobserved
             values["compensation_point_spacing_s"] = self.predictor.spacing_s
+        if self.loss is not None:
+            values["dropped"] = self.loss.dropped
+            values["missing_sample_policy"] = self.loss.missing_sample
+        if self.delay_profile is not None:
+            values["delay_model"] = self.delay_profile.model
+            values["delay_min_s"] = self.delay_profile.min_delay_s
+            values["delay_max_s"] = self.delay_profile.max_delay_s
         for name, value in percentiles(self.arrival_delays_ns, 1e-9).items():
             values[f"middleware_delay_s.{name}"] = value
         self.report(values)
@@ -223,9 +245,9 @@ class TransferNode(LoopNode):
                 self.failure = "no command within idle_timeout_s"
                 break
             try:
-                if self.pushed < k - self.delay_line.whole_samples:
+                if self.pushed < k - self.lookahead:
                     raise LookupError("not arrived yet")
-                held = self.delay_line.delayed_at(k)
+                held = self._delayed(k)
             except LookupError:  # not arrived, or (after a long stall) already overwritten: hold, count
                 self.late += 1
             self._publish_one_sample(k, self._actuated(k, held))

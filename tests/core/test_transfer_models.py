@@ -1,0 +1,117 @@
+"""Delay profiles (jitter, trace) and sample loss of the transfer system (rtds_core.transfer_models)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rtds_core.closed_loop import build_loop, run_closed_loop
+from rtds_core.parameters import EquationParameters, load_parameters
+from rtds_core.steppers import DelayLine
+from rtds_core.transfer_models import DelayProfile, SampleLoss, read_delay_trace
+
+CONFIG = Path(__file__).resolve().parents[2] / "ros2_ws" / "src" / "rtds_bringup" / "config"
+H = 1e-3
+
+
+def test_jitter_is_bounded_seeded_and_order_independent() -> None:
+    profile = DelayProfile("jitter", 0.017, H, jitter_s=0.002, seed=7)
+    values = np.array([profile.delay_at(k) for k in range(1, 20001)])
+    assert values.min() >= 0.015 and values.max() <= 0.019
+    assert values.min() < 0.0151 and values.max() > 0.0189  # it does use its range
+    assert abs(values.mean() - 0.017) < 2e-5
+    again = DelayProfile("jitter", 0.017, H, jitter_s=0.002, seed=7)
+    assert again.delay_at(15000) == values[14999]  # asked out of order: the same value
+    assert again.delay_at(3) == values[2]
+    other = DelayProfile("jitter", 0.017, H, jitter_s=0.002, seed=8)
+    assert other.delay_at(3) != values[2]
+    assert profile.min_whole_samples == 15
+
+
+def test_jitter_below_one_sample_is_refused() -> None:
+    with pytest.raises(ValueError, match="below one sample period"):
+        DelayProfile("jitter", 0.002, H, jitter_s=0.0015)
+
+
+def test_trace_is_interpolated_and_held(tmp_path: Path) -> None:
+    trace = tmp_path / "delay.txt"
+    trace.write_text("# time delay\n0.0 0.010\n1.0, 0.020\n\n2.0 0.015  # settles\n")
+    times, delays = read_delay_trace(trace)
+    assert times.tolist() == [0.0, 1.0, 2.0] and delays.tolist() == [0.010, 0.020, 0.015]
+    profile = DelayProfile("trace", 0.017, H, trace_file=trace)
+    assert profile.delay_at(500) == pytest.approx(0.015)
+    assert profile.delay_at(1500) == pytest.approx(0.0175)
+    assert profile.delay_at(10000) == pytest.approx(0.015)
+    assert (profile.min_delay_s, profile.max_delay_s) == (0.010, 0.020)
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    ("0 0.01\n0 0.02\n", "increase"), ("0 0.01 3\n", "expected"), ("a b\n", "not numbers"), ("", "no rows"),
+    ("0 0.0001\n", "below one sample")])
+def test_bad_traces_are_refused_with_the_reason(tmp_path: Path, content: str, message: str) -> None:
+    trace = tmp_path / "bad.txt"
+    trace.write_text(content)
+    with pytest.raises(ValueError, match=message):
+        DelayProfile("trace", 0.017, H, trace_file=trace)
+
+
+def test_loss_rate_and_the_two_policies() -> None:
+    loss = SampleLoss(0.1, 3, "hold", H)
+    lost = [k for k in range(1, 20001) if loss.lost(k)]
+    assert len(lost) == pytest.approx(2000, abs=150)
+    k = lost[0]
+    for policy, expected in (("hold", (1.0, 0.0, 0.0)), ("extrapolate", (1.0 + H * 2.0 + 0.5 * H * H * 3.0,
+                                                                           2.0 + H * 3.0, 3.0))):
+        model = SampleLoss(0.1, 3, policy, H)
+        model.pass_values(k - 1, 1.0, 2.0, 3.0)
+        assert model.pass_values(k, 9.0, 9.0, 9.0) == pytest.approx(expected)
+        assert model.dropped == 1
+    assert not SampleLoss(0.5, 3, "hold", H).lost(0)  # sample 0 is never lost
+    with pytest.raises(ValueError, match="missing_sample"):
+        SampleLoss(0.1, 3, "guess", H)
+
+
+def _section5(delay: float) -> EquationParameters:
+    params = load_parameters(CONFIG / "paper_section5.yaml")
+    assert isinstance(params, EquationParameters)
+    return dataclasses.replace(params, delay=delay)
+
+
+def test_small_jitter_stays_close_to_the_constant_delay_loop_and_zero_jitter_is_the_same() -> None:
+    """At tau = 0.2 (stable): jitter of +-1 sample changes the response by much less than its amplitude; a
+    jitter of 0 (the jitter code path) is the constant-delay loop bit for bit."""
+    loop = build_loop(_section5(0.2), H)
+    plain = run_closed_loop(loop.msd, loop.delay_line, loop.beam, 20000)
+    for jitter, bound in ((0.0, 0.0), (0.001, 0.05)):
+        line = DelayLine(0.2, H, extra_history_samples=8)
+        profile = DelayProfile("jitter", 0.2, H, jitter_s=jitter, seed=1)
+        run = run_closed_loop(loop.msd, line, loop.beam, 20000, delay_profile=profile)
+        difference = float(np.max(np.abs(run.displacement_m - plain.displacement_m)))
+        print(f"jitter {jitter}: max difference {difference:.3e} of amplitude {np.abs(plain.displacement_m).max():.3f}")
+        if bound == 0.0:
+            assert difference == 0.0
+        else:
+            assert 0.0 < difference < bound * float(np.abs(plain.displacement_m).max())
+
+
+def test_lost_samples_change_the_run_and_are_counted() -> None:
+    loop = build_loop(_section5(0.2), H)
+    plain = run_closed_loop(loop.msd, loop.delay_line, loop.beam, 5000)
+    for policy in ("hold", "extrapolate"):
+        loss = SampleLoss(0.01, 5, policy, H)
+        run = run_closed_loop(loop.msd, loop.delay_line, loop.beam, 5000, loss=loss)
+        expected = sum(loss.lost(k) for k in range(1, 5001))
+        assert loss.dropped == expected > 20
+        assert not np.array_equal(run.displacement_m, plain.displacement_m)
+        assert math.isfinite(float(np.abs(run.displacement_m).max()))
+
+
+def test_a_delay_line_too_short_for_the_profile_is_refused() -> None:
+    loop = build_loop(_section5(0.2), H)
+    with pytest.raises(ValueError, match="extra_history_samples"):
+        run_closed_loop(loop.msd, DelayLine(0.2, H), loop.beam, 100,
+                        delay_profile=DelayProfile("jitter", 0.2, H, jitter_s=0.1))
