@@ -103,6 +103,8 @@ def test_param_file_delay_override_is_in_seconds(capsys: pytest.CaptureFixture[s
         ["roots", *SECTION5_ARGS, "--delay", "0.5", "--compensation-order", "2"],  # neutral gain >= 1, no lag
         ["roots", *SECTION5_ARGS, "--delay", "0.5", "--compensation-order", "1", "--compensation-spacing-samples", "0"],
         ["chart", *SECTION5_ARGS, "--compensation-order", "1", "--actuator-lag", "0.1"],  # 250000 points
+        ["roots", *SECTION5_ARGS, "--delay", "0.5", "--compensation-order", "1", "--servo-frequency", "10",
+         "--actuator-lag", "0.1"],  # two actuator models
         ["nonsense"],
     ],
 )

@@ -15,6 +15,7 @@ from rtds_core.closed_loop import build_loop, run_closed_loop
 from rtds_core.compensation import (
     FirstOrderActuator,
     PolynomialPredictor,
+    SecondOrderActuator,
     TransferDynamics,
     extrapolation_weights,
 )
@@ -247,3 +248,48 @@ def test_adaptive_horizon_moves_towards_the_actuators_delay_and_resets() -> None
     loop = build_loop(params, h)
     run_closed_loop(loop.msd, loop.delay_line, loop.beam, 2000, predictor=fixed)
     assert fixed.horizon_s == 0.01
+
+
+def test_second_order_servo_is_exact_for_a_linearly_interpolated_input() -> None:
+    """scipy.signal.lsim with linear interpolation of the input is the same exact integral: equal to rounding."""
+    from scipy import signal
+
+    w, zeta, h = 60.0, 0.4, 1e-3
+    servo = SecondOrderActuator(w, zeta, h)
+    t = np.arange(0, 600) * h
+    u = np.sin(7.0 * t) + 0.3 * np.sign(np.sin(23.0 * t))
+    outputs = np.array([servo.step_values(float(value), 0.0) for value in u[1:]])
+    system = signal.lti([[0.0, 1.0], [-w * w, -2 * zeta * w]], [[0.0], [w * w]], np.eye(2), [[0.0], [0.0]])
+    _, y, _ = signal.lsim(system, np.concatenate([[0.0], u[1:]]), t, interp=True)
+    np.testing.assert_allclose(outputs[:, 0], y[1:, 0], atol=1e-10)
+    np.testing.assert_allclose(outputs[:, 1], y[1:, 1], atol=1e-8)
+    np.testing.assert_allclose(outputs[:, 2], w * w * (u[1:] - outputs[:, 0]) - 2 * zeta * w * outputs[:, 1])
+
+
+SERVO_CASES = [(0.45, 2, 0.1071, 0.1, 8.0, 0.7), (0.5, 1, -1.0, 0.2, 12.0, 0.5)]
+
+
+@pytest.mark.parametrize("case", SERVO_CASES)
+def test_servo_loop_roots_match_the_argument_principle_and_the_sampled_loop(
+        case: tuple[float, int, float, float, float, float]) -> None:
+    delay, order, horizon, spacing, frequency, damping = case
+    dynamics = TransferDynamics(order, horizon, round(spacing / 1e-3), 0.0, servo_natural_frequency_rad_per_s=frequency,
+                                servo_damping_ratio=damping)
+    loop = dynamics.theory(SECTION5, delay, 1e-3)
+    report = rightmost_roots(loop, delay, 2)
+    assert report.unstable_count == argument_principle_count(loop, delay, points=80000)
+    eig = generator_eigenvalues(loop, delay, 120)
+    assert np.min(np.abs(eig - report.roots[0])) < 1e-6 * (1.0 + abs(report.roots[0]))
+    roots = report.roots
+    h = 1e-3
+    msd = _DisplacedMsd(1.0, 2.0 * SECTION5.zeta, SECTION5.kappa**2, 0.0, 0.0, h)
+    beam = SingleModeBeamStepper(SECTION5.mu_star, SECTION5.v)
+    start = min(12.0 / (roots[0].real - roots[1].real), 60.0)
+    duration = start + 12.0 * 2 * math.pi / roots[0].imag
+    run = run_closed_loop(msd, DelayLine(delay, h), beam, round(duration / h),
+                          predictor=dynamics.predictor(delay, h), actuator=dynamics.actuator(h))
+    late = run.time_s > start
+    peaks, _ = find_peaks(run.displacement_m[late])
+    slope, _ = np.polyfit(run.time_s[late][peaks], np.log(run.displacement_m[late][peaks]), 1)
+    print(f"servo {case}: root {roots[0]:.5f}, sampled slope {slope:.5f}")
+    assert slope == pytest.approx(roots[0].real, abs=0.02 * abs(roots[0].real) + 2e-3)

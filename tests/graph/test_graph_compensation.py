@@ -43,10 +43,12 @@ class Case:
     spacing_samples: int
     lag: float
     adaptation_gain: float = 0.0
+    servo: tuple[float, float] = (0.0, 0.7)  # natural frequency (rad/s or per time unit), damping ratio
 
     @property
     def dynamics(self) -> TransferDynamics:
-        return TransferDynamics(self.order, self.horizon, self.spacing_samples, self.lag, self.adaptation_gain)
+        return TransferDynamics(self.order, self.horizon, self.spacing_samples, self.lag, self.adaptation_gain,
+                                servo_natural_frequency_rad_per_s=self.servo[0], servo_damping_ratio=self.servo[1])
 
 
 # paper_section5 just past its critical delay (0.426): the uncompensated loop grows; a second-order prediction
@@ -61,6 +63,8 @@ RIG = Case("paper_experiment", 0.017, 20.0, 2, -1.0, 20, 0.005)
 RIG_FAILING = Case("paper_experiment", 0.017, 10.0, 2, -1.0, 10, 0.002)
 # the rig with an adaptive horizon that starts from 0 (first order, points 10 ms apart, no lag)
 ADAPTIVE = Case("paper_experiment", 0.017, 20.0, 1, 0.0, 10, 0.0, 0.002)
+# the rig with a second-order servo (100 rad/s, damping 0.7) instead of the lag, second-order prediction
+SERVO = Case("paper_experiment", 0.017, 10.0, 2, -1.0, 20, 0.0, 0.0, (100.0, 0.7))
 
 
 def run_case(case: Case, out: Path, domain_id: int) -> GraphRun:
@@ -73,6 +77,9 @@ def run_case(case: Case, out: Path, domain_id: int) -> GraphRun:
         argv += ["--compensation-horizon", repr(case.horizon)]
     if case.adaptation_gain:
         argv += ["--compensation-adaptation-gain", repr(case.adaptation_gain)]
+    if case.servo[0]:
+        argv += ["--ros-param", f"actuator.servo_natural_frequency_rad_per_s:={case.servo[0]!r}",
+                 "--ros-param", f"actuator.servo_damping_ratio:={case.servo[1]!r}"]
     result = run_isolated(argv, STEPPED_TIMEOUT_S, listing=out / "shm_after.txt")
     graph = GraphRun(_summary_from(result, out), result, out)
     graph.check_completed()
@@ -119,8 +126,8 @@ def theory(case: Case):  # type: ignore[no-untyped-def]
     return equation, base, case.dynamics.theory(base, equation.delay, SAMPLE_PERIOD, unit)
 
 
-@pytest.mark.parametrize("case", [STABILISED, FAILING, RIG, RIG_FAILING, ADAPTIVE],
-                         ids=["stabilised", "failing", "rig", "rig_failing", "adaptive"])
+@pytest.mark.parametrize("case", [STABILISED, FAILING, RIG, RIG_FAILING, ADAPTIVE, SERVO],
+                         ids=["stabilised", "failing", "rig", "rig_failing", "adaptive", "servo"])
 def test_compensated_graph_equals_the_compensated_reference(case_run, case: Case) -> None:  # type: ignore[no-untyped-def]
     """Predictor before the delay line and lag after it, in transfer_node, sample for sample as
     ``run_closed_loop(..., predictor=, actuator=)`` (<= 1e-9 of the running amplitude)."""

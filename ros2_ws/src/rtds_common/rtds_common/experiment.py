@@ -66,6 +66,10 @@ TRANSFER_DYNAMICS_SPECS: tuple[ParameterSpec, ...] = (
                   -1.0, 100.0),
     ParameterSpec("actuator.time_constant_s", 0.0,
                   "first-order actuator lag T after the delay (s, or equation time units); 0 = none", 0.0, 100.0),
+    ParameterSpec("actuator.servo_natural_frequency_rad_per_s", 0.0,
+                  "second-order servo after the delay instead of the lag: natural frequency w (rad/s, or rad per "
+                  "equation time unit); 0 = none", 0.0, 1e6),
+    ParameterSpec("actuator.servo_damping_ratio", 0.7, "damping ratio of the second-order servo", 0.0, 10.0),
 )
 
 
@@ -118,7 +122,9 @@ def transfer_dynamics(values: dict[str, Any]) -> TransferDynamics:
                                 int(values["compensation.point_spacing_samples"]),
                                 float(values["actuator.time_constant_s"]),
                                 float(values["compensation.adaptation_gain"]),
-                                float(values["compensation.max_horizon_s"]))
+                                float(values["compensation.max_horizon_s"]),
+                                float(values["actuator.servo_natural_frequency_rad_per_s"]),
+                                float(values["actuator.servo_damping_ratio"]))
     except ValueError as error:
         raise ParameterError(f"compensation/actuator parameters: {error}") from None
 

@@ -231,12 +231,18 @@ class CompensatedLoop:
     1 + mu* sum_j a_j exp(-s (tau + j Delta)), strongly stable iff mu* sum_j |a_j| < 1
     (``neutral_coefficient``; Hale and Verduyn Lunel, Introduction to Functional Differential Equations, 1993,
     section 9.6). The lag is modelled for the single-mode base only.
+
+    Instead of the first-order lag, a second-order servo A(s) = w^2 / (s^2 + 2 zeta_a w s + w^2)
+    (``servo_natural_frequency`` w > 0, rad per time unit, ``servo_damping_ratio`` zeta_a): (1 + s T) above
+    becomes D(s) = 1 + 2 zeta_a s / w + s^2 / w^2 (``actuator_denominator``).
     """
 
     base: SingleModeLoop | MultiModeLoop
     prediction_weights: tuple[float, ...] = (1.0,)
     point_spacing: float = 1.0
     actuator_time_constant: float = 0.0
+    servo_natural_frequency: float = 0.0
+    servo_damping_ratio: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.prediction_weights:
@@ -245,8 +251,34 @@ class CompensatedLoop:
             checked_number("prediction weight", weight)
         checked_number("point_spacing", self.point_spacing, positive=True)
         checked_number("actuator_time_constant", self.actuator_time_constant, non_negative=True)
-        if self.actuator_time_constant > 0.0 and not isinstance(self.base, SingleModeLoop):
-            raise ValueError("actuator_time_constant > 0 is modelled for the single-mode loop only")
+        checked_number("servo_natural_frequency", self.servo_natural_frequency, non_negative=True)
+        checked_number("servo_damping_ratio", self.servo_damping_ratio, non_negative=True)
+        if self.actuator_time_constant > 0.0 and self.servo_natural_frequency > 0.0:
+            raise ValueError("give either actuator_time_constant (first-order lag) or servo_natural_frequency")
+        if self.has_actuator and not isinstance(self.base, SingleModeLoop):
+            raise ValueError("actuator dynamics are modelled for the single-mode loop only")
+
+    @property
+    def has_actuator(self) -> bool:
+        return self.actuator_time_constant > 0.0 or self.servo_natural_frequency > 0.0
+
+    @property
+    def denominator_coefficients(self) -> tuple[float, float, float]:
+        """(d0, d1, d2) of D(s) = d0 + d1 s + d2 s^2 = 1 / A(s): (1, T, 0), (1, 2 zeta_a / w, 1 / w^2), (1, 0, 0)."""
+        if self.servo_natural_frequency > 0.0:
+            w = self.servo_natural_frequency
+            return 1.0, 2.0 * self.servo_damping_ratio / w, 1.0 / (w * w)
+        return 1.0, self.actuator_time_constant, 0.0
+
+    def actuator_denominator(self, s: npt.ArrayLike) -> ComplexArray:
+        """D(s) = 1 / A(s)."""
+        z = np.asarray(s, dtype=np.complex128)
+        d0, d1, d2 = self.denominator_coefficients
+        return d0 + z * (d1 + z * d2)
+
+    def response(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """X(s) / forcing(s) = 1 / (P + Z E) = D / h: the MSD's response to its forcing (x alpha*)."""
+        return self.actuator_denominator(s) / self.characteristic(s, delay)
 
     @property
     def zeta(self) -> float:
@@ -258,8 +290,9 @@ class CompensatedLoop:
 
     @property
     def neutral_coefficient(self) -> float:
-        """mu*_eff sum_j |a_j| (T = 0; its strong-stability margin), 0 with a lag (retarded)."""
-        if self.actuator_time_constant > 0.0:
+        """mu*_eff sum_j |a_j| (no actuator dynamics; its strong-stability margin), 0 with a lag or a servo
+        (retarded)."""
+        if self.has_actuator:
             return 0.0
         return float(self.base.neutral_coefficient * np.sum(np.abs(self.prediction_weights)))
 
@@ -287,21 +320,21 @@ class CompensatedLoop:
         z = np.asarray(s, dtype=np.complex128)
         f0, _, f1, _ = self._parts(z)
         c, _ = self._predictor(z)
-        return (1.0 + z * self.actuator_time_constant) * f0 + f1 * np.exp(-z * delay) * c
+        return self.actuator_denominator(z) * f0 + f1 * np.exp(-z * delay) * c
 
     def characteristic_derivative(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
         z = np.asarray(s, dtype=np.complex128)
-        t = self.actuator_time_constant
+        _, d1, d2 = self.denominator_coefficients
         f0, df0, f1, df1 = self._parts(z)
         c, dc = self._predictor(z)
         e = np.exp(-z * delay)
-        return t * f0 + (1.0 + z * t) * df0 + (df1 * c + f1 * (dc - delay * c)) * e
+        return (d1 + 2.0 * d2 * z) * f0 + self.actuator_denominator(z) * df0 + (df1 * c + f1 * (dc - delay * c)) * e
 
     def transfer(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
         """E(s) = exp(-s tau) C(s) A(s): actuator displacement per unit MSD command."""
         z = np.asarray(s, dtype=np.complex128)
         c, _ = self._predictor(z)
-        return np.exp(-z * delay) * c / (1.0 + z * self.actuator_time_constant)
+        return np.exp(-z * delay) * c / self.actuator_denominator(z)
 
     def delayed_state_space(self, delay: float) -> tuple[FloatArray, list[tuple[float, FloatArray, FloatArray]]]:
         """(A0, [(tau_j, D_j, A_j)]) of d/dt [X - sum_j D_j X(t - tau_j)] = A0 X + sum_j A_j X(t - tau_j).
@@ -313,12 +346,23 @@ class CompensatedLoop:
         taus = self.delays(delay)
         weights = self.prediction_weights
         t = self.actuator_time_constant
-        if t == 0.0:
+        if not self.has_actuator:
             d, a0, a1 = self.base.state_space()
             return a0, [(float(tau), w * d, w * a1) for tau, w in zip(taus, weights, strict=True)]
         base = self.base
         assert isinstance(base, SingleModeLoop)
         mu = base.mu_star
+        if self.servo_natural_frequency > 0.0:
+            # X = (q, q', x_a, x_a'): x_a'' = (u - x_a - d1 x_a') / d2, mu* x_a'' + v x_a in the MSD
+            _, d1, d2 = self.denominator_coefficients
+            a0 = np.array([[0.0, 1.0, 0.0, 0.0],
+                           [-base.kappa**2, -2.0 * base.zeta, mu / d2 - base.v, mu * d1 / d2],
+                           [0.0, 0.0, 0.0, 1.0],
+                           [0.0, 0.0, -1.0 / d2, -d1 / d2]])
+            a1 = np.zeros((4, 4))
+            a1[1, 0] = -mu / d2
+            a1[3, 0] = 1.0 / d2
+            return a0, [(float(tau), np.zeros((4, 4)), w * a1) for tau, w in zip(taus, weights, strict=True)]
         a0 = np.array([[0.0, 1.0, 0.0],
                        [-base.kappa**2, -2.0 * base.zeta, -(base.v + mu / t**2)],
                        [0.0, 0.0, -1.0 / t]])

@@ -150,6 +150,9 @@ def _add_compensation_options(parser: argparse.ArgumentParser) -> None:
                         help="samples between the prediction's fit points (default 1)")
     parser.add_argument("--actuator-lag", type=_finite, default=0.0,
                         help="first-order actuator time constant (unit of --delay; default 0: none)")
+    parser.add_argument("--servo-frequency", type=_finite, default=0.0,
+                        help="second-order servo instead of the lag: natural frequency (rad per unit of --delay)")
+    parser.add_argument("--servo-damping", type=_finite, default=0.7, help="damping ratio of the servo (default 0.7)")
     parser.add_argument("--sample-period", type=_finite,
                         help="sample period (unit of --delay; default: the preset's sample_period_s, else 0.001)")
 
@@ -157,8 +160,9 @@ def _add_compensation_options(parser: argparse.ArgumentParser) -> None:
 def _transfer_dynamics(args: argparse.Namespace) -> TransferDynamics | None:
     """The compensation options as the transfer chain (None: the plain delay), times in the unit of --delay."""
     if args.compensation_order is None:
-        if args.compensation_horizon is not None or args.actuator_lag:
-            raise UsageError("--compensation-horizon and --actuator-lag need --compensation-order (0 = no prediction)")
+        if args.compensation_horizon is not None or args.actuator_lag or args.servo_frequency:
+            raise UsageError("--compensation-horizon, --actuator-lag and --servo-frequency need --compensation-order "
+                             "(0 = no prediction)")
         return None
     if args.compensation_horizon is not None and args.compensation_horizon < 0:
         raise UsageError("--compensation-horizon must be >= 0")
@@ -166,8 +170,15 @@ def _transfer_dynamics(args: argparse.Namespace) -> TransferDynamics | None:
         raise UsageError("--compensation-spacing-samples must be >= 1")
     if args.actuator_lag < 0:
         raise UsageError("--actuator-lag must be >= 0")
+    if args.servo_frequency < 0 or args.servo_damping < 0:
+        raise UsageError("--servo-frequency and --servo-damping must be >= 0")
     horizon = -1.0 if args.compensation_horizon is None else args.compensation_horizon
-    return TransferDynamics(args.compensation_order, horizon, args.compensation_spacing_samples, args.actuator_lag)
+    try:
+        return TransferDynamics(args.compensation_order, horizon, args.compensation_spacing_samples, args.actuator_lag,
+                                servo_natural_frequency_rad_per_s=args.servo_frequency,
+                                servo_damping_ratio=args.servo_damping)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
 
 
 def _sample_period(args: argparse.Namespace) -> float:
@@ -198,6 +209,7 @@ def _compensation_record(problem: Problem, loop: Loop | CompensatedLoop) -> dict
     return {"prediction_weights": list(loop.prediction_weights),
             "point_spacing": problem.delay_out(loop.point_spacing),
             "actuator_time_constant": problem.delay_out(loop.actuator_time_constant),
+            "servo_natural_frequency": problem.rate_out(loop.servo_natural_frequency),
             "neutral_gain": loop.neutral_coefficient}
 
 

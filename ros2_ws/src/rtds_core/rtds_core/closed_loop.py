@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from rtds_core.compensation import FirstOrderActuator, PolynomialPredictor
+from rtds_core.compensation import FirstOrderActuator, PolynomialPredictor, SecondOrderActuator
 from rtds_core.parameters import EquationParameters, ExperimentParameters
 from rtds_core.steppers import (
     BeamStepper,
@@ -104,7 +104,7 @@ def _check_loop(msd: MsdStepper, delay_line: DelayLine, sample_count: int) -> No
 
 def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, sample_count: int, *,
                     predictor: PolynomialPredictor | None = None,
-                    actuator: FirstOrderActuator | None = None,
+                    actuator: FirstOrderActuator | SecondOrderActuator | None = None,
                     delay_profile: DelayProfile | None = None,
                     loss: SampleLoss | None = None) -> LoopTrajectory:
     """Run the loop for ``sample_count`` steps from rest (resets the delay line, the beam, and the predictor,

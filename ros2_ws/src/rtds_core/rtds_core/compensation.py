@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import scipy.linalg
 
 from rtds_core.characteristic import CompensatedLoop, MultiModeLoop, SingleModeLoop
 from rtds_core.steppers import Command
@@ -192,6 +193,46 @@ class FirstOrderActuator:
         return Command(command.time_s, x, v, a)
 
 
+class SecondOrderActuator:
+    """Servo x_a'' + 2 zeta w x_a' + w^2 x_a = w^2 u (``natural_frequency_rad_per_s`` w > 0, ``damping_ratio``
+    zeta), advanced one sample at a time from rest. Each sample is integrated exactly for an input that is
+    linear over the sample (one 4 x 4 matrix exponential of the state and the input ramp); the acceleration
+    comes from the ODE at the sample. Error O(h^2) from the input's curvature, like ``FirstOrderActuator``."""
+
+    def __init__(self, natural_frequency_rad_per_s: float, damping_ratio: float, sample_period_s: float) -> None:
+        self.natural_frequency_rad_per_s = checked_number("natural_frequency_rad_per_s", natural_frequency_rad_per_s,
+                                                          positive=True)
+        self.damping_ratio = checked_number("damping_ratio", damping_ratio, non_negative=True)
+        self.sample_period_s = checked_number("sample_period_s", sample_period_s, positive=True)
+        w, zeta, h = self.natural_frequency_rad_per_s, self.damping_ratio, self.sample_period_s
+        generator = np.array([[0.0, 1.0, 0.0, 0.0], [-w * w, -2.0 * zeta * w, w * w, 0.0],
+                              [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]])
+        propagator = scipy.linalg.expm(generator * h)
+        self._rows = [[float(value) for value in propagator[row]] for row in (0, 1)]
+        self.reset()
+
+    def reset(self) -> None:
+        self._x = 0.0
+        self._v = 0.0
+        self._input = 0.0
+
+    def step_values(self, displacement: float, velocity: float) -> tuple[float, float, float]:
+        """The input's displacement (and velocity, unused: the servo follows position) at the sample in, the
+        actuator's (displacement, velocity, acceleration) out."""
+        del velocity
+        slope = (displacement - self._input) / self.sample_period_s
+        (a00, a01, a02, a03), (a10, a11, a12, a13) = self._rows
+        x = a00 * self._x + a01 * self._v + a02 * self._input + a03 * slope
+        v = a10 * self._x + a11 * self._v + a12 * self._input + a13 * slope
+        self._x, self._v, self._input = x, v, displacement
+        w = self.natural_frequency_rad_per_s
+        return x, v, w * w * (displacement - x) - 2.0 * self.damping_ratio * w * v
+
+    def step(self, command: Command) -> Command:
+        x, v, a = self.step_values(command.displacement_m, command.velocity_m_per_s)
+        return Command(command.time_s, x, v, a)
+
+
 @dataclass(frozen=True)
 class TransferDynamics:
     """What the transfer system does besides delaying: the compensator and the actuator lag.
@@ -209,6 +250,8 @@ class TransferDynamics:
     actuator_time_constant_s: float = 0.0
     adaptation_gain: float = 0.0
     max_horizon_s: float = -1.0
+    servo_natural_frequency_rad_per_s: float = 0.0
+    servo_damping_ratio: float = 0.7
 
     def __post_init__(self) -> None:
         if not -1 <= self.prediction_order <= MAX_PREDICTION_ORDER:
@@ -220,6 +263,10 @@ class TransferDynamics:
         checked_number("actuator_time_constant_s", self.actuator_time_constant_s, non_negative=True)
         checked_number("adaptation_gain", self.adaptation_gain, non_negative=True)
         checked_number("max_horizon_s", self.max_horizon_s)
+        checked_number("servo_natural_frequency_rad_per_s", self.servo_natural_frequency_rad_per_s, non_negative=True)
+        checked_number("servo_damping_ratio", self.servo_damping_ratio, non_negative=True)
+        if self.servo_natural_frequency_rad_per_s > 0.0 and self.actuator_time_constant_s > 0.0:
+            raise ValueError("choose one actuator model: a first-order lag or a second-order servo, not both")
 
     @property
     def compensated(self) -> bool:
@@ -229,17 +276,27 @@ class TransferDynamics:
         """The prediction horizon used with this delay."""
         if self.prediction_horizon_s >= 0.0:
             return self.prediction_horizon_s
-        return delay_s + self.actuator_time_constant_s
+        return delay_s + self.actuator_delay_s
 
     def predictor(self, delay_s: float, sample_period_s: float) -> PolynomialPredictor | None:
         if not self.compensated:
             return None
         horizon = self.horizon_s(delay_s)
-        most = self.max_horizon_s if self.max_horizon_s >= 0 else 4.0 * (delay_s + self.actuator_time_constant_s)
+        most = self.max_horizon_s if self.max_horizon_s >= 0 else 4.0 * (delay_s + self.actuator_delay_s)
         return PolynomialPredictor(self.prediction_order, horizon, self.point_spacing_samples, sample_period_s,
                                    self.adaptation_gain, max(most, horizon))
 
-    def actuator(self, sample_period_s: float) -> FirstOrderActuator | None:
+    @property
+    def actuator_delay_s(self) -> float:
+        """The actuator's low-frequency delay: T, or 2 zeta / w for the servo (added to the default horizon)."""
+        if self.servo_natural_frequency_rad_per_s > 0.0:
+            return 2.0 * self.servo_damping_ratio / self.servo_natural_frequency_rad_per_s
+        return self.actuator_time_constant_s
+
+    def actuator(self, sample_period_s: float) -> FirstOrderActuator | SecondOrderActuator | None:
+        if self.servo_natural_frequency_rad_per_s > 0.0:
+            return SecondOrderActuator(self.servo_natural_frequency_rad_per_s, self.servo_damping_ratio,
+                                       sample_period_s)
         if self.actuator_time_constant_s == 0.0:
             return None
         return FirstOrderActuator(self.actuator_time_constant_s, sample_period_s)
@@ -253,4 +310,5 @@ class TransferDynamics:
         if self.compensated:
             horizon = self.horizon_s(delay * time_unit_s) / time_unit_s
             weights = tuple(float(w) for w in extrapolation_weights(self.prediction_order, horizon, spacing))
-        return CompensatedLoop(base, weights, spacing, self.actuator_time_constant_s / time_unit_s)
+        return CompensatedLoop(base, weights, spacing, self.actuator_time_constant_s / time_unit_s,
+                               self.servo_natural_frequency_rad_per_s * time_unit_s, self.servo_damping_ratio)

@@ -198,14 +198,19 @@ def right_half_plane_root_bound(loop: AnyLoop) -> float:
 def _compensated_root_bound(loop: CompensatedLoop) -> float:
     """R with every root of Re s >= 0 in |s| <= R. For Re s >= 0: |exp(-s tau) C(s)| <= S = sum|a_j| and
     |1 + s T| >= max(1, T |s|), so a root needs max(1, T r)(r^2 - 2 zeta r - kappa^2) <= S (mu* r^2 + |v|)
-    (single mode; n modes: the base's bound times sqrt(S), generous, checked by the argument principle).
+    (single mode; n modes: the base's bound times sqrt(S), generous, checked by the argument principle); a servo
+    D(s) = 1 + 2 zeta_a s / w + s^2 / w^2 has |D| >= r^2 / w^2 - 2 zeta_a r / w - 1.
     The inequality is scanned on a fine geometric grid of r up to 1e7."""
     gain = float(np.sum(np.abs(loop.prediction_weights)))
     base = loop.base
     if not isinstance(base, SingleModeLoop):
         return right_half_plane_root_bound(base) * math.sqrt(max(gain, 1.0))
     r = np.geomspace(1e-3, 1e7, 20000)
-    lag = np.maximum(1.0, loop.actuator_time_constant * r)
+    if loop.servo_natural_frequency > 0.0:  # |D(s)| >= r^2 / w^2 - 2 zeta_a r / w - 1 (and >= 0)
+        w = loop.servo_natural_frequency
+        lag = np.maximum(0.0, (r / w) ** 2 - 2.0 * loop.servo_damping_ratio * r / w - 1.0)
+    else:
+        lag = np.maximum(1.0, loop.actuator_time_constant * r)
     msd_lower = r * r - 2.0 * abs(base.zeta) * r - base.kappa**2
     possible = lag * msd_lower <= gain * (abs(base.mu_star) * r * r + abs(base.v))
     if possible[-1]:

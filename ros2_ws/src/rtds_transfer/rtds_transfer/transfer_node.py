@@ -192,6 +192,7 @@ class TransferNode(LoopNode):
             "late": self.late, "wall_time_s": time.perf_counter() - started,
             "compensation_order": self.dynamics.prediction_order,
             "actuator_time_constant_s": self.dynamics.actuator_time_constant_s,
+            "actuator_servo_natural_frequency_rad_per_s": self.dynamics.servo_natural_frequency_rad_per_s,
         })
         if self.predictor is not None:
             values["compensation_horizon_s"] = self.predictor.horizon_s  # the final one when it adapts
