@@ -40,11 +40,15 @@ from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.sensor_codec import JointStateArrayEncoder, JointStateEncoder, WrenchStampedEncoder
 from rtds_common.topics import ACTUATOR_COMMAND, BEAM_PROFILE, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
+from rtds_core.steppers import SingleModeBeamStepper
 from rtds_core.validation import ParameterError
 
 SPECS: tuple[ParameterSpec, ...] = (
     *BEAM_MODEL_SPECS,
     ParameterSpec("driver", "emulated", "'emulated' or a lab driver 'package.module:ClassName'"),
+    ParameterSpec("nonlinearity.cubic_stiffness", 0.0,
+                  "rig-side nonlinearity of the single-mode beam: a cubic tip spring k3 x^3 (N/m^3, or equation "
+                  "units); > 0 hardening; 0 = linear (default)", -1e15, 1e15),
     ParameterSpec("publish_sensor_topics", True, "also publish load_cell and encoder, one message per sample"),
     ParameterSpec("sensor.force_noise_n", 0.0, "emulated load-cell noise, standard deviation (N)", 0.0, 1e6),
     ParameterSpec("sensor.force_resolution_n", 0.0, "emulated load-cell quantisation step (N), 0 = off", 0.0, 1e6),
@@ -77,6 +81,12 @@ class BeamNode(LoopNode):
         if o["driver"] == "emulated":
             loop = self.setup.loop(o["beam_model"], int(o["fe.element_count"]), float(o["fe.modal_damping_ratio"]))
             stepper = loop.beam
+            cubic = float(o["nonlinearity.cubic_stiffness"])
+            if cubic:
+                if not isinstance(stepper, SingleModeBeamStepper):
+                    raise ParameterError("parameter nonlinearity.cubic_stiffness needs beam_model single_mode")
+                stepper = SingleModeBeamStepper(stepper.tip_mass_kg, stepper.tip_stiffness_n_per_m,
+                                                stepper.tip_damping_n_s_per_m, cubic)
             self.driver = EmulatedBeamDriver(stepper, o["sensor.force_noise_n"], o["sensor.force_resolution_n"],
                                              o["sensor.encoder_noise_m"], o["sensor.encoder_resolution_m"],
                                              int(o["sensor.seed"]))

@@ -228,6 +228,8 @@ def run_single_mode_loop_compiled(
     """
     if not isinstance(beam, SingleModeBeamStepper):
         raise TypeError(f"beam must be a SingleModeBeamStepper, got {type(beam).__name__}")
+    if beam.tip_cubic_stiffness_n_per_m3:
+        raise ValueError("the compiled kernel is linear: use run_closed_loop for a cubic tip stiffness")
     _check_loop(msd, delay_line, sample_count)
     out = LoopTrajectory.empty(int(sample_count))
     _single_mode_loop_kernel(

@@ -490,3 +490,44 @@ def stability_chart(
             counts += crossed * direction[:, None]
     counts = np.where(well_posed[:, None], counts, -1)
     return StabilityChart(tau, mus, (counts == 0), counts.astype(np.int64))
+
+
+# --- rig-side nonlinearity: a cubic tip spring --------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CubicHopf:
+    """The self-excited oscillation of the single-mode loop with a tip spring v q + k3 q^3 past its linear
+    stability boundary (first-harmonic describing function): the effective stiffness v_eff = v + (3/4) k3 A^2
+    grows with the amplitude A of the oscillation until the loop is on its stability boundary."""
+
+    effective_stiffness: float  # v* with Re s = 0 at the delay
+    angular_frequency: float  # Im s there (rad per time unit): the predicted Hopf frequency
+    amplitude: float  # A with v + (3/4) k3 A^2 = v* (the oscillation alone; a forced part adds (3/2) k3 B^2)
+
+
+def cubic_hopf(loop: SingleModeLoop, delay: float, cubic_stiffness: float,
+               search_max: float | None = None) -> CubicHopf:
+    """The limit cycle a hardening cubic tip spring (``cubic_stiffness`` k3 > 0, equation units) gives to a loop
+    that is linearly unstable at ``delay``: the smallest v* > v where the rightmost root reaches the imaginary
+    axis (bracketed on a grid of v, refined by Brent's method), its frequency, and the amplitude
+    A = sqrt(4 (v* - v) / (3 k3)). ValueError if the loop is stable at ``delay`` or no v* exists below
+    ``search_max`` (default 10 (v + kappa^2))."""
+    if not cubic_stiffness > 0.0:
+        raise ValueError(f"cubic_stiffness must be > 0 (hardening), got {cubic_stiffness}")
+
+    def real_part(v: float) -> float:
+        return float(rightmost_roots(SingleModeLoop(loop.zeta, loop.kappa, loop.mu_star, v), delay, 1).roots[0].real)
+
+    if real_part(loop.v) <= 0.0:
+        raise ValueError(f"the loop is stable at delay {delay:g}: no self-excited oscillation")
+    top = search_max if search_max is not None else 10.0 * (abs(loop.v) + loop.kappa**2)
+    grid = np.linspace(loop.v, top, 200)
+    values = [real_part(float(v)) for v in grid]
+    for i in range(grid.size - 1):
+        left, right, f_left, f_right = grid[i], grid[i + 1], values[i], values[i + 1]
+        if f_left > 0.0 >= f_right:
+            v_star = float(brentq(real_part, float(left), float(right), xtol=1e-12))
+            root = rightmost_roots(SingleModeLoop(loop.zeta, loop.kappa, loop.mu_star, v_star), delay, 1).roots[0]
+            return CubicHopf(v_star, float(root.imag), math.sqrt(4.0 * (v_star - loop.v) / (3.0 * cubic_stiffness)))
+    raise ValueError(f"no stiffness in [{loop.v:g}, {top:g}] stabilises the loop at delay {delay:g}")

@@ -459,20 +459,27 @@ def single_mode_force(tip_mass: float, tip_damping: float, tip_stiffness: float,
 
 
 class SingleModeBeamStepper:
-    """First-mode beam as a tip-equivalent mass-spring(-damper): F = m a + c v + k x.
+    """First-mode beam as a tip-equivalent mass-spring(-damper): F = m a + c v + k x (+ k3 x^3, optional).
 
     With the delayed MSD displacement as tip motion this makes the loop exactly eq. (2.6). Stateless
     (``reset`` does nothing) but implements ``BeamStepper``. Units: kg, N/m, N s/m.
     """
 
-    def __init__(self, tip_mass_kg: float, tip_stiffness_n_per_m: float, tip_damping_n_s_per_m: float = 0.0) -> None:
+    def __init__(self, tip_mass_kg: float, tip_stiffness_n_per_m: float, tip_damping_n_s_per_m: float = 0.0,
+                 tip_cubic_stiffness_n_per_m3: float = 0.0) -> None:
         self.tip_mass_kg = checked_number("tip_mass_kg", tip_mass_kg, non_negative=True)
         self.tip_stiffness_n_per_m = checked_number("tip_stiffness_n_per_m", tip_stiffness_n_per_m)
         self.tip_damping_n_s_per_m = checked_number("tip_damping_n_s_per_m", tip_damping_n_s_per_m, non_negative=True)
+        #: optional hardening (> 0) or softening (< 0) cubic tip spring k3 x^3 (N/m^3): a rig-side nonlinearity
+        self.tip_cubic_stiffness_n_per_m3 = checked_number("tip_cubic_stiffness_n_per_m3", tip_cubic_stiffness_n_per_m3)
         single_mode_force(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # compile / load from cache now
 
     def step(self, tip_displacement_m: float, tip_velocity_m_per_s: float, tip_acceleration_m_per_s2: float) -> float:
         """Tip force (N) for the tip state at the end of the sample."""
+        if self.tip_cubic_stiffness_n_per_m3:
+            return single_mode_force(self.tip_mass_kg, self.tip_damping_n_s_per_m, self.tip_stiffness_n_per_m,
+                                     tip_displacement_m, tip_velocity_m_per_s, tip_acceleration_m_per_s2) \
+                + self.tip_cubic_stiffness_n_per_m3 * tip_displacement_m**3
         return single_mode_force(
             self.tip_mass_kg,
             self.tip_damping_n_s_per_m,
