@@ -115,3 +115,28 @@ def test_a_delay_line_too_short_for_the_profile_is_refused() -> None:
     with pytest.raises(ValueError, match="extra_history_samples"):
         run_closed_loop(loop.msd, DelayLine(0.2, H), loop.beam, 100,
                         delay_profile=DelayProfile("jitter", 0.2, H, jitter_s=0.1))
+
+
+def test_actuator_limits_pass_inside_clip_outside_and_count() -> None:
+    from rtds_core.compensation import ActuatorLimits
+
+    limits = ActuatorLimits(stroke_m=0.01, velocity_m_per_s=0.5, acceleration_m_per_s2=20.0)
+    assert limits.apply_values(0.005, -0.3, 10.0) == (0.005, -0.3, 10.0)
+    assert limits.apply_values(-0.02, -0.3, 10.0) == (-0.01, 0.0, 0.0)  # at the end stop
+    assert limits.apply_values(0.0, 0.7, -30.0) == (0.0, 0.5, -20.0)
+    assert (limits.stroke_hits, limits.velocity_hits, limits.acceleration_hits) == (1, 1, 1)
+    limits.reset()
+    assert limits.stroke_hits == 0
+    assert ActuatorLimits().apply_values(1e9, 1e9, 1e9) == (1e9, 1e9, 1e9)  # 0 = no limit
+
+
+def test_a_stroke_limit_bounds_an_unstable_loop_at_the_end_stop() -> None:
+    from rtds_core.compensation import ActuatorLimits
+
+    loop = build_loop(_section5(0.9), H)
+    limits = ActuatorLimits(stroke_m=0.5)
+    run = run_closed_loop(loop.msd, loop.delay_line, loop.beam, 20000, limits=limits)
+    assert np.abs(run.delayed_displacement_m).max() == 0.5
+    assert limits.stroke_hits > 100
+    unlimited = run_closed_loop(loop.msd, loop.delay_line, loop.beam, 20000)
+    assert np.abs(unlimited.delayed_displacement_m).max() > 5.0

@@ -19,6 +19,7 @@ from test_graph_stepped import (
 )
 
 from rtds_core.closed_loop import build_loop, run_closed_loop
+from rtds_core.compensation import ActuatorLimits
 from rtds_core.steppers import DelayLine
 from rtds_core.transfer_models import DelayProfile, SampleLoss
 
@@ -36,12 +37,13 @@ def run_with(tmp_path: Path, domain_id: int, parameters: list[str], duration: fl
     return run
 
 
-def compare(run: GraphRun, profile: DelayProfile | None, loss: SampleLoss | None) -> dict[str, float]:
+def compare(run: GraphRun, profile: DelayProfile | None, loss: SampleLoss | None,
+            limits: ActuatorLimits | None = None) -> dict[str, float]:
     loop = build_loop(preset_parameters("paper_experiment", 0.017), SAMPLE_PERIOD)  # type: ignore[arg-type]
     longest = 0.017 if profile is None else profile.max_delay_s
     line = DelayLine(0.017, SAMPLE_PERIOD, extra_history_samples=round((1.0 + longest - 0.017) / SAMPLE_PERIOD))
     samples = int(run.summary["samples"])
-    ref = run_closed_loop(loop.msd, line, loop.beam, samples, delay_profile=profile, loss=loss)
+    ref = run_closed_loop(loop.msd, line, loop.beam, samples, delay_profile=profile, loss=loss, limits=limits)
     table = run.table
     residuals = {"displacement": envelope_residual(table["displacement"], ref.displacement_m),
                  "force": envelope_residual(table["force"], ref.force_n),
@@ -73,6 +75,19 @@ def test_a_delay_trace_equals_the_reference(tmp_path: Path, ros_domain_id: int) 
     assert max(residuals.values()) <= 1e-9, residuals
     # and the trace did act: the constant 17 ms loop is another trajectory
     assert compare(run, None, None)["displacement"] > 1e-3
+
+
+def test_actuator_limits_equal_the_reference_and_are_counted(tmp_path: Path, ros_domain_id: int) -> None:
+    """The rig's forced motion (2 mm, 25 mm/s at 2 Hz) against a 1.8 mm stroke and a 20 mm/s velocity limit."""
+    run = run_with(tmp_path, ros_domain_id, ["actuator.stroke_limit_m:=0.0018",
+                                             "actuator.velocity_limit_m_per_s:=0.02"])
+    limits = ActuatorLimits(stroke_m=0.0018, velocity_m_per_s=0.02)
+    residuals = compare(run, None, None, limits)
+    assert max(residuals.values()) <= 1e-9, residuals
+    transfer = run.summary["nodes"]["transfer_node"]
+    assert int(float(transfer["stroke_limit_hits"])) == limits.stroke_hits > 100
+    assert int(float(transfer["velocity_limit_hits"])) == limits.velocity_hits > 100
+    assert abs(run.table["actuator_displacement"][1:]).max() <= 0.0018  # (sample 0 has no actuator command)
 
 
 def test_bad_delay_or_loss_parameters_refuse_to_start_in_one_line(tmp_path: Path, ros_domain_id: int) -> None:

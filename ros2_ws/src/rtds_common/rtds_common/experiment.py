@@ -70,6 +70,11 @@ TRANSFER_DYNAMICS_SPECS: tuple[ParameterSpec, ...] = (
                   "second-order servo after the delay instead of the lag: natural frequency w (rad/s, or rad per "
                   "equation time unit); 0 = none", 0.0, 1e6),
     ParameterSpec("actuator.servo_damping_ratio", 0.7, "damping ratio of the second-order servo", 0.0, 10.0),
+    ParameterSpec("actuator.stroke_limit_m", 0.0, "actuator stroke: |x| beyond it sits at the end stop (m, or "
+                  "equation units); 0 = none", 0.0, 1e6),
+    ParameterSpec("actuator.velocity_limit_m_per_s", 0.0, "actuator velocity limit (clips); 0 = none", 0.0, 1e9),
+    ParameterSpec("actuator.acceleration_limit_m_per_s2", 0.0, "actuator acceleration limit (clips); 0 = none",
+                  0.0, 1e12),
 )
 
 
@@ -124,7 +129,10 @@ def transfer_dynamics(values: dict[str, Any]) -> TransferDynamics:
                                 float(values["compensation.adaptation_gain"]),
                                 float(values["compensation.max_horizon_s"]),
                                 float(values["actuator.servo_natural_frequency_rad_per_s"]),
-                                float(values["actuator.servo_damping_ratio"]))
+                                float(values["actuator.servo_damping_ratio"]),
+                                float(values["actuator.stroke_limit_m"]),
+                                float(values["actuator.velocity_limit_m_per_s"]),
+                                float(values["actuator.acceleration_limit_m_per_s2"]))
     except ValueError as error:
         raise ParameterError(f"compensation/actuator parameters: {error}") from None
 

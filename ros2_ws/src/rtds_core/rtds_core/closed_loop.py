@@ -30,7 +30,7 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
-from rtds_core.compensation import FirstOrderActuator, PolynomialPredictor, SecondOrderActuator
+from rtds_core.compensation import ActuatorLimits, FirstOrderActuator, PolynomialPredictor, SecondOrderActuator
 from rtds_core.parameters import EquationParameters, ExperimentParameters
 from rtds_core.steppers import (
     BeamStepper,
@@ -106,10 +106,11 @@ def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, s
                     predictor: PolynomialPredictor | None = None,
                     actuator: FirstOrderActuator | SecondOrderActuator | None = None,
                     delay_profile: DelayProfile | None = None,
-                    loss: SampleLoss | None = None) -> LoopTrajectory:
+                    loss: SampleLoss | None = None,
+                    limits: ActuatorLimits | None = None) -> LoopTrajectory:
     """Run the loop for ``sample_count`` steps from rest (resets the delay line, the beam, and the predictor,
     actuator and loss when given: command -> loss -> predictor -> delay line (``delay_profile``: tau_k per
-    sample, else the line's own delay) -> actuator -> beam; compensation.py, transfer_models.py).
+    sample, else the line's own delay) -> actuator -> its limits -> beam; compensation.py, transfer_models.py).
 
     This is THE reference: a node graph built from the same steppers must reproduce it sample for sample.
     Returns arrays of shape (sample_count + 1,), see ``LoopTrajectory`` (``delayed_*``: the actuator's motion).
@@ -120,7 +121,7 @@ def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, s
                          f"{delay_profile.max_delay_s:g}: give it extra_history_samples")
     delay_line.reset()
     beam.reset()
-    for part in (predictor, actuator, loss):
+    for part in (predictor, actuator, loss, limits):
         if part is not None:
             part.reset()
     out = LoopTrajectory.empty(int(sample_count))
@@ -133,6 +134,8 @@ def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, s
         tip = delay_line.delayed_at(k) if delay_profile is None else delay_line.delayed_by(k, delay_profile.delay_at(k))
         if actuator is not None:
             tip = actuator.step(tip)
+        if limits is not None:
+            tip = limits.apply(tip)
         force = beam.step(tip.displacement_m, tip.velocity_m_per_s, tip.acceleration_m_per_s2)
         command = msd.advance(force)
         sent = command if loss is None else loss.pass_command(k, command)

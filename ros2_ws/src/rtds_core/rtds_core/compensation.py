@@ -233,6 +233,42 @@ class SecondOrderActuator:
         return Command(command.time_s, x, v, a)
 
 
+class ActuatorLimits:
+    """The actuator's physical limits, applied to its motion every sample (0 = no limit on that channel):
+    the stroke clips the displacement (the piston sits at its end stop: velocity and acceleration 0 there),
+    the velocity and acceleration limits clip those channels. Inside all limits the motion passes unchanged
+    (bit for bit); every sample that hit a limit is counted per channel."""
+
+    def __init__(self, stroke_m: float = 0.0, velocity_m_per_s: float = 0.0,
+                 acceleration_m_per_s2: float = 0.0) -> None:
+        self.stroke_m = checked_number("stroke_m", stroke_m, non_negative=True)
+        self.velocity_m_per_s = checked_number("velocity_m_per_s", velocity_m_per_s, non_negative=True)
+        self.acceleration_m_per_s2 = checked_number("acceleration_m_per_s2", acceleration_m_per_s2, non_negative=True)
+        self.reset()
+
+    def reset(self) -> None:
+        self.stroke_hits = 0
+        self.velocity_hits = 0
+        self.acceleration_hits = 0
+
+    def apply_values(self, displacement: float, velocity: float, acceleration: float) -> tuple[float, float, float]:
+        stroke, top_velocity, top_acceleration = self.stroke_m, self.velocity_m_per_s, self.acceleration_m_per_s2
+        if stroke and abs(displacement) > stroke:
+            self.stroke_hits += 1
+            return math.copysign(stroke, displacement), 0.0, 0.0
+        if top_velocity and abs(velocity) > top_velocity:
+            self.velocity_hits += 1
+            velocity = math.copysign(top_velocity, velocity)
+        if top_acceleration and abs(acceleration) > top_acceleration:
+            self.acceleration_hits += 1
+            acceleration = math.copysign(top_acceleration, acceleration)
+        return displacement, velocity, acceleration
+
+    def apply(self, command: Command) -> Command:
+        x, v, a = self.apply_values(command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
+        return Command(command.time_s, x, v, a)
+
+
 @dataclass(frozen=True)
 class TransferDynamics:
     """What the transfer system does besides delaying: the compensator and the actuator lag.
@@ -252,6 +288,9 @@ class TransferDynamics:
     max_horizon_s: float = -1.0
     servo_natural_frequency_rad_per_s: float = 0.0
     servo_damping_ratio: float = 0.7
+    stroke_limit_m: float = 0.0
+    velocity_limit_m_per_s: float = 0.0
+    acceleration_limit_m_per_s2: float = 0.0
 
     def __post_init__(self) -> None:
         if not -1 <= self.prediction_order <= MAX_PREDICTION_ORDER:
@@ -265,6 +304,8 @@ class TransferDynamics:
         checked_number("max_horizon_s", self.max_horizon_s)
         checked_number("servo_natural_frequency_rad_per_s", self.servo_natural_frequency_rad_per_s, non_negative=True)
         checked_number("servo_damping_ratio", self.servo_damping_ratio, non_negative=True)
+        for name in ("stroke_limit_m", "velocity_limit_m_per_s", "acceleration_limit_m_per_s2"):
+            checked_number(name, getattr(self, name), non_negative=True)
         if self.servo_natural_frequency_rad_per_s > 0.0 and self.actuator_time_constant_s > 0.0:
             raise ValueError("choose one actuator model: a first-order lag or a second-order servo, not both")
 
@@ -292,6 +333,12 @@ class TransferDynamics:
         if self.servo_natural_frequency_rad_per_s > 0.0:
             return 2.0 * self.servo_damping_ratio / self.servo_natural_frequency_rad_per_s
         return self.actuator_time_constant_s
+
+    def limits(self) -> ActuatorLimits | None:
+        """The stroke, velocity and acceleration limits (None when there are none)."""
+        if not (self.stroke_limit_m or self.velocity_limit_m_per_s or self.acceleration_limit_m_per_s2):
+            return None
+        return ActuatorLimits(self.stroke_limit_m, self.velocity_limit_m_per_s, self.acceleration_limit_m_per_s2)
 
     def actuator(self, sample_period_s: float) -> FirstOrderActuator | SecondOrderActuator | None:
         if self.servo_natural_frequency_rad_per_s > 0.0:

@@ -43,6 +43,7 @@ class TransferNode(LoopNode):
         self.dynamics = transfer_dynamics(self.options)
         self.predictor = self.dynamics.predictor(self.setup.delay, self.setup.sample_period)
         self.actuator = self.dynamics.actuator(self.setup.sample_period)
+        self.limits = self.dynamics.limits()
         self.delay_profile, self.loss = transfer_models(self.options, self.setup.delay, self.setup.sample_period)
         longest = self.setup.delay if self.delay_profile is None else self.delay_profile.max_delay_s
         # extra history: a real-time stall of up to 1 s must not overwrite samples still to be released (and
@@ -129,6 +130,8 @@ class TransferNode(LoopNode):
         adaptive predictor."""
         if self.actuator is not None:
             command = self.actuator.step(command)
+        if self.limits is not None:
+            command = self.limits.apply(command)
         self.executed_positions[k & self.delay_line.mask] = command.displacement_m
         return command
 
@@ -145,6 +148,8 @@ class TransferNode(LoopNode):
             x, v, a = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
         else:
             x, v, a = self.actuator.step_values(command.displacement_m, command.velocity_m_per_s)
+        if self.limits is not None:
+            x, v, a = self.limits.apply_values(x, v, a)
         self.executed_positions[k & self.delay_line.mask] = x
         return x, v, a
 
@@ -199,6 +204,10 @@ class TransferNode(LoopNode):
             values["compensation_adaptation_gain"] = self.predictor.adaptation_gain
             values["compensation_unobserved"] = self.unobserved
             values["compensation_point_spacing_s"] = self.predictor.spacing_s
+        if self.limits is not None:
+            values["stroke_limit_hits"] = self.limits.stroke_hits
+            values["velocity_limit_hits"] = self.limits.velocity_hits
+            values["acceleration_limit_hits"] = self.limits.acceleration_hits
         if self.loss is not None:
             values["dropped"] = self.loss.dropped
             values["missing_sample_policy"] = self.loss.missing_sample
