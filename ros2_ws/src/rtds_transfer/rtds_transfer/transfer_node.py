@@ -56,6 +56,9 @@ class TransferNode(LoopNode):
                           else self.delay_profile.min_whole_samples)
         self.executed_positions = [0.0] * self.delay_line.capacity  # actuator displacement by sample (ring)
         self.unobserved = 0  # adaptive predictor: samples whose actuator displacement was not there in time
+        #: nothing but the delay line (no profile, loss, prediction, actuator or limits): the hot path skips them
+        self.plain = (self.delay_profile is None and self.loss is None and self.predictor is None
+                      and self.actuator is None and self.limits is None)
         self.delay_ns = round(self.setup.delay * 1e9)
         self.publisher = self.raw_publisher(ACTUATOR_COMMAND)
         self.probe_forward = self.publisher
@@ -158,7 +161,10 @@ class TransferNode(LoopNode):
         if last < first:
             return
         if last == first:
-            self._publish_one_sample(first, self._actuated(first, self._delayed(first)))
+            if self.plain:  # the plain delay line, as fast as it was before the transfer models
+                self._publish_one_sample(first, self.delay_line.delayed_at(first))
+            else:
+                self._publish_one_sample(first, self._actuated(first, self._delayed(first)))
         else:
             count = last - first + 1
             xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
