@@ -142,9 +142,9 @@ class AnalysisNode(Node):
         series = []
         for samples in (self.commanded, self.tip):
             index = np.array([round(stamp / h) for stamp, _ in samples], dtype=np.int64)
-            values = np.array([value for _, value in samples])
+            signal = np.array([value for _, value in samples])
             order = np.argsort(index, kind="stable")
-            series.append((index[order], values[order]))
+            series.append((index[order], signal[order]))
         (command_index, command), (tip_index, tip) = series
         # the longest run of consecutive sample times that both have (an observer can miss samples: in stepped
         # mode the loop does not wait for it)
