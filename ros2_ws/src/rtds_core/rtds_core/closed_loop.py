@@ -47,6 +47,7 @@ from rtds_core.steppers import (
     typed_njit,
 )
 from rtds_core.transfer_models import DelayProfile, SampleLoss
+from rtds_core.transfer_system import TransferSystem
 
 FloatArray = npt.NDArray[np.float64]
 BeamKind = Literal["single_mode", "fe"]
@@ -110,40 +111,28 @@ def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, s
                     limits: ActuatorLimits | None = None) -> LoopTrajectory:
     """Run the loop for ``sample_count`` steps from rest (resets the delay line, the beam, and the predictor,
     actuator and loss when given: command -> loss -> predictor -> delay line (``delay_profile``: tau_k per
-    sample, else the line's own delay) -> actuator -> its limits -> beam; compensation.py, transfer_models.py).
+    sample, else the line's own delay) -> actuator -> its limits -> beam; transfer_system.py, the chain
+    transfer_node runs too).
 
     This is THE reference: a node graph built from the same steppers must reproduce it sample for sample.
     Returns arrays of shape (sample_count + 1,), see ``LoopTrajectory`` (``delayed_*``: the actuator's motion).
     """
     _check_loop(msd, delay_line, sample_count)
-    if delay_profile is not None and delay_line.capacity < delay_profile.max_delay_s / delay_line.sample_period_s + 2:
-        raise ValueError(f"the delay line keeps {delay_line.capacity} samples, the delay profile reaches "
-                         f"{delay_profile.max_delay_s:g}: give it extra_history_samples")
-    delay_line.reset()
+    transfer = TransferSystem(delay_line, predictor, actuator, limits, delay_profile, loss)
+    transfer.reset()
     beam.reset()
-    for part in (predictor, actuator, loss, limits):
-        if part is not None:
-            part.reset()
     out = LoopTrajectory.empty(int(sample_count))
     force = 0.0
     tip = delay_line.delayed_at(0)
     command = msd.start(force)
-    delay_line.push(command if predictor is None else predictor.predict(command))
+    transfer.push_values(0, command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
     _record(out, 0, command.time_s, command, tip, force)
     for k in range(1, int(sample_count) + 1):
-        tip = delay_line.delayed_at(k) if delay_profile is None else delay_line.delayed_by(k, delay_profile.delay_at(k))
-        if actuator is not None:
-            tip = actuator.step(tip)
-        if limits is not None:
-            tip = limits.apply(tip)
+        tip = transfer.release(k)
         force = beam.step(tip.displacement_m, tip.velocity_m_per_s, tip.acceleration_m_per_s2)
         command = msd.advance(force)
-        sent = command if loss is None else loss.pass_command(k, command)
-        if predictor is None:
-            delay_line.push(sent)
-        else:
-            delay_line.push(predictor.predict(sent))
-            predictor.observe(tip.displacement_m)  # the actuator at this same sample k (adaptive horizon)
+        transfer.push_values(k, command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
+        transfer.observe(k)  # the actuator at this same sample k (adaptive horizon)
         _record(out, k, command.time_s, command, tip, force)
     return out
 

@@ -10,10 +10,10 @@ velocity and acceleration at both ends (exact for polynomials of degree <= 5).
 * realtime: each sample k is released at its wall-clock deadline t0 + k h (t0 = the stamp of the MSD's
   sample 0); a command that has not arrived by then is late: the previous output is held and counted.
   At the end marker, samples up to the MSD's last one that are still due are released before stopping.
-Optional (rtds_core.compensation; parameters ``compensation.*`` and ``actuator.time_constant_s``): a
-polynomial forward prediction of each command before the delay line (the lab's compensator) and a first-order
-lag after it (the actuator's own dynamics); the published actuator command is then the lagged motion, the
-same chain as ``run_closed_loop(..., predictor=, actuator=)``.
+Optional (parameters ``compensation.*``, ``actuator.*``, ``delay.*``, ``loss.*``): injected loss, a forward
+prediction before the delay line (the lab's compensator), a changing delay, the actuator's dynamics and limits
+after it; the published actuator command is then the actuator's motion. The chain is
+``rtds_core.transfer_system.TransferSystem``, the one ``run_closed_loop`` runs.
 Measured and reported: the injected delay, the middleware delay of the incoming commands (arrival time
 minus stamp), late, missing (gaps) and out-of-order samples.
 """
@@ -34,6 +34,7 @@ from rtds_common.loop_node import LoopNode, TickTimer, percentiles
 from rtds_common.runtime import run_node
 from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND
 from rtds_core.steppers import Command, DelayLine
+from rtds_core.transfer_system import TransferSystem
 
 
 class TransferNode(LoopNode):
@@ -41,24 +42,19 @@ class TransferNode(LoopNode):
         super().__init__("transfer_node", TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS)
         self.setup.loop()  # validates the delay (>= one sample) with the parameter's name
         self.dynamics = transfer_dynamics(self.options)
-        self.predictor = self.dynamics.predictor(self.setup.delay, self.setup.sample_period)
-        self.actuator = self.dynamics.actuator(self.setup.sample_period)
-        self.limits = self.dynamics.limits()
-        self.delay_profile, self.loss = transfer_models(self.options, self.setup.delay, self.setup.sample_period)
-        longest = self.setup.delay if self.delay_profile is None else self.delay_profile.max_delay_s
+        delay_profile, loss = transfer_models(self.options, self.setup.delay, self.setup.sample_period)
+        longest = self.setup.delay if delay_profile is None else delay_profile.max_delay_s
         # extra history: a real-time stall of up to 1 s must not overwrite samples still to be released (and
         # room for the longest delay of a profile)
         self.delay_line = DelayLine(self.setup.delay, self.setup.sample_period,
                                     extra_history_samples=round((1.0 + max(longest - self.setup.delay, 0.0))
                                                                 / self.setup.sample_period))
-        #: commands up to k - lookahead are all sample k needs (the shortest delay of a profile)
-        self.lookahead = (self.delay_line.whole_samples if self.delay_profile is None
-                          else self.delay_profile.min_whole_samples)
-        self.executed_positions = [0.0] * self.delay_line.capacity  # actuator displacement by sample (ring)
+        #: the chain run_closed_loop runs: loss, prediction, delay line, actuator, limits (rtds_core)
+        self.transfer = TransferSystem(self.delay_line, self.dynamics.predictor(self.setup.delay,
+                                                                              self.setup.sample_period),
+                                       self.dynamics.actuator(self.setup.sample_period), self.dynamics.limits(),
+                                       delay_profile, loss)
         self.unobserved = 0  # adaptive predictor: samples whose actuator displacement was not there in time
-        #: nothing but the delay line (no profile, loss, prediction, actuator or limits): the hot path skips them
-        self.plain = (self.delay_profile is None and self.loss is None and self.predictor is None
-                      and self.actuator is None and self.limits is None)
         self.delay_ns = round(self.setup.delay * 1e9)
         self.publisher = self.raw_publisher(ACTUATOR_COMMAND)
         self.probe_forward = self.publisher
@@ -83,7 +79,7 @@ class TransferNode(LoopNode):
                 self.arrival_delays_ns.append(time.time_ns() - time_ns)
             if self._push(round((time_ns - self.epoch_ns) / h), point.position, point.velocity, point.acceleration) \
                     and self.stepped:
-                self._release_up_to(self.pushed + self.lookahead)
+                self._release_up_to(self.pushed + self.transfer.lookahead)
             return
         batch = self.take_batch(data, INTERFACE_COMMAND, ("positions", "velocities", "accelerations"))
         if batch is None:
@@ -99,7 +95,7 @@ class TransferNode(LoopNode):
                               float(batch.accelerations[i])):
                 return
         if self.stepped:
-            self._release_up_to(self.pushed + self.lookahead)
+            self._release_up_to(self.pushed + self.transfer.lookahead)
 
     def _push(self, index: int, position: float, velocity: float, acceleration: float) -> bool:
         """Command ``index`` into the delay line: a repeated or older one is skipped (out_of_order), a gap is
@@ -111,65 +107,23 @@ class TransferNode(LoopNode):
             self.missing += index - self.pushed - 1
             self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
             return False
-        if self.loss is not None:
-            position, velocity, acceleration = self.loss.pass_values(index, position, velocity, acceleration)
-        predictor = self.predictor
-        if predictor is None:
-            self.delay_line.push_values(position, velocity, acceleration)  # sample `index`: _push keeps the order
-        else:
-            self.delay_line.push_values(*predictor.predict_values(position, velocity, acceleration))
-            if predictor.adaptation_gain and index >= 1:
-                # the actuator's displacement at this same sample (run_closed_loop's order); in real time it may
-                # not be released yet: that observation is skipped (counted)
-                if index <= self.released:
-                    predictor.observe(self.executed_positions[index & self.delay_line.mask])
-                else:
-                    self.unobserved += 1
+        self.transfer.push_values(index, position, velocity, acceleration)  # `index` = the line's count: in order
+        if not self.transfer.observe(index):  # real time: the actuator has not executed that sample yet
+            self.unobserved += 1
         self.pushed = index
         return True
-
-    def _actuated(self, k: int, command: Command) -> Command:
-        """The actuator's motion at sample k for its delayed command (each sample once, in order); kept for the
-        adaptive predictor."""
-        if self.actuator is not None:
-            command = self.actuator.step(command)
-        if self.limits is not None:
-            command = self.limits.apply(command)
-        self.executed_positions[k & self.delay_line.mask] = command.displacement_m
-        return command
-
-    def _delayed(self, k: int) -> Command:
-        """The (predicted) command at t_k minus the delay of sample k."""
-        if self.delay_profile is None:
-            return self.delay_line.delayed_at(k)
-        return self.delay_line.delayed_by(k, self.delay_profile.delay_at(k))
-
-    def _actuated_values(self, k: int) -> tuple[float, float, float]:
-        """``_actuated(k, _delayed(k))`` as plain numbers (stepped release)."""
-        command = self._delayed(k)
-        if self.actuator is None:
-            x, v, a = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
-        else:
-            x, v, a = self.actuator.step_values(command.displacement_m, command.velocity_m_per_s)
-        if self.limits is not None:
-            x, v, a = self.limits.apply_values(x, v, a)
-        self.executed_positions[k & self.delay_line.mask] = x
-        return x, v, a
 
     def _release_up_to(self, last: int) -> None:
         first = self.released + 1
         if last < first:
             return
         if last == first:
-            if self.plain:  # the plain delay line, as fast as it was before the transfer models
-                self._publish_one_sample(first, self.delay_line.delayed_at(first))
-            else:
-                self._publish_one_sample(first, self._actuated(first, self._delayed(first)))
+            self._publish_one_sample(first, self.transfer.release(first))
         else:
             count = last - first + 1
             xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
             for i in range(count):
-                xs[i], vs[i], accs[i] = self._actuated_values(first + i)
+                _, xs[i], vs[i], accs[i] = self.transfer.release(first + i)
             self._publish(first, xs, vs, accs)
         self.released = last
 
@@ -205,22 +159,23 @@ class TransferNode(LoopNode):
             "actuator_time_constant_s": self.dynamics.actuator_time_constant_s,
             "actuator_servo_natural_frequency_rad_per_s": self.dynamics.servo_natural_frequency_rad_per_s,
         })
-        if self.predictor is not None:
-            values["compensation_horizon_s"] = self.predictor.horizon_s  # the final one when it adapts
-            values["compensation_adaptation_gain"] = self.predictor.adaptation_gain
+        transfer = self.transfer
+        if transfer.predictor is not None:
+            values["compensation_horizon_s"] = transfer.predictor.horizon_s  # the final one when it adapts
+            values["compensation_adaptation_gain"] = transfer.predictor.adaptation_gain
             values["compensation_unobserved"] = self.unobserved
-            values["compensation_point_spacing_s"] = self.predictor.spacing_s
-        if self.limits is not None:
-            values["stroke_limit_hits"] = self.limits.stroke_hits
-            values["velocity_limit_hits"] = self.limits.velocity_hits
-            values["acceleration_limit_hits"] = self.limits.acceleration_hits
-        if self.loss is not None:
-            values["dropped"] = self.loss.dropped
-            values["missing_sample_policy"] = self.loss.missing_sample
-        if self.delay_profile is not None:
-            values["delay_model"] = self.delay_profile.model
-            values["delay_min_s"] = self.delay_profile.min_delay_s
-            values["delay_max_s"] = self.delay_profile.max_delay_s
+            values["compensation_point_spacing_s"] = transfer.predictor.spacing_s
+        if transfer.limits is not None:
+            values["stroke_limit_hits"] = transfer.limits.stroke_hits
+            values["velocity_limit_hits"] = transfer.limits.velocity_hits
+            values["acceleration_limit_hits"] = transfer.limits.acceleration_hits
+        if transfer.loss is not None:
+            values["dropped"] = transfer.loss.dropped
+            values["missing_sample_policy"] = transfer.loss.missing_sample
+        if transfer.delay_profile is not None:
+            values["delay_model"] = transfer.delay_profile.model
+            values["delay_min_s"] = transfer.delay_profile.min_delay_s
+            values["delay_max_s"] = transfer.delay_profile.max_delay_s
         for name, value in percentiles(self.arrival_delays_ns, 1e-9).items():
             values[f"middleware_delay_s.{name}"] = value
         self.report(values)
@@ -232,7 +187,7 @@ class TransferNode(LoopNode):
         for k in range(line.whole_samples + 3):
             line.push(Command(k * self.setup.sample_period, 0.0, 0.0, 0.0))
         line.delayed_at(line.whole_samples + 2)
-        predictor, actuator = copy.deepcopy(self.predictor), copy.deepcopy(self.actuator)
+        predictor, actuator = copy.deepcopy(self.transfer.predictor), copy.deepcopy(self.transfer.actuator)
         if predictor is not None:
             predictor.predict(Command(0.0, 0.0, 0.0, 0.0))
         if actuator is not None:
@@ -261,12 +216,12 @@ class TransferNode(LoopNode):
                 self.failure = "no command within idle_timeout_s"
                 break
             try:
-                if self.pushed < k - self.lookahead:
+                if self.pushed < k - self.transfer.lookahead:
                     raise LookupError("not arrived yet")
-                held = self._delayed(k)
+                held = self.transfer.delayed(k)
             except LookupError:  # not arrived, or (after a long stall) already overwritten: hold, count
                 self.late += 1
-            self._publish_one_sample(k, self._actuated(k, held))
+            self._publish_one_sample(k, self.transfer.actuate(k, held))
             self.released = k
             k += 1
         gc.enable()
