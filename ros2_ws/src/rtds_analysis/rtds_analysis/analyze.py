@@ -54,9 +54,9 @@ from rtds_analysis.signals import (
 from rtds_common.sensor_codec import decode_joint_state_position
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.parameters import (
-    TIP_VALUE_1,
     EquationParameters,
     ExperimentParameters,
+    equation_form,
     load_parameters,
     parameters_from_mapping,
 )
@@ -500,14 +500,6 @@ def run_parameters(data: RunData, params_file: Path | None) -> ExperimentParamet
     return parameters_from_mapping(json.loads(text), source="bag custom data") if text else None
 
 
-def _equation_at(params: ExperimentParameters | EquationParameters,
-                 delay: float) -> tuple[EquationParameters, float, float]:
-    """(eq. 2.6 parameters at ``delay`` (time units), seconds per equation time unit, displacement per q)."""
-    if isinstance(params, ExperimentParameters):
-        return dataclasses.replace(params, delay_s=delay).to_equation(), params.time_unit_s, TIP_VALUE_1
-    return dataclasses.replace(params, delay=delay), 1.0, 1.0
-
-
 def theory_amplitudes(params: ExperimentParameters | EquationParameters, frequencies: npt.ArrayLike,
                       delays: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
     """(exact linear, corrected multiple-scales (3.9)) steady forced amplitudes in the run's displacement
@@ -515,7 +507,7 @@ def theory_amplitudes(params: ExperimentParameters | EquationParameters, frequen
     Meaningful where the loop is stable."""
     f = np.asarray(frequencies, dtype=np.float64)
     d = np.asarray(delays, dtype=np.float64)
-    equation, time_unit, length = _equation_at(params, 0.0)
+    equation, time_unit, length = equation_form(params, 0.0)
     loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
     omega, tau = 2.0 * math.pi * f * time_unit, d / time_unit
     exact = exact_steady_response(loop, equation.alpha_star, omega, tau).amplitude
@@ -526,7 +518,7 @@ def theory_amplitudes(params: ExperimentParameters | EquationParameters, frequen
 def theory(params: ExperimentParameters | EquationParameters, delay: float) -> dict[str, Any]:
     """Rightmost root (1/time unit, rad/time unit), exact forced amplitude (displacement unit) and the
     forcing frequency at ``delay`` (time units), from the single-mode model of rtds_core."""
-    equation, time_unit, length = _equation_at(params, delay)
+    equation, time_unit, length = equation_form(params, delay)
     loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
     root = complex(rightmost_roots(loop, equation.delay, count=1).roots[0]) / time_unit
     amplitude = float(exact_steady_response(loop, equation.alpha_star, equation.omega, equation.delay).amplitude)

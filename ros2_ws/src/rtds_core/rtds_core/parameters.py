@@ -22,6 +22,7 @@ load the very same file with ``--ros-args --params-file``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -286,3 +287,14 @@ def parameters_from_mapping(
 def load_parameters(path: str | Path) -> ExperimentParameters | EquationParameters:
     """Read a preset/parameter YAML file (ROS 2 layout) into a validated parameter set."""
     return parameters_from_mapping(read_ros_parameter_file(path), source=str(path))
+
+
+def equation_form(params: ExperimentParameters | EquationParameters,
+                  delay: float | None) -> tuple[EquationParameters, float, float]:
+    """(eq. 2.6 parameters at ``delay`` (time units of the run; None: the run's own delay), seconds per
+    equation time unit (1 for an equation-units run), interface displacement per unit of q (u_1(1) for a
+    physical run, whose MSD integrates the tip displacement in m; 1 in equation units))."""
+    if isinstance(params, ExperimentParameters):
+        at = params if delay is None else dataclasses.replace(params, delay_s=delay)
+        return at.to_equation(), params.time_unit_s, TIP_VALUE_1
+    return (params if delay is None else dataclasses.replace(params, delay=delay)), 1.0, 1.0
