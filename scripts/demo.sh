@@ -20,12 +20,13 @@ echo "[demo] rightmost roots of section 5 at delay 0.9:"
 experiment="$repo/ros2_ws/install/rtds_bringup/lib/rtds_bringup/rtds_experiment"
 analyze="$repo/ros2_ws/install/rtds_analysis/lib/rtds_analysis/rtds_analyze"
 echo "[demo] node graph, stepped (three processes): section 5 at delay 0.9, 20 time units"
-"$experiment" --preset paper_section5 --delay 0.9 --mode stepped --duration 20 --out "$out/graph_stepped"
+"$experiment" --preset paper_section5 --delay 0.9 --mode stepped --duration 20 --no-safety --out "$out/graph_stepped"
 # 500 Hz, not the preset's 1 kHz: on this 2-core machine, on a slow day, the recorder of a 1 kHz run lost
-# 5-37 % of the samples (the run then fails, as it must); 1 kHz is measured by `make bench`.
+# 5-37 % of the samples (the run then fails, as it must); 1 kHz is measured by `make bench`. The watchdog:
+# 0.25 s, not the default 10 sample periods: this VM stalls every process for up to 100 ms at times (BENCHMARKS 6d).
 echo "[demo] the emulated experiment: section-6 rig in real time at 500 Hz (17 ms), 20 s, recorded to a bag"
 "$experiment" --preset paper_experiment --mode realtime --duration 20 --sample-period 0.002 \
-  --out "$out/experiment" --json > "$out/experiment.json"
+  --ros-param watchdog_timeout_s:=0.25 --out "$out/experiment" --json > "$out/experiment.json"
 bag="$("$repo/.venv/bin/python" -c 'import json, sys; print(json.load(open(sys.argv[1]))["bag"])' "$out/experiment.json")"
 echo "[demo] bag: $bag"
 echo "[demo] analysis of the bag (rtds_analyze):"

@@ -22,6 +22,10 @@ from netns import VirtualHosts, cleanup_stale, namespaces_available
 
 HERE = Path(__file__).resolve().parent
 DOMAIN_ID_RANGE = (150, 200)
+#: the real-time watchdog of the graph tests (and the demo) on this VM: its own cyclic floor (bench/cyclic_floor.c,
+#: BENCHMARKS 6d) shows every process stalled for up to 100 ms at times, and the default (10 sample periods)
+#: stopped a separate-hosts run here once without any fault; on a real-time host the default is the right one
+TEST_WATCHDOG_TIMEOUT_S = 0.25
 
 
 @functools.cache

@@ -22,6 +22,7 @@ import time
 import numpy as np
 import rclpy
 from geometry_msgs.msg import WrenchStamped
+from peer_exit import close_peer, report
 from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -84,10 +85,8 @@ def main() -> int:
     except TimeoutError as error:
         result = {"error": str(error)}
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    print(json.dumps(result), flush=True)
-    return 0 if "error" not in result else 1
+        close_peer(node)
+    return report(result)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import TEST_WATCHDOG_TIMEOUT_S
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from test_graph_stepped import CONFIG, EXPERIMENT, INSTALL, run_isolated
@@ -36,7 +37,8 @@ def test_online_analysis_of_a_realtime_run(tmp_path: Path, ros_domain_id: int) -
     out = tmp_path / "run"
     argv = [str(EXPERIMENT), "--preset", "paper_experiment", "--mode", "realtime", "--duration", "12",
             "--sample-period", repr(SAMPLE_PERIOD_S), "--online-analysis", "--domain-id", str(ros_domain_id),
-            "--out", str(out), "--json", "--timeout", "90"]
+            "--out", str(out), "--json", "--timeout", "90",
+            "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
     result = run_isolated(argv, 150.0, listing=tmp_path / "shm_after.txt")
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     summary = json.loads(result.stdout.strip().splitlines()[-1])

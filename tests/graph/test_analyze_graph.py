@@ -45,7 +45,8 @@ def theory(delay: float) -> tuple[complex, float]:
 @pytest.mark.parametrize(("delay", "duration"), [(0.2, 300.0), (0.9, 40.0)])
 def test_bag_of_the_graph_analysed_against_the_theory(tmp_path: Path, ros_domain_id: int, delay: float,
                                                       duration: float) -> None:
-    run = run_experiment(tmp_path / "run", ros_domain_id, "paper_section5", delay, duration)
+    # 0.9 grows: the analysis of that growth needs the whole run (--no-safety; the guard would stop it)
+    run = run_experiment(tmp_path / "run", ros_domain_id, "paper_section5", delay, duration, safety=delay < 0.43)
     run.check_completed()
     bag = Path(run.summary["bag"])
     assert bag.parent == tmp_path / "run" and (bag / "metadata.yaml").is_file()

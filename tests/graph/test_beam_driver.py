@@ -53,7 +53,11 @@ def test_driver_plugin_gets_every_sample_in_order_and_its_forces_close_the_loop(
                                                                                 ros_domain_id: int) -> None:
     log = tmp_path / "driver.log"
     extra = ["-p", "driver:=fake_driver:SpringDriver", "-p", f"driver_parameters.stiffness_n_per_m:={STIFFNESS!r}",
-             "-p", f"driver_parameters.log_path:={log}"]
+             "-p", f"driver_parameters.log_path:={log}",
+             # the MSD on a 1500 N/m spring 12.5 ms late grows (root 1.69 + 31.2i /s: the delayed stiffness is a
+             # negative damping k tau = 18.75 N s/m > C); the instability guard stops it at 1.2 s (it did), and
+             # this test of the driver interface wants the whole run
+             "-p", "safety.enabled:=false"]
     run = run_graph_subprocess(tmp_path / "run", ros_domain_id, PRESET, DELAY_S, DURATION_S, extra=extra,
                                env=plugin_env())
     run.check_completed()

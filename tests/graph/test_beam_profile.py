@@ -72,7 +72,8 @@ def read_bag(bag: Path) -> tuple[dict[int, tuple[float, float, float]], list[dic
 
 def test_fe_beam_profile_recorded_at_its_rate_equals_the_fe_model_and_is_drawn(tmp_path: Path,
                                                                                ros_domain_id: int) -> None:
-    run = run_experiment(tmp_path / "run", ros_domain_id, "paper_section5", DELAY, DURATION, beam="fe")
+    run = run_experiment(tmp_path / "run", ros_domain_id, "paper_section5", DELAY, DURATION, beam="fe",
+                         safety=False)  # 0.9 grows: the profile of a growing beam, studied as such
     run.check_completed()
     beam = run.summary["nodes"]["beam_node"]
     assert beam["beam_model"] == "fe" and int(beam["profile_every_samples"]) == EVERY

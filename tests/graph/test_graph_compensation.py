@@ -65,6 +65,9 @@ RIG_FAILING = Case("paper_experiment", 0.017, 10.0, 2, -1.0, 10, 0.002)
 ADAPTIVE = Case("paper_experiment", 0.017, 20.0, 1, 0.0, 10, 0.0, 0.002)
 # the rig with a second-order servo (100 rad/s, damping 0.7) instead of the lag, second-order prediction
 SERVO = Case("paper_experiment", 0.017, 10.0, 2, -1.0, 20, 0.0, 0.0, (100.0, 0.7))
+#: the cases whose loop grows (the theory says so, the tests below check the rate): studies of the instability,
+#: run with --no-safety (the instability guard, the limits would stop them: tests/graph/test_safety_stop.py)
+GROWING = (FAILING, RIG_FAILING)
 
 
 def run_case(case: Case, out: Path, domain_id: int) -> GraphRun:
@@ -75,6 +78,8 @@ def run_case(case: Case, out: Path, domain_id: int) -> GraphRun:
             "--compensation-spacing-samples", str(case.spacing_samples), "--actuator-lag", repr(case.lag)]
     if case.horizon >= 0:
         argv += ["--compensation-horizon", repr(case.horizon)]
+    if case in GROWING:
+        argv.append("--no-safety")
     if case.adaptation_gain:
         argv += ["--compensation-adaptation-gain", repr(case.adaptation_gain)]
     if case.servo[0]:

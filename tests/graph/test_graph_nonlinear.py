@@ -40,7 +40,8 @@ def nonlinear_run(tmp_path_factory: pytest.TempPathFactory) -> GraphRun:
     domain = random.randint(*DOMAIN_ID_RANGE)  # module scope: the per-test ros_domain_id fixture cannot serve
     argv = [str(EXPERIMENT), "--preset", "paper_section5", "--delay", repr(DELAY), "--duration", repr(DURATION),
             "--mode", "stepped", "--domain-id", str(domain), "--out", str(out), "--json", "--no-bag",
-            "--timeout", repr(STEPPED_TIMEOUT_S - 30.0), "--ros-param", f"nonlinearity.cubic_stiffness:={CUBIC!r}"]
+            "--timeout", repr(STEPPED_TIMEOUT_S - 30.0), "--ros-param", f"nonlinearity.cubic_stiffness:={CUBIC!r}",
+            "--no-safety"]  # the study of the Hopf limit cycle itself: it grows to 5x the linear steady amplitude
     result = run_isolated(argv, STEPPED_TIMEOUT_S, listing=out / "shm_after.txt")
     run = GraphRun(_summary_from(result, out), result, out)
     run.check_completed()

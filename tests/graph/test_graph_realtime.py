@@ -52,6 +52,7 @@ import os
 
 import numpy as np
 import pytest
+from conftest import TEST_WATCHDOG_TIMEOUT_S
 from test_graph_stepped import (
     GraphRun,
     preset_parameters,
@@ -91,7 +92,8 @@ def realtime_run(_holder: _OneRun, ros_domain_id: int, tmp_path_factory: pytest.
     if _holder.run is None:
         _holder.run = run_experiment(tmp_path_factory.mktemp("realtime") / "run", ros_domain_id, "paper_experiment",
                                      DELAY_S, DURATION_S, mode="realtime", timeout_s=REALTIME_TIMEOUT_S,
-                                     sample_period=SAMPLE_PERIOD_S)
+                                     sample_period=SAMPLE_PERIOD_S,
+                                     ros_params=[f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"])
     run = _holder.run
     skip_if_starved(run)
     run.check_completed()

@@ -182,12 +182,16 @@ def _summary_from(result: ProcessResult, out: Path) -> dict[str, Any]:
 
 def run_experiment(out: Path, domain_id: int, preset: str, delay: float, duration: float, mode: str = "stepped",
                    beam: str = "single_mode", timeout_s: float = STEPPED_TIMEOUT_S,
-                   sample_period: float | None = None) -> GraphRun:
-    """The installed ``rtds_experiment ... --json`` on domain_id (it sets LOCALHOST discovery itself)."""
+                   sample_period: float | None = None, safety: bool = True,
+                   ros_params: Sequence[str] = ()) -> GraphRun:
+    """The installed ``rtds_experiment ... --json`` on domain_id (it sets LOCALHOST discovery itself).
+    ``safety=False``: ``--no-safety``, for the runs that study the instability itself (growing runs)."""
     out.mkdir(parents=True, exist_ok=True)
     argv = [str(EXPERIMENT), "--preset", preset, "--delay", repr(delay), "--duration", repr(duration),
             "--mode", mode, "--beam", beam, "--domain-id", str(domain_id), "--out", str(out), "--json",
-            "--timeout", repr(timeout_s - 30.0)]
+            "--timeout", repr(timeout_s - 30.0), *([] if safety else ["--no-safety"])]
+    for assignment in ros_params:
+        argv += ["--ros-param", assignment]
     if sample_period is not None:
         argv += ["--sample-period", repr(sample_period)]
     result = run_isolated(argv, timeout_s, listing=out / "shm_after.txt")
@@ -222,13 +226,14 @@ class GraphRuns:
 
     def __init__(self, root: Path) -> None:
         self.root = root
-        self._runs: dict[tuple[str, float, float, str], GraphRun] = {}
+        self._runs: dict[tuple[str, float, float, str, bool], GraphRun] = {}
 
-    def get(self, domain_id: int, preset: str, delay: float, duration: float, beam: str = "single_mode") -> GraphRun:
-        key = (preset, delay, duration, beam)
+    def get(self, domain_id: int, preset: str, delay: float, duration: float, beam: str = "single_mode",
+            safety: bool = True) -> GraphRun:
+        key = (preset, delay, duration, beam, safety)
         if key not in self._runs:
-            out = self.root / f"{preset}-{beam}-{delay!r}-{duration!r}"
-            self._runs[key] = run_experiment(out, domain_id, preset, delay, duration, beam=beam)
+            out = self.root / f"{preset}-{beam}-{delay!r}-{duration!r}{'' if safety else '-no-safety'}"
+            self._runs[key] = run_experiment(out, domain_id, preset, delay, duration, beam=beam, safety=safety)
         run = self._runs[key]
         run.check_completed()
         return run
@@ -289,12 +294,16 @@ def compare_with_reference(run: GraphRun, preset: str, delay: float, beam: str) 
 # --- equality with the reference loop ---------------------------------------------------------------
 
 SECTION5_DURATIONS = {0.2: 40.0, 0.2005: 20.0, 0.9: 20.0, 1.2: 40.0}  # 0.2 and 1.2 also feed the theory tests
+#: the delays at which section 5 grows (the theory tests below assert it): those runs study the instability
+#: itself and run with --no-safety (the instability guard would stop them; tests/graph/test_safety_stop.py)
+SECTION5_GROWING = (0.9, 1.2)
 
 
 @pytest.mark.parametrize("delay", [0.2, 0.9, 1.2, 0.2005])
 def test_stepped_graph_equals_reference_single_mode(graph_runs: GraphRuns, ros_domain_id: int, delay: float) -> None:
     """paper_section5 (equation units, h = 1e-3; 0.2005 = 200.5 samples, interpolated), >= 20000 samples."""
-    run = graph_runs.get(ros_domain_id, "paper_section5", delay, SECTION5_DURATIONS[delay])
+    run = graph_runs.get(ros_domain_id, "paper_section5", delay, SECTION5_DURATIONS[delay],
+                         safety=delay not in SECTION5_GROWING)
     assert run.summary["samples"] >= 20000
     residuals = compare_with_reference(run, "paper_section5", delay, "single_mode")
     assert max(residuals.values()) <= 1e-9, residuals
@@ -314,7 +323,7 @@ def test_stepped_graph_equals_reference_experiment(graph_runs: GraphRuns, ros_do
 def test_stepped_graph_equals_reference_fe_beam(graph_runs: GraphRuns, ros_domain_id: int, preset: str,
                                                 delay: float) -> None:
     """``--beam fe`` (10 Hermite-cubic elements, undamped: these loops grow fast, hence the envelope bound)."""
-    run = graph_runs.get(ros_domain_id, preset, delay, 20.0, beam="fe")
+    run = graph_runs.get(ros_domain_id, preset, delay, 20.0, beam="fe", safety=False)  # growing: --no-safety
     assert run.summary["samples"] == 20000
     assert run.summary["nodes"]["beam_node"]["beam_model"] == "fe"
     residuals = compare_with_reference(run, preset, delay, "fe")
@@ -322,7 +331,7 @@ def test_stepped_graph_equals_reference_fe_beam(graph_runs: GraphRuns, ros_domai
 
 
 def test_runner_json_reports_samples_mode_delay_and_csv(graph_runs: GraphRuns, ros_domain_id: int) -> None:
-    run = graph_runs.get(ros_domain_id, "paper_section5", 0.9, SECTION5_DURATIONS[0.9])
+    run = graph_runs.get(ros_domain_id, "paper_section5", 0.9, SECTION5_DURATIONS[0.9], safety=False)
     summary = run.summary
     assert summary["samples"] == 20000
     assert summary["mode"] == "stepped"
@@ -429,7 +438,7 @@ def test_section5_delays_0p9_1p2_grow_at_rightmost_root_rate(graph_runs: GraphRu
     rate = float(roots[0].real)
     assert rate > 0.0
     assert (rate - roots[1].real) * window[0] >= 5.9
-    run = graph_runs.get(ros_domain_id, "paper_section5", delay, SECTION5_DURATIONS[delay])
+    run = graph_runs.get(ros_domain_id, "paper_section5", delay, SECTION5_DURATIONS[delay], safety=False)
     t, x = run.table["time_s"], run.table["displacement"]
     periodic, _, _ = exact_steady_state(loop, params.alpha_star, params.omega, delay, t)
     inside = (t >= window[0]) & (t <= window[1])

@@ -68,6 +68,13 @@ def cases(files: dict[str, str]) -> list[Case]:
         Case("fe_element_count", ("--params-file", SI, "-p", "fe.element_count:=500"), "fe.element_count",
              ("beam_node",)),
         Case("beam_model", ("--params-file", SI, "-p", "beam_model:=plate"), "beam_model", ("beam_node",)),
+        Case("safety_factor", ("--params-file", SI, "-p", "safety.limit_factor:=-2.0"), "safety.limit_factor",
+             ("transfer_node",)),
+        Case("safety_enabled_type", ("--params-file", SI, "-p", "safety.enabled:=maybe"), "safety.enabled",
+             ("transfer_node",)),
+        Case("safe_position_beyond_limit", ("--params-file", SI, "-p", "safety.safe_position:=0.5"),
+             "safety.safe_position", ("transfer_node",)),
+        Case("watchdog_out_of_range", ("--params-file", SI, "-p", "watchdog_timeout_s:=-1.0"), "watchdog_timeout_s"),
     ]
 
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import TEST_WATCHDOG_TIMEOUT_S
 from netns import VirtualHosts, shm_files
 
 from rtds_core.closed_loop import build_loop, run_closed_loop
@@ -297,7 +298,7 @@ def test_nodes_on_separate_hosts_realtime_completes(
         vh,
         preset,
         ["-p", "min_subscribers:=2", "-p", f"duration_s:={duration!r}", "-p", "mode:=realtime",
-         "-p", f"sample_period_s:={sample_period!r}"],
+         "-p", f"sample_period_s:={sample_period!r}", "-p", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"],
         ["--duration", f"{duration!r}", "--mode", "realtime", "--sample-period", repr(sample_period)],
         tmp_path / "realtime",
         timeout_s=REALTIME_TIMEOUT_S,

@@ -26,9 +26,9 @@ SWEEP_TIMEOUT_S = 400.0
 
 
 def run_sweep(out: Path, domain_id: int, preset: str, option: str, spec: str, duration: float,
-              delay: float | None = None) -> dict[str, object]:
+              delay: float | None = None, safety: bool = True) -> dict[str, object]:
     argv = [str(EXPERIMENT), "--preset", preset, option, spec, "--duration", repr(duration), "--mode", "stepped",
-            "--domain-id", str(domain_id), "--out", str(out), "--json"]
+            "--domain-id", str(domain_id), "--out", str(out), "--json", *([] if safety else ["--no-safety"])]
     if delay is not None:
         argv += ["--delay", repr(delay)]
     result = run_isolated(argv, SWEEP_TIMEOUT_S, listing=out.with_name(out.name + "_shm.txt"))
@@ -89,7 +89,8 @@ def test_delay_sweep_finds_the_stability_loss(tmp_path: Path, ros_domain_id: int
     """paper_section5 at delays 0.2 and 1.2: the first run is periodic and the theory stable, the second
     grows at the rate of the rightmost root (2 %), and has no steady amplitude."""
     out = tmp_path / "sweep"
-    manifest = run_sweep(out, ros_domain_id, "paper_section5", "--sweep-delay", "0.2:1.2:2", 40.0)
+    # a sweep into the instability, studied as such: --no-safety (the guard would stop the growing run)
+    manifest = run_sweep(out, ros_domain_id, "paper_section5", "--sweep-delay", "0.2:1.2:2", 40.0, safety=False)
     assert manifest["ok"] and manifest["kind"] == "delay"
     summary = analyse(out)
     stable, growing = summary["points"]  # type: ignore[misc]

@@ -13,7 +13,6 @@ collects everything the transfer node releases until its end marker and prints o
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import time
@@ -21,13 +20,14 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from peer_exit import close_peer, report
 from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_common.loop_node import PROBE_FRAME_ID
 from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
 from rtds_common.runtime import LeanLoop
-from rtds_common.topics import ACTUATOR_COMMAND, DIAGNOSTICS, INTERFACE_COMMAND, JOINT_NAME
+from rtds_common.topics import ACTUATOR_COMMAND, DIAGNOSTICS, INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME
 from rtds_common.trajectory_codec import decode_trajectory, encode_trajectory
 
 PERIOD_NS = 1_000_000
@@ -45,12 +45,16 @@ def main() -> int:
     args = parser.parse_args()
     deadline = time.monotonic() + args.timeout_s
     transfer = subprocess.Popen([args.transfer, "--ros-args", "--params-file", args.preset, "-p", "mode:=realtime",
-                                 "-p", f"transfer.delay_s:={args.delay_s!r}", "-p", "sample_period_s:=0.001"],
+                                 "-p", f"transfer.delay_s:={args.delay_s!r}", "-p", "sample_period_s:=0.001",
+                                 # its ramp x = v t reaches 0.45 m: limits for that motion (the rig's are 20 mm)
+                                 "-p", "safety.displacement_limit:=1.0", "-p", "safety.velocity_limit:=1.0"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     rclpy.init(args=[])
     node = rclpy.create_node("transfer_ends_peer")
     loop = LeanLoop(node)
     publisher = node.create_publisher(JointTrajectory, INTERFACE_COMMAND, LOOP_QOS)
+    # the beam's side: the transfer node also reads the measured force (its force limit) and starts once matched
+    forces = node.create_publisher(JointTrajectory, INTERFACE_FORCE, LOOP_QOS)
     state: dict[str, object] = {"probe_back": False, "end": False}
     indices: list[int] = []
     positions: list[float] = []
@@ -104,14 +108,9 @@ def main() -> int:
     except (TimeoutError, subprocess.TimeoutExpired) as error:
         result = {"error": str(error)}
     finally:
-        if transfer.poll() is None:
-            transfer.kill()
-            transfer.wait()
-        loop.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    print(json.dumps(result), flush=True)
-    return 0 if "error" not in result else 1
+        del forces
+        close_peer(node, loop, transfer)
+    return report(result)
 
 
 if __name__ == "__main__":

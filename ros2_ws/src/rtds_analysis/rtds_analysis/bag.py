@@ -199,6 +199,47 @@ def iter_raw_mcap(mcap_path: Path) -> Iterator[BagMessage]:
             return  # the incomplete tail after the last complete record of a killed writer
 
 
+LOOP_TOPICS = ("/interface_command", "/actuator_command", "/interface_force")
+
+
+@dataclass
+class RecordedSamples:
+    """The samples of one topic in recording order: sample index (execution time / sample period), the
+    message's header.frame_id (loop topics; "rtds/safe_stop" for the safe ramp) and the value (loop topics:
+    position, or effort when there is none; /load_cell: NaN)."""
+
+    index: list[int]
+    frame: list[str]
+    value: list[float]
+
+    def contiguous(self) -> bool:
+        """Every sample from the first to the last, once, in order (nothing lost)."""
+        return bool(self.index) and all(b - a == 1 for a, b in zip(self.index, self.index[1:], strict=False))
+
+
+def recorded_samples(path: Path | str, sample_period_ns: int) -> dict[str, RecordedSamples]:
+    """Per loop topic and /load_cell, every sample recorded in a bag (a killed writer's bag too)."""
+    from rtds_common.trajectory_codec import decode_trajectory
+
+    out = {topic: RecordedSamples([], [], []) for topic in (*LOOP_TOPICS, "/load_cell")}
+    for message in iter_raw_mcap(_mcap_file(Path(path))):
+        if message.topic in LOOP_TOPICS:
+            batch = decode_trajectory(message.data)
+            if batch.size == 0:
+                continue  # start probes and end markers
+            samples = out[message.topic]
+            samples.index.extend(round(int(t) / sample_period_ns) for t in batch.sample_times_ns())
+            samples.frame.extend([batch.frame_id] * batch.size)
+            values = batch.positions if batch.positions is not None else batch.effort
+            samples.value.extend(values.tolist() if values is not None else [float("nan")] * batch.size)
+        elif message.topic == "/load_cell":
+            sec, nanosec = struct.unpack_from("<iI", message.data, 4)  # the header stamp: the sample's time
+            out["/load_cell"].index.append(round((sec * 1_000_000_000 + nanosec) / sample_period_ns))
+            out["/load_cell"].frame.append("")
+            out["/load_cell"].value.append(float("nan"))  # (the force is in the loop's interface_force)
+    return out
+
+
 def recover_bag(path: Path | str, out: Path | str | None = None) -> tuple[Path, dict[str, int]]:
     """Rewrite the complete records of a killed MCAP bag (no metadata.yaml) into a new complete bag.
 

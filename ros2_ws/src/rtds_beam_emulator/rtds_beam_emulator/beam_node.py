@@ -30,13 +30,14 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
+from rclpy.duration import Duration
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver, profile_function
 from rtds_common.experiment import BEAM_MODEL_SPECS
-from rtds_common.loop_node import LoopNode, percentiles
-from rtds_common.qos import LOOP_QOS
+from rtds_common.loop_node import SAFE_STOP_FRAME_ID, LoopNode, percentiles
+from rtds_common.qos import SENSOR_QOS
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.sensor_codec import JointStateArrayEncoder, JointStateEncoder, WrenchStampedEncoder
 from rtds_common.topics import ACTUATOR_COMMAND, BEAM_PROFILE, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
@@ -102,14 +103,15 @@ class BeamNode(LoopNode):
         self.publisher = self.raw_publisher(INTERFACE_FORCE)
         self.probe_forward = self.publisher
         self.sensors = bool(o["publish_sensor_topics"])
-        self.load_cell = self.create_publisher(WrenchStamped, LOAD_CELL, LOOP_QOS) if self.sensors else None
-        self.encoder = self.create_publisher(JointState, ENCODER, LOOP_QOS) if self.sensors else None
+        self.load_cell = self.create_publisher(WrenchStamped, LOAD_CELL, SENSOR_QOS) if self.sensors else None
+        self.encoder = self.create_publisher(JointState, ENCODER, SENSOR_QOS) if self.sensors else None
         self.wrench_bytes = WrenchStampedEncoder("load_cell")
         self.joint_state_bytes = JointStateEncoder(JOINT_NAME)
         self._setup_profile(float(o["profile_rate_hz"]))
         self.loop.subscribe_raw(JointTrajectory, ACTUATOR_COMMAND, self._on_command)
         self.applied = 0
-        self.next_index = 1
+        self.next_index = 1  # stepped: sample 1 first; real time: set by the first command
+        self.safe_stop_seen = False  # the transfer node's safe-stop motion arrived (its silence after is expected)
         self.out_of_order = 0
         self.execution_lags_ns: list[int] = []
 
@@ -127,7 +129,7 @@ class BeamNode(LoopNode):
         except ValueError as error:
             raise ParameterError(f"parameter driver: profile(): {error}") from None
         self.profile_bytes = JointStateArrayEncoder(names, with_velocity=first.velocity_m_per_s is not None)
-        self.profile_publisher = self.create_publisher(JointState, BEAM_PROFILE, LOOP_QOS)
+        self.profile_publisher = self.create_publisher(JointState, BEAM_PROFILE, SENSOR_QOS)
 
     def _publish_profile(self, stamp_ns: int) -> None:
         assert self.profile is not None
@@ -166,6 +168,9 @@ class BeamNode(LoopNode):
                                    int(batch.stamp_ns + batch.offsets_ns[-1]))
         if first is None:
             return
+        if batch.frame_id == SAFE_STOP_FRAME_ID and not self.safe_stop_seen:
+            self.safe_stop_seen = True
+            self.get_logger().warning("the transfer node stopped the test: following its safe-stop motion")
         forces = np.empty(batch.size)
         positions = np.empty(batch.size)
         due = -1  # position in the batch of the next profile sample: index a multiple of d (-1: none)
@@ -181,7 +186,8 @@ class BeamNode(LoopNode):
                 due = due + self.profile_every if due + self.profile_every < batch.size else -1
         self.applied += batch.size
         self.next_index = first + batch.size
-        self.publish_batch(self.publisher, int(batch.stamp_ns), batch.offsets_ns, positions=positions, effort=forces)
+        self.publish_batch(self.publisher, int(batch.stamp_ns), batch.offsets_ns, positions=positions, effort=forces,
+                           frame_id=batch.frame_id)
         if self.sensors:
             self._publish_sensors(batch.sample_times_ns(), positions, forces, batch.velocities)
 
@@ -191,9 +197,11 @@ class BeamNode(LoopNode):
         if not self.stepped:  # how late the actuator executes the sample against its nominal time
             self.execution_lags_ns.append(time.time_ns() - last_ns)
         first = round(first_ns / self.sample_period_ns)
-        if self.stepped and first != self.next_index:
+        if not self.stepped and self.applied == 0:
+            self.next_index = first
+        if first != self.next_index:  # repeated, older or ahead of the sequence: rejected, never applied
             self.out_of_order += 1
-            self.failure = self.failure or f"actuator command for sample {first}, expected {self.next_index}"
+            self.reject(f"actuator command for sample {first}, expected {self.next_index}", "out of sequence")
             return None
         return first
 
@@ -217,11 +225,15 @@ class BeamNode(LoopNode):
             self.warm_up((lambda: copy.deepcopy(self.driver).apply(0.0, 0.0, 0.0)) if emulated else None)
         scheduling = self.enter_realtime_scheduling() if not self.stepped else "other"
         started = time.perf_counter()
-        self.serve_until_end()
-        self.driver.stop()
+        self.serve_until_end(lambda: self.applied, "transfer_node (actuator_command)", lambda: not self.safe_stop_seen)
+        self.driver.stop()  # the driver's safe state (a lab driver: e.g. the actuator's hydraulics off)
         self.publish_end(self.publisher)
+        for sensor in (self.load_cell, self.encoder, self.profile_publisher):
+            if sensor is not None:  # the process exits next: what a recorder has not acknowledged would be lost
+                sensor.wait_for_all_acked(Duration(seconds=2))
         values: dict[str, Any] = {"mode": self.options["mode"], "applied": self.applied, "rejected": self.rejected,
-                                  "out_of_order": self.out_of_order, "driver": self.options["driver"],
+                                  "out_of_order": self.out_of_order, "safe_stop_seen": self.safe_stop_seen,
+                                  "driver": self.options["driver"],
                                   "beam_model": self.options["beam_model"], "scheduling": scheduling,
                                   "wall_time_s": time.perf_counter() - started, "profiles": self.profiles,
                                   "profile_every_samples": self.profile_every if self.profile is not None else 0}

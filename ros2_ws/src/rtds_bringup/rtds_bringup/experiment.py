@@ -45,6 +45,7 @@ ANALYSIS_NODE = ("rtds_analysis", "analysis_node")
 PRESETS = ("paper_section5", "paper_experiment")
 ANALYSIS_NICE = 10  # niceness of analysis_node started by --online-analysis
 END_WAIT_S = 5.0  # after the last final status: wait at most this long for the loop topics' end markers
+FAULT_WAIT_S = 15.0  # after a node died without reporting: how long the others get to stop and exit by themselves
 END_GRACE_S = 0.3  # then record until nothing arrived for this long
 
 
@@ -94,6 +95,7 @@ class Recording:
     forces: list[bytes] = field(default_factory=list)
     statuses: dict[str, dict[str, str]] = field(default_factory=dict)
     scheduling: str = "other"  # the recorder's own scheduling policy while it recorded
+    notes: dict[str, Any] = field(default_factory=dict)  # e.g. an injected fault, copied into the summary
 
 
 def _shm_files_in_use() -> set[str]:
@@ -125,6 +127,16 @@ def _decode_all(messages: list[bytes]) -> dict[str, np.ndarray]:
             value = getattr(batch, name)
             columns[name].append(value if value is not None else np.full(batch.size, np.nan))
     return {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in columns.items()}
+
+
+def _has_sample(messages: list[bytes]) -> bool:
+    """Whether the newest recorded loop message carries samples (not a start probe or the end marker)."""
+    from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
+
+    try:
+        return bool(messages) and decode_trajectory(messages[-1]).size > 0
+    except TrajectoryFormatError:
+        return False
 
 
 def _sample_grid(command_times_ns: np.ndarray, msd_status: dict[str, str]) -> tuple[int, int, int] | None:
@@ -164,21 +176,24 @@ def _new_bag_path(out: Path) -> Path:
     return path
 
 
-def _parameter_value(value: float | int) -> float | int:
-    return value if isinstance(value, int) and not isinstance(value, bool) else float(value)
+def _parameter_value(value: float | int | bool) -> float | int | bool:
+    return value if isinstance(value, (int, bool)) else float(value)
 
 
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
               timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
               bag: bool = True, online_analysis: bool = False,
-              parameters: dict[str, float | int] | None = None) -> dict[str, Any]:
+              parameters: dict[str, float | int | bool] | None = None,
+              inject_kill: tuple[str, float] | None = None) -> dict[str, Any]:
     """Run the three nodes as processes, record, and return the summary (also written to out/).
 
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
     on the current ROS_DOMAIN_ID and discovery settings, until every node has reported its final status.
     ``parameters``: further ROS parameter overrides (flat names, e.g. ``forcing.frequency_hz``; an int stays an
     integer parameter), given to every node and recorded in the bag with the preset.
+    ``inject_kill``: (node, seconds): a fault test: SIGKILL that node this long after its first loop sample was
+    recorded (the summary's ``injected_kill`` says when, as the sample index the MSD had reached).
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -190,7 +205,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
 
     from rtds_analysis.bag import BagWriter, reliable_keep_last_qos
     from rtds_common.loop_node import END_MARKER
-    from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
+    from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS, SENSOR_QOS
     from rtds_common.runtime import LeanLoop, enter_fifo_scheduling
     from rtds_common.topics import (
         ACTUATOR_COMMAND,
@@ -250,10 +265,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     ended: set[str] = set()  # loop topics whose end-of-run marker arrived
     received = [0]  # messages of any topic
 
-    def recorded(topic: str, msgtype: str, keep: list[bytes] | None) -> Callable[[bytes], None]:
+    def recorded(topic: str, msgtype: str, keep: list[bytes] | None, depth: int) -> Callable[[bytes], None]:
         if writer is not None:
-            writer.add_topic("/" + topic.lstrip("/"), msgtype,
-                             reliable_keep_last_qos(LOOP_QOS.depth if topic != DIAGNOSTICS else DIAGNOSTICS_QOS.depth))
+            writer.add_topic("/" + topic.lstrip("/"), msgtype, reliable_keep_last_qos(depth))
         name = "/" + topic.lstrip("/")
 
         def handler(data: bytes) -> None:
@@ -268,21 +282,21 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
 
     trajectory = "trajectory_msgs/msg/JointTrajectory"
 
-    def record(msg_type: Any, topic: str, msgtype: str, keep: list[bytes] | None) -> None:
-        loop.subscribe_raw(msg_type, topic, recorded(topic, msgtype, keep))  # the loop's QoS
+    def record(msg_type: Any, topic: str, msgtype: str, keep: list[bytes] | None, qos: Any = LOOP_QOS) -> None:
+        loop.subscribe_raw(msg_type, topic, recorded(topic, msgtype, keep, qos.depth), qos)  # the writer's QoS
 
     record(JointTrajectory, INTERFACE_COMMAND, trajectory, recording.commands)
     record(JointTrajectory, ACTUATOR_COMMAND, trajectory, recording.actuator)
     record(JointTrajectory, INTERFACE_FORCE, trajectory, recording.forces)
     if writer is not None:
-        record(WrenchStamped, LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None)
-        record(JointState, ENCODER, "sensor_msgs/msg/JointState", None)
-        record(JointState, BEAM_PROFILE, "sensor_msgs/msg/JointState", None)
+        record(WrenchStamped, LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None, SENSOR_QOS)
+        record(JointState, ENCODER, "sensor_msgs/msg/JointState", None, SENSOR_QOS)
+        record(JointState, BEAM_PROFILE, "sensor_msgs/msg/JointState", None, SENSOR_QOS)
     if writer is not None and online_analysis:
         from std_msgs.msg import Float64MultiArray
 
         record(Float64MultiArray, "tip_spectrum", "std_msgs/msg/Float64MultiArray", None)
-    bag_diagnostics = recorded(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", None)
+    bag_diagnostics = recorded(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", None, DIAGNOSTICS_QOS.depth)
 
     def on_diagnostics(data: bytes) -> None:
         bag_diagnostics(data)
@@ -318,18 +332,28 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 print(f"{PROGRAM}: SCHED_FIFO {rt_priority - 1} refused for the recorder ({error})", file=sys.stderr)
         interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
         expected = len(NODES) + int(online_analysis)
+        loop_started: float | None = None
         while len(recording.statuses) < expected and time.monotonic() - started < limit:
-            if not loop.spin_once(0.05):
+            if not loop.spin_once(0.02 if inject_kill else 0.05):
                 interrupted = True
                 break
+            if inject_kill is not None and inject_kill[0] in processes and "injected_kill" not in recording.notes:
+                if loop_started is None and _has_sample(recording.commands):  # not the start probes
+                    loop_started = time.monotonic()
+                if loop_started is not None and time.monotonic() - loop_started >= inject_kill[1]:
+                    processes[inject_kill[0]].send_signal(signal.SIGKILL)
+                    recording.notes["injected_kill"] = {"node": inject_kill[0], "after_s": inject_kill[1],
+                                                        "commands_recorded": len(recording.commands)}
             if any(p.poll() not in (None, 0) for p in processes.values()):
                 failed = [n for n, p in processes.items() if p.poll() not in (None, 0)]
                 if all(n in recording.statuses for n in failed):
                     continue
-                # give the others a moment to report, then stop
-                end = time.monotonic() + 2.0
+                # a node died without its final status (e.g. killed): the others detect it (watchdog, idle
+                # timeout), stop safely, report and exit by themselves; record until they have
+                end = time.monotonic() + FAULT_WAIT_S
                 while time.monotonic() < end and loop.spin_once(0.05):
-                    pass
+                    if all(p.poll() is not None for p in processes.values()):
+                        break
                 break
         # A node's final status and its last loop messages travel on different topics (no order across
         # writers): keep recording until each loop topic's end marker is in, then until nothing arrives.
@@ -372,6 +396,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                     os.unlink(os.path.join("/dev/shm", name))
     summary = _summarise(recording, processes, logs, out, mode, delay if delay is not None else (
         params.delay if equation_units else params.delay_s), equation_units)  # type: ignore[union-attr]
+    summary.update(recording.notes)
     if writer is not None:
         summary["bag"] = str(writer.path)
         summary["bag_counts"] = dict(writer.counts)
@@ -481,9 +506,9 @@ def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, 
     return manifest
 
 
-def _transfer_parameters(args: argparse.Namespace) -> dict[str, float | int]:
+def _transfer_parameters(args: argparse.Namespace) -> dict[str, float | int | bool]:
     """The transfer_node parameters of the --compensation-* and --actuator-lag options (checked here)."""
-    chosen: dict[str, float | int] = {}
+    chosen: dict[str, float | int | bool] = {}
     if args.compensation_order is not None:
         chosen["compensation.order"] = args.compensation_order
     elif (args.compensation_horizon is not None or args.compensation_spacing_samples is not None
@@ -539,6 +564,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compensation-adaptation-gain", type=float,
                         help="> 0: the prediction horizon adapts online (e.g. 0.002; time constant ~1/gain samples)")
     parser.add_argument("--actuator-lag", type=float, help="first-order actuator time constant (s or equation units)")
+    parser.add_argument("--no-safety", action="store_true",
+                        help="safety.enabled:=false: no limits, instability guard or watchdog stop; only for a study "
+                             "of the instability itself with an emulated beam (refused with a lab driver)")
+    parser.add_argument("--inject-kill", metavar="NODE:SECONDS",
+                        help="fault test: SIGKILL msd_node, transfer_node or beam_node SECONDS after the loop started")
     parser.add_argument("--ros-param", action="append", default=[], metavar="NAME:=VALUE",
                         help="any further ROS parameter for the nodes (repeatable), e.g. delay.model:=jitter")
     parser.add_argument("--json", action="store_true")
@@ -546,10 +576,25 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         transfer = _transfer_parameters(args)
         extra: list[str] = []
+        if args.no_safety:
+            if any(a.startswith("driver:=") and a != "driver:=emulated" for a in args.ros_param):
+                raise UsageError("--no-safety is for an emulated beam only, not with a lab driver")
+            transfer["safety.enabled"] = False
         for assignment in args.ros_param:
             if ":=" not in assignment or not assignment.split(":=", 1)[0]:
                 raise UsageError(f"--ros-param expects NAME:=VALUE, got {assignment!r}")
             extra += ["-p", assignment]
+        inject_kill = None
+        if args.inject_kill is not None:
+            node_name, _, seconds = args.inject_kill.partition(":")
+            try:
+                inject_kill = (node_name, float(seconds))
+            except ValueError:
+                raise UsageError(f"--inject-kill expects NODE:SECONDS, got {args.inject_kill!r}") from None
+            if node_name not in {name for _, name in NODES} or not inject_kill[1] >= 0:
+                raise UsageError(f"--inject-kill: NODE is one of {', '.join(n for _, n in NODES)}, SECONDS >= 0")
+            if args.attach or args.sweep_frequency or args.sweep_delay:
+                raise UsageError("--inject-kill needs one run started here (no --attach, no sweep)")
         if args.sweep_frequency and args.sweep_delay:
             raise UsageError("--sweep-frequency and --sweep-delay cannot be combined")
         if args.attach and (args.sweep_frequency or args.sweep_delay):
@@ -581,7 +626,8 @@ def main(argv: list[str] | None = None) -> int:
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
                             attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag,
-                            online_analysis=args.online_analysis, parameters=transfer, extra=extra)
+                            online_analysis=args.online_analysis, parameters=transfer, extra=extra,
+                            inject_kill=inject_kill)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2

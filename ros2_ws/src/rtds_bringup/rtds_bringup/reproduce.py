@@ -68,8 +68,10 @@ class Reproduction:
 
         started = time.monotonic()
         folder = self.out / "runs" / key
+        # the claims are about the instability itself (its growth, its Hopf frequency) with an emulated beam:
+        # the safety stop would end those runs where they become interesting
         summary = run_graph(self.preset(preset), delay, "stepped", duration, beam, folder, domain_id=self.domain_id,
-                            parameters=parameters)
+                            parameters={"safety.enabled": False, **(parameters or {})})
         if not summary["ok"] or "bag" not in summary:
             raise RuntimeError(f"graph run {key} failed: {json.dumps(summary)[:1500]}")
         data = read_run(Path(summary["bag"]), progress=False)

@@ -7,6 +7,7 @@ plausibility bounds checked by ROS; the physics checks (e.g. delay >= one sample
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +17,7 @@ from rtds_common.runtime import ParameterSpec, declare_parameters
 from rtds_core.closed_loop import LoopComponents, build_loop
 from rtds_core.compensation import TransferDynamics
 from rtds_core.parameters import EquationParameters, ExperimentParameters, parameters_from_mapping
+from rtds_core.safety import SafetyLimits, reference_motion
 from rtds_core.transfer_models import MISSING_SAMPLE_POLICIES, DelayProfile, SampleLoss
 from rtds_core.validation import ParameterError
 
@@ -92,6 +94,76 @@ TRANSFER_MODEL_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("loss.missing_sample", "hold", "what replaces a lost command: 'hold' (the last position, at rest) "
                   "or 'extrapolate' (the last command carried on at constant acceleration)"),
 )
+
+
+SAFETY_SPECS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("safety.enabled", True, "limits, instability guard and watchdog latch an emergency stop; false only "
+                  "for a study of the instability itself with an emulated beam"),
+    ParameterSpec("safety.limit_factor", 10.0, "derived limits = this factor x the preset's steady motion "
+                  "(rtds_core.safety.reference_motion)", 1e-3, 1e6),
+    ParameterSpec("safety.displacement_limit", 0.0, "|commanded displacement| limit (m, or equation units); "
+                  "0 = derived", 0.0, 1e6),
+    ParameterSpec("safety.velocity_limit", 0.0, "|commanded velocity| limit (m/s, or equation units); 0 = derived",
+                  0.0, 1e9),
+    ParameterSpec("safety.force_limit", 0.0, "|measured interface force| limit (N, or equation units); 0 = derived",
+                  0.0, 1e12),
+    ParameterSpec("safety.instability_guard", True, "stop when the displacement envelope keeps growing above "
+                  "safety.envelope_factor x the steady amplitude"),
+    ParameterSpec("safety.envelope_factor", 2.5, "the instability guard acts above this multiple of the steady "
+                  "amplitude (below safety.limit_factor: it stops before the stroke limit)", 1e-3, 1e6),
+    ParameterSpec("safety.guard_window_periods", 1.0, "the guard's window, in periods of the reference frequency",
+                  0.01, 1000.0),
+    ParameterSpec("safety.safe_position", 0.0, "where the actuator is ramped to after an emergency stop (m, or "
+                  "equation units)", -1e6, 1e6),
+    ParameterSpec("safety.ramp_duration_s", 0.0, "duration of the safe ramp (s, or equation time units); "
+                  "0 = 2 / omega_ref", 0.0, 3600.0),
+    ParameterSpec("safety.max_late_fraction", 0.2, "realtime: stop the test when more than this fraction of the "
+                  "samples within safety.late_window_s were late (their command had not arrived); 0 = never", 0.0, 1.0),
+    ParameterSpec("safety.late_window_s", 1.0, "realtime: the window of safety.max_late_samples (s)", 1e-3, 3600.0),
+)
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The transfer node's safety: the limits and how it stops (None limits: safety off)."""
+
+    limits: SafetyLimits | None
+    safe_position: float
+    ramp_duration: float
+    max_late_samples: int  # 0: never stop for late samples
+    late_window_samples: int
+
+
+def safety_settings(values: dict[str, Any], setup: ExperimentSetup) -> SafetySettings:
+    """``SafetySettings`` from the declared ``SAFETY_SPECS`` values and the preset (derived defaults)."""
+    h = setup.sample_period
+    window = max(1, round(float(values["safety.late_window_s"]) / h))
+    late = (math.ceil(float(values["safety.max_late_fraction"]) * window), window)
+    if not values["safety.enabled"]:
+        return SafetySettings(None, float(values["safety.safe_position"]), 1.0, *late)
+    x_given, v_given, f_given = (float(values[f"safety.{k}_limit"]) for k in ("displacement", "velocity", "force"))
+    try:
+        reference = reference_motion(setup.parameters)
+    except ParameterError:
+        if min(x_given, v_given, f_given) <= 0.0:
+            raise
+        reference = None
+    if reference is None:
+        limits = SafetyLimits(x_given, v_given, f_given, math.inf, 1)
+        ramp = float(values["safety.ramp_duration_s"])
+        if not ramp:
+            raise ParameterError("parameter safety.ramp_duration_s must be set when the limits are not derived")
+    else:
+        limits = SafetyLimits.derived(reference, h, float(values["safety.limit_factor"]),
+                                      float(values["safety.envelope_factor"]), x_given, v_given, f_given,
+                                      window_periods=float(values["safety.guard_window_periods"]),
+                                      instability_guard=bool(values["safety.instability_guard"]))
+        ramp = float(values["safety.ramp_duration_s"]) or 2.0 / reference.angular_frequency
+    safe = float(values["safety.safe_position"])
+    if abs(safe) >= limits.displacement:
+        raise ParameterError(f"parameter safety.safe_position = {safe:g} is not inside the displacement limit "
+                             f"{limits.displacement:g}")
+    return SafetySettings(limits, safe, max(ramp, h), *late)
 
 
 def transfer_models(values: dict[str, Any], delay_s: float,

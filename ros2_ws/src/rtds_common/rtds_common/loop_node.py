@@ -23,6 +23,7 @@ so separate hosts need synchronised clocks (NTP/PTP).
 from __future__ import annotations
 
 import gc
+import math
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -44,6 +45,7 @@ from rtds_common.runtime import (
 )
 from rtds_common.topics import JOINT_NAME
 from rtds_common.trajectory_codec import (
+    FIELDS,
     OnePoint,
     TrajectoryBatch,
     TrajectoryFormatError,
@@ -60,6 +62,10 @@ PROBE_FRAME_ID = "rtds/start_probe"
 END_MARKER = bytes(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
 PROBE_INTERVAL_S = 0.02
 PRIMING_PROBE = 0  # the probe number a forwarding node uses to prove its own output (the origin counts from 1)
+#: header.frame_id of the transfer node's safe-stop motion (after an emergency stop) and of the beam's forces
+#: answering it: the MSD stops at the first one and never integrates them
+SAFE_STOP_FRAME_ID = "rtds/safe_stop"
+WATCHDOG_SAMPLES = 10  # the default real-time watchdog, in sample periods
 
 COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
@@ -75,6 +81,10 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
                   "ticks on time, fewer stale forces)", 0.0, 0.001),
     ParameterSpec("idle_timeout_s", 10.0, "finish with an error after this long without input from the peer (s)",
                   0.1, 3600.0),
+    ParameterSpec("watchdog_timeout_s", 0.0,
+                  "realtime: a peer whose loop messages stop for this long is gone: the test is stopped (the transfer "
+                  f"node ramps the actuator to safety.safe_position) (s); 0 = {WATCHDOG_SAMPLES} sample periods",
+                  0.0, 60.0),
 )
 
 
@@ -93,11 +103,15 @@ class LoopNode(Node):
         self.diagnostics = DiagnosticsPublisher(self, name)
         self.failure: str | None = None
         self.rejected = 0  # malformed loop messages (counted, logged, never used)
+        self.rejected_reasons: dict[str, int] = {}  # reason -> count (logged once per reason)
         self.end_seen = False  # the upstream end-of-run marker arrived
         self.received = 0  # loop messages taken (any kind)
         self.probe_forward: Any = None  # publisher that start probes are forwarded to (transfer, beam)
         self.probes_returned: dict[int, int] = {}  # probe number -> arrival time (ns, monotonic)
         self.output_acknowledged = False  # forwarding nodes: every reader of probe_forward acknowledged
+        watchdog = float(self.options["watchdog_timeout_s"])
+        #: realtime: the watchdog in ns (stepped runs have no time base: idle_timeout_s watches them)
+        self.watchdog_ns = round((watchdog if watchdog > 0.0 else WATCHDOG_SAMPLES * self.setup.sample_period) * NS)
 
     def enter_realtime_scheduling(self) -> str:
         """Give every thread of this process (the loop and the DDS threads it waits on) SCHED_FIFO at
@@ -141,36 +155,68 @@ class LoopNode(Node):
         """The fast path of ``take_batch`` (every message of the real-time loop and of the stepped loop at a
         one-sample delay): a one-point message of a layout already seen, with the ``required`` OnePoint
         fields, as plain numbers (counted as received); None: anything else, for ``take_batch``."""
-        point = decode_one_point(data)
+        point = decode_one_point(data, "", JOINT_NAME)
         if point is None:
             return None
         for name in required:
             if getattr(point, name) is None:
                 return None
+        for value in point[2:]:
+            if value is not None and not math.isfinite(value):
+                return None  # ``take_batch`` rejects it (once)
         self.received += 1
         return point
 
-    def take_batch(self, data: bytes, topic: str, required: tuple[str, ...]) -> TrajectoryBatch | None:
-        """Decode a loop message; count and log a malformed one, note the end marker (None: nothing to do)."""
+    def take_batch(self, data: bytes, topic: str, required: tuple[str, ...],
+                   ring_input: bool = True) -> TrajectoryBatch | None:
+        """Decode a loop message; count and log a malformed one, note the end marker and handle a start probe
+        (None: nothing to do). ``ring_input=False``: a topic this node only watches (the transfer node's
+        interface_force): its probes and end marker are the ring's business, ignored here."""
         self.received += 1
         try:
             batch = decode_trajectory(data)
         except TrajectoryFormatError as error:
-            self.rejected += 1
-            self.get_logger().warning(f"rejected {topic} message: {error}")
+            self.reject(f"malformed {topic} message ({error})", "malformed")
+            return None
+        if batch.joint_name != JOINT_NAME:
+            self.reject(f"{topic} message for joint {batch.joint_name[:40]!r}, not {JOINT_NAME!r}", "wrong joint name")
             return None
         if batch.size == 0:
+            if not ring_input and batch.frame_id in (PROBE_FRAME_ID, ""):
+                return None
             if batch.frame_id == PROBE_FRAME_ID:
                 self.on_probe(int(batch.stamp_ns))
-            else:
+            elif batch.frame_id == "":
                 self.end_seen = True
+            else:
+                self.reject(f"empty {topic} message with frame_id {batch.frame_id[:40]!r}", "unknown marker")
+            return None
+        if batch.frame_id not in ("", SAFE_STOP_FRAME_ID):
+            self.reject(f"{topic} message with frame_id {batch.frame_id[:40]!r}", "unknown frame_id")
             return None
         missing = [name for name in required if getattr(batch, name) is None]
         if missing:
-            self.rejected += 1
-            self.get_logger().warning(f"rejected {topic} message without {missing[0]}")
+            self.reject(f"{topic} message without {missing[0]}", "missing field")
+            return None
+        for name in FIELDS:
+            values = getattr(batch, name)
+            if values is not None and not np.all(np.isfinite(values)):
+                self.reject(f"{topic} message with a non-finite {name[:-1]}", "non-finite value")
+                return None
+        if batch.size > 1 and np.any(np.diff(batch.offsets_ns) <= 0):
+            self.reject(f"{topic} message whose points are not in time order", "points out of order")
             return None
         return batch
+
+    def reject(self, detail: str, reason: str | None = None) -> None:
+        """Count a loop message that is not used; log the first one of each reason (a flood must not flood the
+        log)."""
+        self.rejected += 1
+        key = reason or detail
+        count = self.rejected_reasons.get(key, 0)
+        self.rejected_reasons[key] = count + 1
+        if count == 0:
+            self.get_logger().warning(f"rejected: {detail} (further ones counted, not logged)")
 
     def publish_probe(self, publisher: Any, number: int) -> None:
         publisher.publish(encode_trajectory(number, np.zeros(0, np.int64), JOINT_NAME, frame_id=PROBE_FRAME_ID))
@@ -235,19 +281,36 @@ class LoopNode(Node):
         publisher.publish(END_MARKER)
         publisher.wait_for_all_acked(Duration(seconds=2))
 
-    def serve_until_end(self) -> None:
+    def serve_until_end(self, progress: Callable[[], int] | None = None, peer: str = "the peer",
+                        watching: Callable[[], bool] | None = None) -> None:
         """Event-driven nodes: handle input until the end marker, a failure, shutdown, or no input for
-        idle_timeout_s (a lost peer: reported as a failure)."""
+        idle_timeout_s (a lost peer: reported as a failure). Real time, with ``progress`` (a count of the
+        inputs accepted): once it has moved, a pause longer than watchdog_timeout_s while ``watching()`` is
+        a failure that names ``peer``."""
         idle = float(self.options["idle_timeout_s"])
         last = time.monotonic()
+        watchdog = progress is not None and not self.stepped
+        last_progress, progress_ns = (progress() if progress is not None else 0), time.monotonic_ns()
+        poll = min(0.1, self.watchdog_ns / NS / 4) if watchdog else 0.1
         while not self.end_seen and self.failure is None:
             before = self.received
-            if not self.loop.spin_once(0.1):
+            if not self.loop.spin_once(poll):
                 break
             if self.received != before:
                 last = time.monotonic()
             elif time.monotonic() - last > idle:
+                if watching is not None and not watching():
+                    break  # the silence was announced (the beam after the transfer node's safe stop): the end
                 self.failure = "no input within idle_timeout_s"
+            if watchdog:
+                assert progress is not None
+                now, count = time.monotonic_ns(), progress()
+                if count != last_progress:
+                    last_progress, progress_ns = count, now
+                elif count and now - progress_ns > self.watchdog_ns and (watching is None or watching()):
+                    self.failure = (f"watchdog: no message from {peer} for more than {self.watchdog_ns / NS:.6g} s "
+                                    "(gone?)")
+                    self.get_logger().error(self.failure)
 
     def wait_for_peers(self, publishers: list[Any], input_topics: list[str]) -> bool:
         """Spin until every publisher has min_subscribers and every input topic has a publisher."""
@@ -274,6 +337,7 @@ class LoopNode(Node):
     # --- reporting ------------------------------------------------------------------------------
     def report(self, values: dict[str, Any]) -> None:
         level = DiagnosticStatus.OK if self.failure is None else DiagnosticStatus.ERROR
+        values = {**values, **{f"rejected.{reason}": count for reason, count in sorted(self.rejected_reasons.items())}}
         self.diagnostics.publish(level, "finished" if self.failure is None else self.failure, values)
         self.diagnostics.wait_for_all_acked(2.0)  # the node exits next: do not lose its final status
 

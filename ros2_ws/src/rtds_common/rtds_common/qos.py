@@ -8,7 +8,11 @@ the newest ``depth`` samples, so a reader whose match completes more than ``dept
 one (1 s at 1 kHz; observed here: one node of the ring completes its matching ~2 s after another, Fast DDS
 discovery) loses the oldest ones. This is why the loop nodes start with a handshake through the ring (``LoopNode``:
 start probes), and sample 0 is published only after a probe made the whole round.
-Sensor topics (load_cell, encoder) use the same profile so a recorder loses nothing.
+Sensor topics (load_cell, encoder, beam_profile): the same, 10x deeper (``SENSOR_QOS``). A stepped run goes as
+fast as the ring allows and its beam publishes two sensor messages per sample (about 28 000 msg/s at 14 000
+samples/s), more than a recorder takes on this 2-core machine: with the loop's depth a recorder fell more than
+1000 samples behind and lost some (measured: 446 of 7571 encoder samples of a section-5 run); the deeper history
+holds that backlog (a few MB) until the recorder has it.
 """
 
 from __future__ import annotations
@@ -22,8 +26,21 @@ LOOP_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
+SENSOR_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10 * LOOP_QOS.depth,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
 #: /diagnostics: reliable, shallow (status every second).
 DIAGNOSTICS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
+)
+
+#: safety_status: the latest state only, kept for late joiners (latched: a monitor started after the trip sees it).
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

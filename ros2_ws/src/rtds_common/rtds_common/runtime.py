@@ -109,6 +109,7 @@ class LeanLoop:
         self._subscriptions: list[tuple[Any, Callable[..., None], bool]] = []
         self._guard = SignalHandlerGuardCondition(context=node.context)
         self._wait_set: Any = None
+        self._services: list[tuple[Any, Callable[[Any, Any], Any]]] = []  # (rclpy Service, handler)
 
     def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS) -> None:
         """Subscribe (loop QoS unless given); ``handler`` gets the CDR bytes of each message."""
@@ -126,6 +127,13 @@ class LeanLoop:
         self._subscriptions.append((subscription, handler, with_info))
         self._wait_set = None
 
+    def serve(self, srv_type: Any, name: str, handler: Callable[[Any, Any], Any]) -> None:
+        """A service answered from this loop (rclpy's executor does not run here): ``handler(request,
+        response)`` fills and returns the response."""
+        service = self._node.create_service(srv_type, name, handler)
+        self._services.append((service, handler))
+        self._wait_set = None
+
     def inputs_matched(self) -> bool:
         """Every subscription has matched at least one writer (DDS reader-side match, not the graph cache)."""
         return all(subscription.get_publisher_count() >= 1 for subscription, _, _ in self._subscriptions)
@@ -135,15 +143,20 @@ class LeanLoop:
         if not self._node.context.ok():
             return False
         if self._wait_set is None:
-            self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, self._node.context.handle)
+            self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, len(self._services), 0,
+                                            self._node.context.handle)
         wait_set = self._wait_set
         wait_set.clear_entities()
         for subscription, _, _ in self._subscriptions:
             wait_set.add_subscription(subscription.handle)
+        for service, _ in self._services:
+            wait_set.add_service(service.handle)
         wait_set.add_guard_condition(self._guard.handle)
         wait_set.wait(max(0, int(timeout_s * 1e9)))
         if self._guard.handle.pointer in wait_set.get_ready_entities("guard_condition"):
             return False
+        if self._services:
+            self._answer(set(wait_set.get_ready_entities("service")))
         ready = set(wait_set.get_ready_entities("subscription"))
         for subscription, handler, with_info in self._subscriptions:
             if subscription.handle.pointer not in ready:
@@ -157,6 +170,17 @@ class LeanLoop:
                 else:
                     handler(taken[0])
         return self._node.context.ok()
+
+    def _answer(self, ready: set[Any]) -> None:
+        for service, handler in self._services:
+            if service.handle.pointer not in ready:
+                continue
+            while True:
+                taken = service.handle.service_take_request(service.srv_type.Request)
+                if taken is None or taken[1] is None:
+                    break
+                request, header = taken
+                service.send_response(handler(request, service.srv_type.Response()), header)
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
         """Spin until ``done()`` (True) or timeout/shutdown (False)."""

@@ -8,5 +8,7 @@ ENCODER = "encoder"  # beam_node: sensor_msgs/JointState, tip displacement (m) a
 BEAM_PROFILE = "beam_profile"  # beam_node (FE beam): sensor_msgs/JointState, one joint "x=<pos>m" per FE node
 ESTIMATED_LOOP_DELAY = "estimated_loop_delay"  # analysis_node: std_msgs/Float64, the transfer delay (s) from J1
 RUN_STATUS = "run_status"  # every node: diagnostic_msgs/DiagnosticStatus when it finishes (latched)
+SAFETY_STATUS = "safety_status"  # transfer_node: diagnostic_msgs/DiagnosticStatus, armed or stopped and why (latched)
+SAFETY_RESET = "safety_reset"  # transfer_node: std_srvs/Trigger, clears the latched stop (refused while it holds)
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
 JOINT_NAME = "interface"

@@ -371,12 +371,13 @@ def decode_trajectory(data: bytes) -> TrajectoryBatch:
         raise TrajectoryFormatError(f"malformed JointTrajectory: {error}") from None
 
 
-def decode_one_point(data: bytes, frame_id: str = "") -> OnePoint | None:
+def decode_one_point(data: bytes, frame_id: str = "", joint_name: str | None = None) -> OnePoint | None:
     """The point of a one-point message of a layout already seen by ``decode_trajectory`` with this
-    ``frame_id`` (plain numbers, no numpy); None for anything else: then call ``decode_trajectory``, which
-    parses it (and learns its layout) or raises."""
+    ``frame_id`` (and this ``joint_name`` unless None) (plain numbers, no numpy); None for anything else:
+    then call ``decode_trajectory``, which parses it (and learns its layout) or raises."""
     matched = _match_one_point(data)
-    if matched is None or matched[0].frame_id != frame_id:
+    if matched is None or matched[0].frame_id != frame_id or (joint_name is not None
+                                                              and matched[0].joint_name != joint_name):
         return None
     return matched[1]
 

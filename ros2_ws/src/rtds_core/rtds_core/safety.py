@@ -35,8 +35,8 @@ from rtds_core.steppers import Command
 from rtds_core.validation import ParameterError
 
 #: kinds of trip (``Trip.kind``)
-DISPLACEMENT, VELOCITY, FORCE, INSTABILITY, WATCHDOG, OPERATOR = (
-    "displacement", "velocity", "force", "instability", "watchdog", "operator")
+DISPLACEMENT, VELOCITY, FORCE, INSTABILITY, WATCHDOG, LATE, FAULT = (
+    "displacement", "velocity", "force", "instability", "watchdog", "late samples", "fault")
 
 
 @dataclass(frozen=True)
@@ -192,6 +192,17 @@ class SafetyMonitor:
             growth = self.guard.add(displacement)
             if growth is not None:
                 return self._latch(Trip(INSTABILITY, sample, self.guard.peaks[-1], limits.envelope_floor, growth))
+        return None
+
+    def check_actuator(self, sample: int, displacement: float, velocity: float) -> Trip | None:
+        """What the transfer system is about to send to the actuator (after prediction and actuator
+        dynamics): never beyond the displacement and velocity limits."""
+        limits = self.limits
+        for kind, value, limit in ((DISPLACEMENT, displacement, limits.displacement),
+                                   (VELOCITY, velocity, limits.velocity)):
+            if abs(value) > limit:
+                return self._latch(Trip(kind, sample, value, limit, f"actuator {kind} {value:.6g} beyond the limit "
+                                                                      f"{limit:.6g}"))
         return None
 
     def check_force(self, sample: int, force: float) -> Trip | None:

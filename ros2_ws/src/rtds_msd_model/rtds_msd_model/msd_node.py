@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_common.loop_node import NS, LoopNode, TickTimer, percentiles
+from rtds_common.loop_node import NS, SAFE_STOP_FRAME_ID, LoopNode, TickTimer, percentiles
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE
 
@@ -53,6 +53,8 @@ class MsdNode(LoopNode):
         self.delay_ns = round(self.setup.delay * NS)
         self.loop_delays_ns: list[int] = []
         self.stale = 0
+        self.out_of_sequence = 0  # forces rejected for their sample index
+        self.lookahead = max(1, int(self.setup.delay / self.setup.sample_period + 1e-9))
         self.startup: dict[str, float] = {}  # start handshake figures
 
     # --- stepped ----------------------------------------------------------------------------
@@ -62,6 +64,8 @@ class MsdNode(LoopNode):
             assert point.effort is not None
             first = self._force_index(point.stamp_ns, point.offset_ns)
             if not self.stepped:
+                if not self._realtime_force_plausible(first - self.realtime_index_offset, 1):
+                    return
                 self.pending_forces[first - self.realtime_index_offset] = (
                     point.effort, point.stamp_ns + point.offset_ns - self.delay_ns)
             elif self._stepped_force_fits(first):
@@ -74,8 +78,16 @@ class MsdNode(LoopNode):
         if batch is None:
             return
         assert batch.effort is not None
+        if batch.frame_id == SAFE_STOP_FRAME_ID:  # the beam following the safe ramp: the test is over
+            if self.failure is None:
+                self.failure = ("stopped by the transfer node's emergency stop (its reason is on safety_status and "
+                                "/diagnostics)")
+                self.get_logger().error(self.failure)
+            return
         if not self.stepped:  # kept by sample index until its tick: a force from ahead is not used early
             first = self._force_index(batch.stamp_ns, int(batch.offsets_ns[0])) - self.realtime_index_offset
+            if not self._realtime_force_plausible(first, batch.size):
+                return
             for i in range(batch.size):
                 source_ns = int(batch.stamp_ns) + int(batch.offsets_ns[i]) - self.delay_ns
                 self.pending_forces[first + i] = (float(batch.effort[i]), source_ns)
@@ -98,9 +110,18 @@ class MsdNode(LoopNode):
         is not over (forces the lookahead produced beyond its end are dropped)."""
         if self.index >= self.sample_count:
             return False
-        if first_index != self.index + 1:
-            self.failure = f"force for sample {first_index} arrived, expected {self.index + 1}"
-            self.get_logger().error(self.failure)
+        if first_index != self.index + 1:  # repeated, older or ahead: rejected (a real gap: idle_timeout_s)
+            self.out_of_sequence += 1
+            self.reject(f"force for sample {first_index}, expected {self.index + 1}", "out of sequence")
+            return False
+        return True
+
+    def _realtime_force_plausible(self, first: int, count: int) -> bool:
+        """Real time: forces for samples already used, or further ahead than the delay allows (a force F_j
+        depends on the command j - floor(tau/h), sent at tick j - floor(tau/h)), are rejected and counted."""
+        if first <= self.latest_force_index or first + count - 1 > self.index + self.lookahead + 1:
+            self.out_of_sequence += 1
+            self.reject(f"force for samples {first}..{first + count - 1} at tick {self.index}", "out of sequence")
             return False
         return True
 
@@ -162,6 +183,7 @@ class MsdNode(LoopNode):
         self.report({"samples": self.index, "mode": "stepped", "epoch_ns": 0, "sample_period_ns": self.sample_period_ns,
                      "wall_time_s": elapsed,
                      "samples_per_s": self.index / elapsed if elapsed > 0 else math.nan, "rejected": self.rejected,
+                     "out_of_sequence": self.out_of_sequence,
                      **self.startup})
         return 0 if self.failure is None else 1
 
@@ -175,11 +197,20 @@ class MsdNode(LoopNode):
         self.warm_up(self._exercise_msd)
         scheduling = self.enter_realtime_scheduling()
         timer = TickTimer(self, epoch + wait_ns)
+        watchdog_ticks = max(1, round(self.watchdog_ns / h))
+        first_force_due = self.lookahead + 1  # F_k for k <= lookahead is the beam at rest: none comes before
         gc.disable()  # no collector pauses inside the deadline loop
         try:
             for k in range(self.sample_count + 1):
                 if timer.wait(k) is None:
                     self.failure = "shut down before the end of the run"
+                    break
+                if self.failure is not None:  # an emergency stop (the transfer node's safe-stop motion)
+                    break
+                if k - max(self.latest_force_index, first_force_due) > watchdog_ticks:
+                    self.failure = (f"watchdog: no interface_force (transfer_node -> beam_node) for more than "
+                                    f"{self.watchdog_ns / NS:.6g} s (gone?)")
+                    self.get_logger().error(self.failure)
                     break
                 if k == 0:
                     command = self.msd.start(0.0)
@@ -199,7 +230,8 @@ class MsdNode(LoopNode):
         self.loop.spin_until(lambda: self.end_seen, 2.0)
         values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": epoch,
                                   "sample_period_ns": h,
-                                  "stale_forces": self.stale, "rejected": self.rejected, **timer.summary(),
+                                  "stale_forces": self.stale, "rejected": self.rejected,
+                                  "out_of_sequence": self.out_of_sequence, **timer.summary(),
                                   "scheduling": scheduling,
                                   **self.startup}
         for name, value in percentiles(self.loop_delays_ns, 1e-9).items():

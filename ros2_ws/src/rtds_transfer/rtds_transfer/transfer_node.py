@@ -8,38 +8,63 @@ velocity and acceleration at both ends (exact for polynomials of degree <= 5).
 * stepped: as soon as the commands up to k - floor(tau/h) are in, samples up to k are released, in one
   batch (the lookahead the delay allows).
 * realtime: each sample k is released at its wall-clock deadline t0 + k h (t0 = the stamp of the MSD's
-  sample 0); a command that has not arrived by then is late: the previous output is held and counted.
+  sample 0); a command that has not arrived by then is late: the previous position is held, at rest (zero
+  velocity and acceleration), and counted.
   At the end marker, samples up to the MSD's last one that are still due are released before stopping.
 Optional (parameters ``compensation.*``, ``actuator.*``, ``delay.*``, ``loss.*``): injected loss, a forward
 prediction before the delay line (the lab's compensator), a changing delay, the actuator's dynamics and limits
 after it; the published actuator command is then the actuator's motion. The chain is
 ``rtds_core.transfer_system.TransferSystem``, the one ``run_closed_loop`` runs.
 Measured and reported: the injected delay, the middleware delay of the incoming commands (arrival time
-minus stamp), late, missing (gaps) and out-of-order samples.
+minus stamp), late samples, and rejected commands: malformed, non-finite, for another joint, repeated or older
+than the newest (``out_of_order``) or ahead of the next one expected (``missing``: the expected one had not come).
+
+Safety (``safety.*``, rtds_core.safety; on by default): every MSD command, every command about to go to the
+actuator and every measured force (it also reads ``interface_force``) is checked against the limits, the
+displacement envelope against the instability guard, and in real time each peer against the watchdog and the
+late samples against their budget. The first crossing latches an emergency stop: the transfer node stops
+forwarding commands, ramps the actuator from where it is to ``safety.safe_position`` (rtds_core.safety.SafeRamp,
+sent with header.frame_id ``rtds/safe_stop``: the beam answers it with the same frame id and the MSD stops at
+the first such force, never integrating it), publishes the reason on ``safety_status`` (latched) and
+/diagnostics (ERROR), and stays stopped. ``safety_reset`` (std_srvs/Trigger) clears the latch, refused while
+the condition holds (a command or force still beyond its limit, the ramp still running, a peer still silent);
+the stopped run does not resume: a reset arms the node for the next run.
 """
 
 from __future__ import annotations
 
 import copy
 import gc
+import math
 import sys
 import time
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_common.experiment import TRANSFER_DYNAMICS_SPECS, TRANSFER_MODEL_SPECS, transfer_dynamics, transfer_models
-from rtds_common.loop_node import LoopNode, TickTimer, percentiles
-from rtds_common.runtime import run_node
-from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND
+from rtds_common.experiment import (
+    SAFETY_SPECS,
+    TRANSFER_DYNAMICS_SPECS,
+    TRANSFER_MODEL_SPECS,
+    safety_settings,
+    transfer_dynamics,
+    transfer_models,
+)
+from rtds_common.loop_node import NS, SAFE_STOP_FRAME_ID, LoopNode, TickTimer, percentiles
+from rtds_common.qos import LATCHED_QOS
+from rtds_common.runtime import key_values, run_node
+from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND, INTERFACE_FORCE, SAFETY_RESET, SAFETY_STATUS
+from rtds_core.safety import FAULT, LATE, WATCHDOG, SafeRamp, SafetyMonitor, Trip
 from rtds_core.steppers import Command, DelayLine
 from rtds_core.transfer_system import TransferSystem
 
 
 class TransferNode(LoopNode):
     def __init__(self) -> None:
-        super().__init__("transfer_node", TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS)
+        super().__init__("transfer_node", TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS + SAFETY_SPECS)
         self.setup.loop()  # validates the delay (>= one sample) with the parameter's name
         self.dynamics = transfer_dynamics(self.options)
         delay_profile, loss = transfer_models(self.options, self.setup.delay, self.setup.sample_period)
@@ -66,6 +91,19 @@ class TransferNode(LoopNode):
         self.out_of_order = 0
         self.late = 0
         self.arrival_delays_ns: list[int] = []
+        # --- safety (module doc)
+        self.safety = safety_settings(self.options, self.setup)
+        self.monitor = SafetyMonitor(self.safety.limits) if self.safety.limits is not None else None
+        self.ramp: SafeRamp | None = None  # after an emergency stop: the motion to the safe position
+        self.last_output = Command(0.0, 0.0, 0.0, 0.0)  # the last command sent to the actuator
+        self.last_command_ns: int | None = None  # monotonic arrival of the newest accepted MSD command
+        self.last_force_ns: int | None = None  # ... of the newest measured force
+        self.forces_checked = 0
+        self.status_publisher = self.create_publisher(DiagnosticStatus, SAFETY_STATUS, LATCHED_QOS)
+        if self.monitor is not None:
+            self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
+            self.loop.serve(Trigger, SAFETY_RESET, self._on_reset)
+        self._publish_safety_status(DiagnosticStatus.OK, "armed" if self.monitor is not None else "safety disabled")
 
     def _on_command(self, data: bytes) -> None:
         h = self.sample_period_ns
@@ -98,47 +136,157 @@ class TransferNode(LoopNode):
             self._release_up_to(self.pushed + self.transfer.lookahead)
 
     def _push(self, index: int, position: float, velocity: float, acceleration: float) -> bool:
-        """Command ``index`` into the delay line: a repeated or older one is skipped (out_of_order), a gap is
-        a failure (False: stop handling this message)."""
-        if index <= self.pushed:
-            self.out_of_order += 1
-            return True
-        if index > self.pushed + 1:
-            self.missing += index - self.pushed - 1
-            self.failure = self.failure or f"commands {self.pushed + 1}..{index - 1} missing"
+        """Command ``index`` into the delay line (False: stop handling this message). Rejected and counted: a
+        repeated or older one (out_of_order), one ahead of the next expected (missing); checked against the
+        limits first; after an emergency stop only checked (for the reset's condition), never forwarded."""
+        if self.ramp is not None:  # stopped: the newest command keeps the reset's condition current
+            if self.monitor is not None:
+                self.monitor.check_command(index, position, velocity)
             return False
+        if index != self.pushed + 1:
+            if index <= self.pushed:
+                self.out_of_order += 1
+                self.reject(f"command for sample {index}, the newest was {self.pushed}", "repeated or older")
+            else:
+                self.missing += 1
+                self.reject(f"command for sample {index}, expected {self.pushed + 1}", "ahead of the sequence")
+            return True
+        if self.monitor is not None:
+            trip = self.monitor.check_command(index, position, velocity)
+            if trip is not None:
+                self._emergency_stop(trip)
+                return False
+            self.last_command_ns = time.monotonic_ns()
         self.transfer.push_values(index, position, velocity, acceleration)  # `index` = the line's count: in order
         if not self.transfer.observe(index):  # real time: the actuator has not executed that sample yet
             self.unobserved += 1
         self.pushed = index
         return True
 
+    # --- safety -------------------------------------------------------------------------------
+    def _on_force(self, data: bytes) -> None:
+        """The measured force (the beam's answer, also read by the MSD): checked against the force limit."""
+        assert self.monitor is not None
+        point = self.take_one_point(data, ("effort",))
+        if point is not None:
+            assert point.effort is not None
+            efforts: list[float] = [point.effort]
+            first = round((point.stamp_ns + point.offset_ns - (self.epoch_ns or 0)) / self.sample_period_ns)
+        else:
+            batch = self.take_batch(data, INTERFACE_FORCE, ("effort",), ring_input=False)
+            if batch is None:
+                return
+            assert batch.effort is not None
+            efforts = batch.effort.tolist()
+            first = round((int(batch.stamp_ns) + int(batch.offsets_ns[0]) - (self.epoch_ns or 0))
+                          / self.sample_period_ns)
+        self.last_force_ns = time.monotonic_ns()
+        for i, force in enumerate(efforts):
+            self.forces_checked += 1
+            trip = self.monitor.check_force(first + i, force)
+            if trip is not None and self.ramp is None:
+                self._emergency_stop(trip)
+
+    def _publish_safety_status(self, level: bytes, message: str, values: dict[str, Any] | None = None) -> None:
+        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
+                                  hardware_id="transfer_node", values=key_values(values or {}))
+        self.status_publisher.publish(status)
+
+    def _emergency_stop(self, trip: Trip) -> None:
+        """Latched: stop forwarding, ramp the actuator to the safe position, say why (module doc)."""
+        self.failure = self.failure or trip.reason
+        self.get_logger().error(trip.reason)
+        values = {"kind": trip.kind, "sample": trip.sample, "value": trip.value, "limit": trip.limit,
+                  "safe_position": self.safety.safe_position}
+        self._publish_safety_status(DiagnosticStatus.ERROR, trip.reason, values)
+        self.diagnostics.publish(DiagnosticStatus.ERROR, trip.reason, values)
+        h = self.setup.sample_period
+        start = self.last_output._replace(time_s=self.released * h)
+        self.ramp = SafeRamp(start, self.safety.safe_position, self.safety.ramp_duration)
+        if self.stepped and self.epoch_ns is not None:  # the whole ramp at once, as the stepped loop runs
+            count = math.ceil(self.safety.ramp_duration / h - 1e-9)
+            first = self.released + 1
+            points = [self.ramp.at((first + i) * h) for i in range(count)]
+            self._publish(first, np.array([p.displacement_m for p in points]),
+                          np.array([p.velocity_m_per_s for p in points]),
+                          np.array([p.acceleration_m_per_s2 for p in points]), SAFE_STOP_FRAME_ID)
+            self.released += count
+            self.last_output = points[-1]
+
+    def _on_reset(self, _request: Any, response: Any) -> Any:
+        assert self.monitor is not None
+        condition = None
+        if self.ramp is not None and not self.ramp.done(self.released * self.setup.sample_period):
+            condition = "the safe ramp is still running"
+        trip = self.monitor.trip
+        if condition is None and trip is not None and trip.kind == WATCHDOG and self._silent_peer() is not None:
+            condition = f"{self._silent_peer()} is still silent"
+        accepted, message = self.monitor.reset(condition)
+        if accepted and trip is not None:
+            self._publish_safety_status(DiagnosticStatus.WARN, "reset: armed for the next run; this run stays "
+                                        f"stopped (it was stopped by: {trip.reason})")
+        self.get_logger().info(message)
+        response.success, response.message = accepted, message
+        return response
+
+    def _silent_peer(self) -> str | None:
+        """Real time: the peer whose messages stopped for longer than the watchdog, or None."""
+        now = time.monotonic_ns()
+        if self.last_command_ns is not None and now - self.last_command_ns > self.watchdog_ns and not self.end_seen:
+            return "msd_node (interface_command)"
+        if self.last_force_ns is not None and now - self.last_force_ns > self.watchdog_ns and not self.end_seen:
+            return "beam_node (interface_force)"
+        return None
+
     def _release_up_to(self, last: int) -> None:
         first = self.released + 1
-        if last < first:
+        if last < first or self.ramp is not None:
             return
         if last == first:
-            self._publish_one_sample(first, self.transfer.release(first))
-        else:
-            count = last - first + 1
-            xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
-            for i in range(count):
-                _, xs[i], vs[i], accs[i] = self.transfer.release(first + i)
-            self._publish(first, xs, vs, accs)
-        self.released = last
+            command = self.transfer.release(first)
+            trip = self._check_output(first, command)
+            if trip is None:
+                self._publish_one_sample(first, command)
+                self.released = last
+            else:
+                self._emergency_stop(trip)
+            return
+        count = last - first + 1
+        xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
+        trip = None
+        for i in range(count):
+            command = self.transfer.release(first + i)
+            trip = self._check_output(first + i, command)
+            if trip is not None:
+                count = i
+                break
+            _, xs[i], vs[i], accs[i] = command
+            self.last_output = command
+        if count:
+            self._publish(first, xs[:count], vs[:count], accs[:count])
+            self.released = first + count - 1
+        if trip is not None:
+            self._emergency_stop(trip)
 
-    def _publish(self, first: int, xs: np.ndarray, vs: np.ndarray, accs: np.ndarray) -> None:
+    def _check_output(self, k: int, command: Command) -> Trip | None:
+        if self.monitor is None:
+            return None
+        return self.monitor.check_actuator(k, command.displacement_m, command.velocity_m_per_s)
+
+    def _publish(self, first: int, xs: np.ndarray, vs: np.ndarray, accs: np.ndarray, frame_id: str = "") -> None:
         h = self.sample_period_ns
         assert self.epoch_ns is not None
         source = self.epoch_ns + first * h - self.delay_ns
         offsets = np.arange(xs.size, dtype=np.int64) * h + self.delay_ns
-        self.publish_batch(self.publisher, source, offsets, positions=xs, velocities=vs, accelerations=accs)
+        self.publish_batch(self.publisher, source, offsets, positions=xs, velocities=vs, accelerations=accs,
+                           frame_id=frame_id)
 
     def _publish_one_sample(self, k: int, command: Command) -> None:
         """``_publish`` of the one sample k (plain numbers: the same bytes)."""
         assert self.epoch_ns is not None
         self.publish_one(self.publisher, self.epoch_ns + k * self.sample_period_ns - self.delay_ns, self.delay_ns,
                          command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
+        self.last_output = command
 
     def run(self) -> int:
         if not self.wait_for_peers([self.publisher], [INTERFACE_COMMAND]):
@@ -148,8 +296,12 @@ class TransferNode(LoopNode):
         values: dict[str, Any] = {}
         if self.stepped:
             self.serve_until_end()
+            if self.ramp is None and self.failure is not None and self.monitor is not None:
+                self._stop_or_fail(FAULT, self.released, self.failure)  # e.g. no input: the actuator to safety
         else:
             values = self._run_realtime()
+        if self.ramp is not None:
+            self._serve_while_stopped()
         self.publish_end(self.publisher)
         values.update({
             "mode": self.options["mode"], "released": self.released, "injected_delay_s": self.setup.delay,
@@ -165,6 +317,14 @@ class TransferNode(LoopNode):
             values["compensation_adaptation_gain"] = transfer.predictor.adaptation_gain
             values["compensation_unobserved"] = self.unobserved
             values["compensation_point_spacing_s"] = transfer.predictor.spacing_s
+        if self.monitor is not None:
+            limits = self.monitor.limits
+            values.update({"safety.displacement_limit": limits.displacement, "safety.velocity_limit": limits.velocity,
+                           "safety.force_limit": limits.force, "safety.envelope_floor": limits.envelope_floor,
+                           "safety.trips": self.monitor.trips, "safety.forces_checked": self.forces_checked,
+                           "safety.stopped": self.ramp is not None})
+            if self.monitor.trip is not None or self.ramp is not None:
+                values["safety.trip_sample"] = self.monitor.trip.sample if self.monitor.trip is not None else -1
         if transfer.limits is not None:
             values["stroke_limit_hits"] = transfer.limits.stroke_hits
             values["velocity_limit_hits"] = transfer.limits.velocity_hits
@@ -205,27 +365,83 @@ class TransferNode(LoopNode):
         gc.disable()  # no collector pauses inside the deadline loop
         idle_ticks = round(float(self.options["idle_timeout_s"]) / self.setup.sample_period)
         last_received, last_input_tick = self.received, 0
+        late_budget, window = self.safety.max_late_samples, self.safety.late_window_samples
+        late_marks: list[int] = []  # ticks of the late samples within the last window (when budgeted)
+        h = self.setup.sample_period
         # After the end marker, the samples up to the MSD's last one that are still due (the node ran late)
-        # are released too, each at its deadline or at once if that has passed.
-        while self.failure is None and not (self.end_seen and k > self.pushed):
+        # are released too, each at its deadline or at once if that has passed. After an emergency stop the
+        # ticks carry the safe ramp until it is done.
+        while self.failure is None or (self.ramp is not None and not self.ramp.done((k - 1) * h)):
+            if self.ramp is None and self.end_seen and k > self.pushed:
+                break
             if timer.wait(k) is None:
                 break
+            if self.ramp is not None:
+                command = self.ramp.at(k * h)
+                self._publish(k, np.array([command.displacement_m]), np.array([command.velocity_m_per_s]),
+                              np.array([command.acceleration_m_per_s2]), SAFE_STOP_FRAME_ID)
+                self.last_output, self.released = command, k
+                k += 1
+                continue
             if self.received != last_received:
                 last_received, last_input_tick = self.received, k
             elif k - last_input_tick > idle_ticks:
-                self.failure = "no command within idle_timeout_s"
-                break
+                self._stop_or_fail(WATCHDOG, k, "no command within idle_timeout_s")
+                continue
+            silent = self._silent_peer()
+            if silent is not None:
+                self._stop_or_fail(WATCHDOG, k, f"watchdog: no message from {silent} for more than "
+                                                 f"{self.watchdog_ns / NS:.6g} s")
+                continue
             try:
                 if self.pushed < k - self.transfer.lookahead:
                     raise LookupError("not arrived yet")
                 held = self.transfer.delayed(k)
             except LookupError:  # not arrived, or (after a long stall) already overwritten: hold, count
                 self.late += 1
-            self._publish_one_sample(k, self.transfer.actuate(k, held))
+                # held still: the last position at rest (a held position with the last velocity and acceleration
+                # told the beam a motion that is not happening, and the safe ramp started from it overshot)
+                held = Command(held.time_s, held.displacement_m, 0.0, 0.0)
+                if late_budget:
+                    late_marks.append(k)
+                    while late_marks[0] <= k - window:
+                        del late_marks[0]
+                    # a peer that is alive but late (a peer gone silent is the watchdog's to name)
+                    alive = self.last_command_ns is not None and \
+                        time.monotonic_ns() - self.last_command_ns < self.watchdog_ns // 2
+                    if len(late_marks) > late_budget and alive:
+                        self._stop_or_fail(LATE, k, f"{len(late_marks)} late samples within {window} samples "
+                                                    f"(more than safety.max_late_fraction allows)")
+                        continue
+            command = self.transfer.actuate(k, held)
+            trip = self._check_output(k, command)
+            if trip is not None:
+                self._emergency_stop(trip)
+                continue
+            self._publish_one_sample(k, command)
             self.released = k
             k += 1
         gc.enable()
         return {**timer.summary(), "scheduling": scheduling}
+
+    def _stop_or_fail(self, kind: str, k: int, detail: str) -> None:
+        """An emergency stop (safety on) or a plain failure (safety off: nothing is ramped)."""
+        trip = self.monitor.stop(kind, k, detail) if self.monitor is not None else None
+        if trip is not None:
+            self._emergency_stop(trip)
+        else:
+            self.failure = self.failure or detail
+
+    def _serve_while_stopped(self) -> None:
+        """After an emergency stop: hold still (nothing is sent), answer resets, until the MSD's end marker, no
+        input for idle_timeout_s, or shutdown."""
+        idle = float(self.options["idle_timeout_s"])
+        last, before = time.monotonic(), self.received
+        while not self.end_seen and time.monotonic() - last <= idle:
+            if not self.loop.spin_once(0.1):
+                break
+            if self.received != before:
+                last, before = time.monotonic(), self.received
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,95 @@
+"""The emergency stop in the node graph (stepped, so every figure is exact): the instability guard and the limits.
+
+Each run is the installed ``rtds_experiment`` with its default safety. What the graph does up to the stop must
+be the reference loop sample for sample, the stop must come at the sample that ``rtds_core.safety`` applied
+to the reference picks, the actuator must then follow the safe ramp to the safe position, and the MSD must
+stop at the first safe-stop force without integrating any of them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_graph_stepped import envelope_residual, preset_parameters, reference, run_experiment
+
+from rtds_analysis.bag import recorded_samples
+from rtds_core.safety import SafeRamp, SafetyLimits, SafetyMonitor, reference_motion
+from rtds_core.steppers import Command
+
+H = 1e-3
+
+
+def _core_trip(preset: str, delay: float, samples: int, **limits: float) -> tuple[SafetyLimits, int, str]:
+    """(limits, the first sample whose MSD command or actuator motion trips, kind) from rtds_core alone."""
+    params = preset_parameters(preset, delay)
+    derived = SafetyLimits.derived(reference_motion(params), H, **limits)  # type: ignore[arg-type]
+    monitor = SafetyMonitor(derived)
+    ref = reference(preset, delay, samples)
+    for k in range(samples + 1):
+        monitor.check_command(k, float(ref.displacement_m[k]), float(ref.velocity_m_per_s[k]))
+        if k >= 1 and monitor.trip is None:
+            monitor.check_force(k, float(ref.force_n[k]))
+        if monitor.trip is not None:
+            return derived, monitor.trip.sample, monitor.trip.kind
+    raise AssertionError("the reference never trips")
+
+
+def _check_stop(summary: dict[str, Any], preset: str, delay: float, trip_sample: int, kind: str,
+                limits: SafetyLimits) -> None:
+    transfer, msd, beam = (summary["nodes"][n] for n in ("transfer_node", "msd_node", "beam_node"))
+    assert transfer["level"] == "2" and transfer["message"].startswith(f"emergency stop at sample {trip_sample}: "), \
+        transfer["message"]
+    assert kind in transfer["message"]
+    assert transfer["safety.stopped"] == "True" and int(transfer["safety.trips"]) == 1
+    assert float(transfer["safety.displacement_limit"]) == pytest.approx(limits.displacement, rel=1e-8)
+    assert msd["level"] == "2" and msd["message"].startswith("stopped by the transfer node's emergency stop"), msd
+    assert beam["level"] == "0" and beam["safe_stop_seen"] == "True", beam
+    samples = recorded_samples(summary["bag"], 1_000_000)
+    commands, actuator = samples["/interface_command"], samples["/actuator_command"]
+    last = commands.index[-1]
+    np.testing.assert_array_equal(commands.index, np.arange(last + 1))  # nothing lost in the bag
+    ref = reference(preset, delay, last)
+    # the graph is the reference up to its last sample: no safe-stop force was integrated
+    assert envelope_residual(np.asarray(commands.value), ref.displacement_m) <= 1e-9
+    index, frames, x = np.asarray(actuator.index), actuator.frame, np.asarray(actuator.value)
+    np.testing.assert_array_equal(index, np.arange(1, index.size + 1))
+    first_ramp = frames.index("rtds/safe_stop")
+    assert set(frames[first_ramp:]) == {"rtds/safe_stop"} and set(frames[:first_ramp]) == {""}
+    forwarded = index[first_ramp - 1]
+    assert envelope_residual(x[:first_ramp], ref.delayed_displacement_m[1:first_ramp + 1]) <= 1e-9
+    assert forwarded <= trip_sample + int(delay / H + 1e-9)  # nothing from the tripping command on
+    assert np.abs(x).max() <= limits.displacement
+    # the ramp: the quintic from the last forwarded motion to rest at 0 in 2 / omega_ref
+    start = Command(forwarded * H, float(ref.delayed_displacement_m[forwarded]),
+                    float(ref.delayed_velocity_m_per_s[forwarded]), float(ref.delayed_acceleration_m_per_s2[forwarded]))
+    ramp = SafeRamp(start, 0.0, 2.0 / reference_motion(preset_parameters(preset, delay)).angular_frequency)
+    expected = [ramp.at(k * H).displacement_m for k in index[first_ramp:]]
+    np.testing.assert_allclose(x[first_ramp:], expected, rtol=0, atol=1e-15)
+    assert x[-1] == 0.0
+
+
+def test_instability_guard_stops_section5_at_1p2_before_the_stroke_limit(tmp_path: Path, ros_domain_id: int) -> None:
+    limits, trip, kind = _core_trip("paper_section5", 1.2, 40_000)
+    assert kind == "instability"
+    run = run_experiment(tmp_path / "run", ros_domain_id, "paper_section5", 1.2, 40.0)
+    assert run.process.returncode == 1 and not run.process.leftovers
+    _check_stop(run.summary, "paper_section5", 1.2, trip, "instability: the displacement envelope grew", limits)
+    samples = recorded_samples(run.summary["bag"], 1_000_000)
+    assert np.abs(samples["/interface_command"].value).max() < limits.displacement  # before the stroke limit
+
+
+@pytest.mark.parametrize(("parameter", "value", "kind"), [("safety.displacement_limit", 0.0015, "displacement"),
+                                                          ("safety.force_limit", 0.4, "force")])
+def test_a_limit_crossing_stops_the_rig(tmp_path: Path, ros_domain_id: int, parameter: str, value: float,
+                                        kind: str) -> None:
+    """The 17 ms rig settles at 2.02 mm and 0.68 N: a 1.5 mm displacement or a 0.4 N force limit is crossed."""
+    key = parameter.split(".")[1].removesuffix("_limit")
+    limits, trip, core_kind = _core_trip("paper_experiment", 0.017, 20_000, **{key: value})
+    assert core_kind == kind
+    run = run_experiment(tmp_path / "run", ros_domain_id, "paper_experiment", 0.017, 20.0,
+                         ros_params=[f"{parameter}:={value!r}"])
+    assert run.process.returncode == 1 and not run.process.leftovers
+    _check_stop(run.summary, "paper_experiment", 0.017, trip, kind, limits)
