@@ -60,7 +60,8 @@ def _check_stop(summary: dict[str, Any], preset: str, delay: float, trip_sample:
     assert set(frames[first_ramp:]) == {"rtds/safe_stop"} and set(frames[:first_ramp]) == {""}
     forwarded = index[first_ramp - 1]
     assert envelope_residual(x[:first_ramp], ref.delayed_displacement_m[1:first_ramp + 1]) <= 1e-9
-    assert forwarded <= trip_sample + int(delay / H + 1e-9)  # nothing from the tripping command on
+    if kind != "force":  # a command trip: nothing from the tripping command on (a force arrives on another
+        assert forwarded <= trip_sample - 1 + int(delay / H + 1e-9)  # topic: commands may have gone on meanwhile)
     assert np.abs(x).max() <= limits.displacement
     # the ramp: the quintic from the last forwarded motion to rest at 0 in 2 / omega_ref
     start = Command(forwarded * H, float(ref.delayed_displacement_m[forwarded]),

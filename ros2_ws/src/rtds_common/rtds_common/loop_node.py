@@ -317,8 +317,10 @@ class LoopNode(Node):
         need = int(self.options["min_subscribers"])
 
         def matched() -> bool:
+            # with an observer expected (min_subscribers >= 2: a recorder), it must also read our /diagnostics
             return all(p.get_subscription_count() >= need for p in publishers) and all(
-                self.count_publishers(t) >= 1 for t in input_topics) and self.loop.inputs_matched()
+                self.count_publishers(t) >= 1 for t in input_topics) and self.loop.inputs_matched() and (
+                need < 2 or self.diagnostics.subscription_count() >= 1)
 
         # Poll the graph without taking messages: an input that arrives now must wait until our own
         # outputs are matched, or what we publish in answer would be lost (volatile topics).
@@ -331,6 +333,12 @@ class LoopNode(Node):
             self.get_logger().error(self.failure)
         else:
             self.get_logger().info("peers matched")
+            if need >= 2:  # the observer's reader must have matched ours too, or a stop's reason would be lost
+                self.diagnostics.publish(DiagnosticStatus.OK, "starting", {})
+                if not self.diagnostics.wait_for_all_acked(float(self.options["startup_timeout_s"])):
+                    ok = False
+                    self.failure = "the observer did not acknowledge /diagnostics within startup_timeout_s"
+                    self.get_logger().error(self.failure)
         # The other ends may still be matching: the start handshake (probes, see module doc) settles it.
         return ok
 

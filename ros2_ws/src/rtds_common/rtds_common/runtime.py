@@ -222,6 +222,9 @@ class DiagnosticsPublisher:
             return False
         return True
 
+    def subscription_count(self) -> int:
+        return int(self._publisher.get_subscription_count())
+
     def wait_for_all_acked(self, timeout_s: float) -> bool:
         if not self._node.context.ok():
             return False
