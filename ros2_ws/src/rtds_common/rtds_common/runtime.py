@@ -192,6 +192,10 @@ class LeanLoop:
         return True
 
     def close(self) -> None:
+        """Release the wait set (it holds every subscription and service it waited on) before the node destroys
+        them: left to the interpreter's exit, after the node and the context were gone, a transfer node with
+        a service hung at exit now and then (2 in ~60 runs, killed 15 s after its final status)."""
+        self._wait_set = None
         self._guard.destroy()
 
 
