@@ -54,7 +54,7 @@ def main() -> int:
     loop = LeanLoop(node)
     publisher = node.create_publisher(JointTrajectory, INTERFACE_COMMAND, LOOP_QOS)
     # the beam's side: the transfer node also reads the measured force (its force limit) and starts once matched
-    forces = node.create_publisher(JointTrajectory, INTERFACE_FORCE, LOOP_QOS)
+    _forces = node.create_publisher(JointTrajectory, INTERFACE_FORCE, LOOP_QOS)
     state: dict[str, object] = {"probe_back": False, "end": False}
     indices: list[int] = []
     positions: list[float] = []
@@ -108,7 +108,6 @@ def main() -> int:
     except (TimeoutError, subprocess.TimeoutExpired) as error:
         result = {"error": str(error)}
     finally:
-        del forces
         close_peer(node, loop, transfer)
     return report(result)
 

@@ -54,7 +54,7 @@ class MsdNode(LoopNode):
         self.loop_delays_ns: list[int] = []
         self.stale = 0
         self.out_of_sequence = 0  # forces rejected for their sample index
-        self.lookahead = max(1, int(self.setup.delay / self.setup.sample_period + 1e-9))
+        self.lookahead = components.delay_line.whole_samples  # floor(tau / h), as the transfer node's line
         self.startup: dict[str, float] = {}  # start handshake figures
 
     # --- stepped ----------------------------------------------------------------------------

@@ -219,8 +219,9 @@ class TransferNode(LoopNode):
         if self.ramp is not None and not self.ramp.done(self.released * self.setup.sample_period):
             condition = "the safe ramp is still running"
         trip = self.monitor.trip
-        if condition is None and trip is not None and trip.kind == WATCHDOG and self._silent_peer() is not None:
-            condition = f"{self._silent_peer()} is still silent"
+        silent = self._silent_peer() if condition is None and trip is not None and trip.kind == WATCHDOG else None
+        if silent is not None:
+            condition = f"{silent} is still silent"
         accepted, message = self.monitor.reset(condition)
         if accepted and trip is not None:
             self._publish_safety_status(DiagnosticStatus.WARN, "reset: armed for the next run; this run stays "
