@@ -56,6 +56,7 @@ REPO = Path(__file__).resolve().parent.parent
 INSTALL = REPO / "ros2_ws" / "install"
 PYTHON = sys.executable
 RING_PEER = Path(__file__).resolve().parent / "ring_peer.py"
+FASTDDS_PROFILE = INSTALL / "rtds_bringup" / "share" / "rtds_bringup" / "config" / "fastdds_profile.xml"
 # Fast DDS refuses ids above 232 ("Calculated port number is too high"), so 230-250 leaves only 230-232, where
 # other graphs on this machine were seen (cross-talk); the runner's default is 120-220, tests use 150-200.
 DOMAINS = (225, 226, 227, 228, 229)
@@ -100,8 +101,12 @@ def next_domain() -> int:
 
 
 def ros_env(domain: int) -> dict[str, str]:
-    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    """The environment of every benchmarked process (graph and bare ring alike): this domain, host-only discovery,
+    the rtds Fast DDS profile (as rtds_experiment gives it to its nodes)."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
+    return env
 
 
 def with_additions(env: dict[str, str], pythonpath: Path | None, extra_env: dict[str, str] | None) -> dict[str, str]:
@@ -397,9 +402,14 @@ def nodes_stepped(delay_samples: int, samples: int, sensors: bool, logdir: Path,
 
 
 def run_runner(preset: str, delay: float, mode: str, duration: float, out: Path, timeout_s: float,
-               extra: Sequence[str] = ()) -> dict[str, Any]:
+               extra: Sequence[str] = (), profile: Path | None = None) -> dict[str, Any]:
+    """One rtds_experiment run (``profile``: this Fast DDS profile file instead of the rtds one); its summary, with
+    ``wall_s`` (the whole command) added."""
     domain = next_domain()
     env = ros_env(domain)
+    if profile is not None:
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+    started = time.perf_counter()
     runner = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
     argv = [str(runner), "--preset", preset, "--delay", repr(delay), "--mode", mode, "--duration", repr(duration),
             "--domain-id", str(domain), "--out", str(out), "--timeout", str(timeout_s), "--json", *extra]
@@ -415,6 +425,7 @@ def run_runner(preset: str, delay: float, mode: str, duration: float, out: Path,
         return {"error": f"runner printed no summary (exit {process.returncode})", "domain": domain}
     summary: dict[str, Any] = json.loads(lines[-1])
     summary["domain"] = domain
+    summary["wall_s"] = time.perf_counter() - started
     summary["load"] = load.finish()
     summary["samples_per_s"] = _samples_per_s(summary)
     return summary
@@ -514,6 +525,29 @@ def part_compensation(settings: Settings, work: Path) -> dict[str, Any]:
                   f"{periods[str(d)]['on'][-1]:.1f} us", file=sys.stderr, flush=True)
     ratios = {d: median(v["on"]) / median(v["off"]) for d, v in periods.items()}
     return {"period_us": periods, "ratio": ratios, "overrides": {str(k): v for k, v in COMPENSATION_OVERRIDES.items()}}
+
+
+#: a Fast DDS profile file without any profile: Fast DDS's own defaults (a 3 s reliable heartbeat)
+EMPTY_PROFILE = '<?xml version="1.0" encoding="UTF-8" ?>\n<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n'
+
+
+def part_startup(settings: Settings, work: Path) -> dict[str, Any]:
+    """Wall time of a short stepped runner run (2000 samples, section 5) with the rtds Fast DDS profile and with
+    Fast DDS's defaults, alternating; and the MSD's start-up figures (probes sent, handshake time)."""
+    work.mkdir(parents=True, exist_ok=True)
+    empty = work / "fastdds_defaults.xml"
+    empty.write_text(EMPTY_PROFILE)
+    runs: dict[str, list[dict[str, float]]] = {"rtds profile": [], "Fast DDS defaults": []}
+    for pair in range(settings.ratio_pairs):
+        for key, profile in (("rtds profile", FASTDDS_PROFILE), ("Fast DDS defaults", empty)):
+            result = run_runner("paper_section5", 0.2, "stepped", 2.0, work / f"startup_{pair}_{key[:4]}", 120.0,
+                                profile=profile)
+            msd = result.get("nodes", {}).get("msd_node", {})
+            runs[key].append({"wall_s": float(result.get("wall_s", math.nan)) if result.get("ok") else math.nan,
+                              "probes": float(msd.get("startup_probes", math.nan)),
+                              "handshake_s": float(msd.get("startup_handshake_s", math.nan))})
+            print(f"[bench_graph] startup pair {pair + 1} {key}: {runs[key][-1]}", file=sys.stderr, flush=True)
+    return {"runs": runs, "samples": 2000}
 
 
 def part_throughput(settings: Settings, work: Path) -> dict[str, Any]:
@@ -672,7 +706,7 @@ def part_codec(settings: Settings, work: Path) -> dict[str, Any]:
     return {"per_call_us": rows, "has_general_path": general}
 
 
-PARTS = ("codec", "ratio", "throughput", "reference", "compensation", "realtime")
+PARTS = ("codec", "startup", "ratio", "throughput", "reference", "compensation", "realtime")
 #: --baseline: a folder put first on the nodes' PYTHONPATH for an extra graph variant in the ratio part
 BASELINE: Path | None = None
 
@@ -682,7 +716,7 @@ def run(settings: Settings, parts: Sequence[str], work: Path) -> dict[str, Any]:
     result: dict[str, Any] = {"quick": settings.quick, "domains": list(DOMAINS), "loadavg_start": os.getloadavg()[0]}
     for part in parts:
         print(f"[bench_graph] {part} ...", file=sys.stderr, flush=True)
-        function = {"codec": part_codec, "ratio": part_ratio, "throughput": part_throughput,
+        function = {"codec": part_codec, "startup": part_startup, "ratio": part_ratio, "throughput": part_throughput,
                     "reference": part_reference, "compensation": part_compensation,
                     "realtime": part_realtime}[part]
         result[part] = function(settings, work)
@@ -745,6 +779,24 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                      "path)",
                      f"{worst['encode']:.1f} + {worst['decode']:.1f} us ({worst['encode_general']:.0f} + "
                      f"{worst['decode_general']:.0f} us)", "(for scale)", "-"))
+    startup = result.get("startup")
+    if startup:
+        keys = ("rtds profile", "Fast DDS defaults")
+        wall = {key: median([r["wall_s"] for r in startup["runs"][key]]) for key in keys}
+        lines += ["**Start-up: the Fast DDS profile** (`rtds_bringup/config/fastdds_profile.xml`: a 100 ms reliable "
+                  "heartbeat; without it Fast DDS's default, 3 s). The whole `rtds_experiment` command of a "
+                  f"{startup['samples']}-sample stepped section-5 run, with the profile and with an empty profile "
+                  "file (Fast DDS's defaults), alternating; the MSD node's start handshake.", "",
+                  "| profile | wall time per run | median | start probes sent | handshake |", "|---|---|---|---|---|"]
+        for key in keys:
+            runs_ = startup["runs"][key]
+            lines.append(f"| {key} | " + ", ".join(f"{r['wall_s']:.1f}" for r in runs_) + f" s | {wall[key]:.1f} s | "
+                         + ", ".join(f"{r['probes']:.0f}" for r in runs_) + " | "
+                         + f"{median([r['handshake_s'] for r in runs_]):.2f} s (median) |")
+        lines.append("")
+        rows.append((number + "s", "graph start-up: a 2000-sample stepped run, whole command, rtds Fast DDS profile / "
+                     "Fast DDS defaults (median)", f"{wall['rtds profile']:.1f} s / {wall['Fast DDS defaults']:.1f} s",
+                     "(reported)", "-"))
     ratio = result.get("ratio")
     if ratio:
         ring = median(ratio["ring_mean_round_trip_us"])

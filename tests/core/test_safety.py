@@ -169,3 +169,13 @@ def test_safe_ramp_is_a_minimum_jerk_move_to_rest() -> None:
     assert overshoot == pytest.approx(0.19753, rel=1e-3)
     with pytest.raises(ValueError, match="duration"):
         SafeRamp(start, 0.0, 0.0)
+
+
+def test_after_the_stream_ended_the_last_values_no_longer_block_a_reset() -> None:
+    monitor = SafetyMonitor(SafetyLimits(1.0, 10.0, 5.0, math.inf, 100))
+    monitor.check_command(0, 2.0, 0.0)
+    monitor.check_force(0, 9.0)
+    assert not monitor.reset()[0]  # the displacement (and the force) are still beyond their limits
+    monitor.stream_ended()  # the run is over: a managed node's next run starts from rest
+    accepted, message = monitor.reset()
+    assert accepted and "displacement 2" in message and monitor.blocking_condition() is None

@@ -12,7 +12,7 @@ import pytest
 from rtds_core.closed_loop import build_loop, run_closed_loop
 from rtds_core.parameters import EquationParameters, load_parameters
 from rtds_core.steppers import DelayLine
-from rtds_core.transfer_models import DelayProfile, SampleLoss, read_delay_trace
+from rtds_core.transfer_models import DelayProfile, Resequencer, SampleLoss, SampleReordering, read_delay_trace
 
 CONFIG = Path(__file__).resolve().parents[2] / "ros2_ws" / "src" / "rtds_bringup" / "config"
 H = 1e-3
@@ -140,3 +140,48 @@ def test_a_stroke_limit_bounds_an_unstable_loop_at_the_end_stop() -> None:
     assert limits.stroke_hits > 100
     unlimited = run_closed_loop(loop.msd, loop.delay_line, loop.beam, 20000)
     assert np.abs(unlimited.delayed_displacement_m).max() > 5.0
+
+
+def test_reordering_swaps_neighbours_at_the_seeded_rate_and_loses_nothing() -> None:
+    reordering: SampleReordering[int] = SampleReordering(0.1, 7)
+    delivered = [index for k in range(20_000) for index, _ in reordering.deliver(k, k)] + \
+        [index for index, _ in reordering.flush()]
+    assert sorted(delivered) == list(range(20_000))  # every command, once
+    swaps = [i for i in range(1, len(delivered)) if delivered[i] < delivered[i - 1]]
+    assert len(swaps) == reordering.swapped
+    for i in swaps:  # each a swap of neighbours: k + 1 delivered just before k
+        assert delivered[i - 1] == delivered[i] + 1
+    # a swap at k (u_k < p) blocks one at k + 1: the rate is p / (1 + p) per command, ~9.1 % here
+    assert reordering.swapped / 20_000 == pytest.approx(0.1 / 1.1, rel=0.1)
+    again: SampleReordering[int] = SampleReordering(0.1, 7)
+    repeated = [index for k in range(20_000) for index, _ in again.deliver(k, k)] + [i for i, _ in again.flush()]
+    assert repeated == delivered  # the same seed: the same order
+    assert not reordering.held_back(0)  # sample 0 (the run's start) is never held back
+
+
+def test_resequencer_restores_the_order_and_refuses_old_or_far_ahead_commands() -> None:
+    resequencer: Resequencer[str] = Resequencer(depth=2)
+    assert resequencer.accept(0, "a") == [(0, "a")]
+    assert resequencer.accept(2, "c") == []  # ahead of 1: kept
+    assert resequencer.waiting == 1
+    assert resequencer.accept(2, "c'") is None  # a second one for a kept sample
+    assert resequencer.accept(4, "e") is None  # beyond the depth (next 1 + 2 = 3)
+    assert resequencer.accept(1, "b") == [(1, "b"), (2, "c")]
+    assert resequencer.resequenced == 1 and resequencer.next_index == 3 and resequencer.waiting == 0
+    assert resequencer.accept(1, "b") is None and resequencer.accept(0, "a") is None  # repeated or older
+    with pytest.raises(ValueError, match="depth"):
+        Resequencer(-1)
+
+
+def test_a_reordered_stream_resequenced_is_the_original_stream() -> None:
+    reordering: SampleReordering[int] = SampleReordering(0.3, 3)
+    resequencer: Resequencer[int] = Resequencer(depth=1)
+    out: list[int] = []
+    for k in range(5000):
+        for index, item in reordering.deliver(k, k):
+            ready = resequencer.accept(index, item)
+            assert ready is not None
+            out += [i for i, _ in ready]
+    for index, item in reordering.flush():
+        out += [i for i, _ in resequencer.accept(index, item) or []]
+    assert out == list(range(5000)) and resequencer.resequenced == reordering.swapped > 0

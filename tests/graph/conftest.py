@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import functools
+import os
 import random
 import sys
 from collections.abc import Callable, Iterator
@@ -21,6 +22,11 @@ import pytest
 from netns import VirtualHosts, cleanup_stale, namespaces_available
 
 HERE = Path(__file__).resolve().parent
+#: every node a graph test starts (through rtds_experiment or directly) uses the rtds Fast DDS profile, as
+#: rtds_experiment gives it to the nodes it starts (rtds_bringup/config/fastdds_profile.xml: 100 ms heartbeat)
+FASTDDS_PROFILE = HERE.parents[1] / "ros2_ws" / "install" / "rtds_bringup" / "share" / "rtds_bringup" / "config" / \
+    "fastdds_profile.xml"
+os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
 DOMAIN_ID_RANGE = (150, 200)
 #: the real-time watchdog of the graph tests (and the demo) on this VM: its own cyclic floor (bench/cyclic_floor.c,
 #: BENCHMARKS 6d) shows every process stalled for up to 100 ms at times, and the default (10 sample periods)

@@ -52,6 +52,7 @@ from trajectory_msgs.msg import JointTrajectory
 from rtds_analysis.analyze import forcing_frequency, spectral_summary, theory
 from rtds_analysis.signals import AnalysisError, tracking_criteria
 from rtds_common.experiment import declare_experiment
+from rtds_common.loop_node import ABORT_FRAME_ID
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
 from rtds_common.topics import ENCODER, ESTIMATED_LOOP_DELAY, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
 from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
@@ -61,6 +62,8 @@ TIP_SPECTRUM = "tip_spectrum"
 SPECS = (
     ParameterSpec("mode", "realtime", "'stepped' or 'realtime' (only then is the arrival lateness measured)"),
     ParameterSpec("window_s", 10.0, "sliding window length (s, or equation time units)", 0.01, 1e5),
+    ParameterSpec("idle_timeout_s", 10.0, "finish after this long without a loop message once some arrived (an end "
+                  "marker this observer missed, e.g. joining late on a loaded host) (s)", 0.1, 3600.0),
     ParameterSpec("publish_period_s", 1.0, "how often spectrum and status are published (wall-clock s)", 0.05, 3600.0),
     ParameterSpec("window_function", "hann", "spectral window (scipy.signal.get_window name)"),
     ParameterSpec("peak_threshold", 0.02, "peaks below this fraction of the largest are ignored", 1e-6, 1.0),
@@ -109,6 +112,7 @@ class AnalysisNode(Node):
         self.delay_publisher = self.create_publisher(Float64, ESTIMATED_LOOP_DELAY, 10)
         self.diagnostics = DiagnosticsPublisher(self, "analysis_node")
         self.end_seen = False
+        self.loop_messages = 0  # interface_command and interface_force messages taken
         self.published = 0
         self.last: dict[str, Any] = {}
 
@@ -124,6 +128,7 @@ class AnalysisNode(Node):
                            float(message.wrench.force.z)))
 
     def _on_command(self, data: bytes) -> None:
+        self.loop_messages += 1
         try:
             batch = decode_trajectory(data)
         except TrajectoryFormatError:
@@ -177,12 +182,13 @@ class AnalysisNode(Node):
         return values
 
     def _on_force(self, data: bytes, info: dict[str, Any]) -> None:
+        self.loop_messages += 1
         try:
             batch = decode_trajectory(data)
         except TrajectoryFormatError:
             return
         if batch.size == 0:
-            self.end_seen = self.end_seen or batch.frame_id == ""  # probes carry a frame id
+            self.end_seen = self.end_seen or batch.frame_id in ("", ABORT_FRAME_ID)  # probes carry another
             return
         self.delays.append(int(batch.offsets_ns[0]) * 1e-9)
         if self.options["mode"] == "realtime":
@@ -251,9 +257,15 @@ class AnalysisNode(Node):
     def run(self) -> int:
         period = float(self.options["publish_period_s"])
         next_publish = time.monotonic() + period
+        idle = float(self.options["idle_timeout_s"])
+        seen, last_input = 0, time.monotonic()
         while not self.end_seen:
             if not self.loop.spin_once(min(0.05, max(0.0, next_publish - time.monotonic()))):
                 break
+            if self.loop_messages != seen:
+                seen, last_input = self.loop_messages, time.monotonic()
+            elif seen and time.monotonic() - last_input > idle:
+                break  # the loop went quiet without an end marker reaching this observer
             if time.monotonic() >= next_publish:
                 next_publish += period
                 self.last = self.analyse()
@@ -261,7 +273,8 @@ class AnalysisNode(Node):
                     self.published += 1
                     self.diagnostics.publish(DiagnosticStatus.OK, "running", self.last)
         self.last = self.analyse() or self.last
-        self.diagnostics.publish(DiagnosticStatus.OK, "finished", {**self.last, "statuses_published": self.published})
+        self.diagnostics.publish(DiagnosticStatus.OK, "finished", {**self.last, "statuses_published": self.published,
+                                                                  "end_marker_seen": self.end_seen})
         self.diagnostics.wait_for_all_acked(2.0)
         return 0
 

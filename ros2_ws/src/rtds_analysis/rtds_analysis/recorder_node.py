@@ -27,7 +27,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from rtds_analysis.bag import STORAGES, BagError, BagWriter, reliable_keep_last_qos
-from rtds_common.loop_node import END_MARKER
+from rtds_common.loop_node import ABORT_MARKER, END_MARKER
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
 from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
@@ -107,7 +107,7 @@ class RecorderNode(Node):
 
         def on_message(data: bytes) -> None:
             write(topic, time.time_ns(), data)
-            if is_loop and len(data) == len(END_MARKER) and data == END_MARKER:
+            if is_loop and len(data) in (len(END_MARKER), len(ABORT_MARKER)) and data in (END_MARKER, ABORT_MARKER):
                 self.ended.add(topic)
 
         package, _, name = msgtype.split("/")  # e.g. trajectory_msgs/msg/JointTrajectory

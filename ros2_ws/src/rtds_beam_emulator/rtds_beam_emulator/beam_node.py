@@ -36,7 +36,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver, profile_function
 from rtds_common.experiment import BEAM_MODEL_SPECS
-from rtds_common.loop_node import SAFE_STOP_FRAME_ID, LoopNode, percentiles
+from rtds_common.loop_node import STOP_FRAME_IDS, LoopNode, percentiles
 from rtds_common.qos import SENSOR_QOS
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.sensor_codec import JointStateArrayEncoder, JointStateEncoder, WrenchStampedEncoder
@@ -77,6 +77,8 @@ def profile_joint_names(positions: np.ndarray, si_units: bool) -> list[str]:
 class BeamNode(LoopNode):
     def __init__(self) -> None:
         super().__init__("beam_node", SPECS)
+
+    def build(self) -> None:
         o = self.options
         self.driver: BeamDriver
         if o["driver"] == "emulated":
@@ -168,7 +170,7 @@ class BeamNode(LoopNode):
                                    int(batch.stamp_ns + batch.offsets_ns[-1]))
         if first is None:
             return
-        if batch.frame_id == SAFE_STOP_FRAME_ID and not self.safe_stop_seen:
+        if batch.frame_id in STOP_FRAME_IDS and not self.safe_stop_seen:
             self.safe_stop_seen = True
             self.get_logger().warning("the transfer node stopped the test: following its safe-stop motion")
         forces = np.empty(batch.size)
@@ -219,7 +221,7 @@ class BeamNode(LoopNode):
         publishers = [self.publisher] + ([self.load_cell] if self.load_cell is not None else [])
         if not self.wait_for_peers(publishers[:1], [ACTUATOR_COMMAND]):
             self.report({})
-            return 1
+            return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         if not self.stepped:  # a lab driver is never exercised: only the emulated beam, on a copy
             emulated = isinstance(self.driver, EmulatedBeamDriver)
             self.warm_up((lambda: copy.deepcopy(self.driver).apply(0.0, 0.0, 0.0)) if emulated else None)

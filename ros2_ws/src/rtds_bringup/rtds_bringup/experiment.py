@@ -77,6 +77,14 @@ def executable(root: Path, package: str, name: str) -> Path:
     return path
 
 
+FASTDDS_PROFILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def fastdds_profile(root: Path) -> Path:
+    """The rtds Fast DDS profile (config/fastdds_profile.xml: a 100 ms reliable heartbeat)."""
+    return root / "rtds_bringup" / "share" / "rtds_bringup" / "config" / "fastdds_profile.xml"
+
+
 def resolve_preset(root: Path, preset: str) -> Path:
     if preset in PRESETS:
         return root / "rtds_bringup" / "share" / "rtds_bringup" / "config" / f"{preset}.yaml"
@@ -185,7 +193,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
               timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
               bag: bool = True, online_analysis: bool = False,
               parameters: dict[str, float | int | bool] | None = None,
-              inject_kill: tuple[str, float] | None = None) -> dict[str, Any]:
+              inject_kill: tuple[str, float] | None = None, managed: bool = False, runs: int = 1,
+              deactivate: tuple[str, float] | None = None, restart_after: float | None = None,
+              reset_between_runs: bool = False) -> dict[str, Any]:
     """Run the three nodes as processes, record, and return the summary (also written to out/).
 
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
@@ -194,6 +204,15 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     integer parameter), given to every node and recorded in the bag with the preset.
     ``inject_kill``: (node, seconds): a fault test: SIGKILL that node this long after its first loop sample was
     recorded (the summary's ``injected_kill`` says when, as the sample index the MSD had reached).
+    ``managed``: the loop nodes start unconfigured (``autostart:=false``) and this process drives their lifecycle
+    (rtds_bringup.lifecycle): configure and activate (beam, transfer, msd), and after the run deactivate and
+    shutdown; ``runs`` > 1: that many runs in the same processes (each re-activated: a new run from rest), each
+    recorded in ``out/run_NN``, the list in ``out/runs.json`` (returned). ``deactivate`` (managed): (node, seconds):
+    deactivate that node this long after the loop started (the transfer node: the safe stop of a lifecycle
+    deactivate; the beam: a stopped rig), and with ``restart_after`` activate it again that much later (the loop
+    must not resume by itself).
+    ``reset_between_runs`` (managed): call the transfer node's safety_reset before each later run (what an
+    operator does after an emergency stop, once the rig is checked); without it a latched stop refuses the next run.
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -204,7 +223,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     from trajectory_msgs.msg import JointTrajectory
 
     from rtds_analysis.bag import BagWriter, reliable_keep_last_qos
-    from rtds_common.loop_node import END_MARKER
+    from rtds_common.loop_node import ABORT_MARKER, END_MARKER
     from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS, SENSOR_QOS
     from rtds_common.runtime import LeanLoop, enter_fifo_scheduling
     from rtds_common.topics import (
@@ -224,6 +243,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     domain = domain_id if domain_id is not None else random.randint(120, 220)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
+    if fastdds_profile(root).is_file():  # unless the caller chose a profile of their own
+        env.setdefault(FASTDDS_PROFILE_VARIABLE, str(fastdds_profile(root)))
+        os.environ.setdefault(FASTDDS_PROFILE_VARIABLE, str(fastdds_profile(root)))  # this recorder's participant
     overrides = ["-p", f"mode:={mode}", "-p", f"duration_s:={duration!r}", "-p", "min_subscribers:=2",
                  "-p", f"beam_model:={beam}"]
     if equation_units:
@@ -245,54 +267,60 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     rclpy.init(args=[])
     node = rclpy.create_node("rtds_experiment_recorder")
-    recording = Recording()
     # The lean loop (one wait set, raw takes): rclpy's executor would cost this process ~0.1 ms of CPU per
     # message, taken from the real-time nodes on a small machine.
     loop = LeanLoop(node)
-    # The bag (rtds_analysis.bag, MCAP): every loop and sensor message and /diagnostics, raw, as received.
-    writer = BagWriter(_new_bag_path(out)) if bag else None
-    if writer is not None:  # what rtds_analyze needs to compute the theory next to the data
-        flat = read_ros_parameter_file(preset)
-        if delay is not None:
-            flat[delay_key] = float(delay)
-        if sample_period is not None:
-            flat["sample_period_s"] = float(sample_period)
-        flat.update({key: _parameter_value(value) for key, value in (parameters or {}).items()})
-        writer.set_custom_data("rtds.parameters", json.dumps(flat))
-        writer.set_custom_data("rtds.mode", mode)
-        writer.set_custom_data("rtds.beam_model", beam)
+    flat = read_ros_parameter_file(preset)  # what rtds_analyze needs to compute the theory next to the data
+    if delay is not None:
+        flat[delay_key] = float(delay)
+    if sample_period is not None:
+        flat["sample_period_s"] = float(sample_period)
+    flat.update({key: _parameter_value(value) for key, value in (parameters or {}).items()})
+    topics: list[tuple[str, str, int]] = []  # (topic, type, depth) of every bag
 
-    ended: set[str] = set()  # loop topics whose end-of-run marker arrived
-    received = [0]  # messages of any topic
-
-    def recorded(topic: str, msgtype: str, keep: list[bytes] | None, depth: int) -> Callable[[bytes], None]:
+    def new_run(run_out: Path, index: int) -> _Run:
+        """The recording of one run; its bag (rtds_analysis.bag, MCAP): every loop and sensor message and
+        /diagnostics, raw, as received."""
+        run_out.mkdir(parents=True, exist_ok=True)
+        writer = BagWriter(_new_bag_path(run_out)) if bag else None
         if writer is not None:
-            writer.add_topic("/" + topic.lstrip("/"), msgtype, reliable_keep_last_qos(depth))
+            writer.set_custom_data("rtds.parameters", json.dumps(flat))
+            writer.set_custom_data("rtds.mode", mode)
+            writer.set_custom_data("rtds.beam_model", beam)
+            for name, msgtype, depth in topics:
+                writer.add_topic(name, msgtype, reliable_keep_last_qos(depth))
+        return _Run(index, run_out, Recording(), writer)
+
+    current: list[_Run] = []  # the run being recorded (what the handlers write to)
+
+    def recorded(topic: str, msgtype: str, keep: str | None, depth: int) -> Callable[[bytes], None]:
         name = "/" + topic.lstrip("/")
+        topics.append((name, msgtype, depth))
 
         def handler(data: bytes) -> None:
-            received[0] += 1
+            run = current[0]
+            run.received += 1
             if keep is not None:
-                keep.append(data)
-                if len(data) == len(END_MARKER) and data == END_MARKER:
-                    ended.add(name)
-            if writer is not None:
-                writer.write(name, time.time_ns(), data)
+                getattr(run.recording, keep).append(data)
+                if len(data) in (len(END_MARKER), len(ABORT_MARKER)) and data in (END_MARKER, ABORT_MARKER):
+                    run.ended.add(name)
+            if run.writer is not None:
+                run.writer.write(name, time.time_ns(), data)
         return handler
 
     trajectory = "trajectory_msgs/msg/JointTrajectory"
 
-    def record(msg_type: Any, topic: str, msgtype: str, keep: list[bytes] | None, qos: Any = LOOP_QOS) -> None:
+    def record(msg_type: Any, topic: str, msgtype: str, keep: str | None, qos: Any = LOOP_QOS) -> None:
         loop.subscribe_raw(msg_type, topic, recorded(topic, msgtype, keep, qos.depth), qos)  # the writer's QoS
 
-    record(JointTrajectory, INTERFACE_COMMAND, trajectory, recording.commands)
-    record(JointTrajectory, ACTUATOR_COMMAND, trajectory, recording.actuator)
-    record(JointTrajectory, INTERFACE_FORCE, trajectory, recording.forces)
-    if writer is not None:
+    record(JointTrajectory, INTERFACE_COMMAND, trajectory, "commands")
+    record(JointTrajectory, ACTUATOR_COMMAND, trajectory, "actuator")
+    record(JointTrajectory, INTERFACE_FORCE, trajectory, "forces")
+    if bag:
         record(WrenchStamped, LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None, SENSOR_QOS)
         record(JointState, ENCODER, "sensor_msgs/msg/JointState", None, SENSOR_QOS)
         record(JointState, BEAM_PROFILE, "sensor_msgs/msg/JointState", None, SENSOR_QOS)
-    if writer is not None and online_analysis:
+    if bag and online_analysis:
         from std_msgs.msg import Float64MultiArray
 
         record(Float64MultiArray, "tip_spectrum", "std_msgs/msg/Float64MultiArray", None)
@@ -301,25 +329,34 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     def on_diagnostics(data: bytes) -> None:
         bag_diagnostics(data)
         message = deserialize_message(data, DiagnosticArray)
+        run = current[0]
         for status in message.status:
             name = status.name.rsplit("/", 1)[-1]
             level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
-            if status.message == "finished" or level >= 2:
-                recording.statuses[name] = {"level": str(level), "message": status.message,
-                                            **{kv.key: kv.value for kv in status.values}}
+            if status.message == "finished" or level >= 2 or status.message.startswith("deactivated"):
+                values = {kv.key: kv.value for kv in status.values}
+                run.recording.statuses[name] = {"level": str(level), "message": status.message, **values}
+                if managed:  # every final status, in order (a node restarted within a run reports twice)
+                    run.recording.notes.setdefault("statuses_seen", []).append([name, str(level), status.message])
 
     loop.subscribe_raw(DiagnosticArray, DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
     processes: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
-    started = time.monotonic()
+    done: list[_Run] = []
+    manager: Any = None
+    names = [name for _, name in NODES]
+    interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
+    recording_scheduling = "other"  # the recorder's own scheduling policy while it records
     limit = timeout_s if timeout_s is not None else 60.0 + (3.0 * duration if mode == "realtime" else 600.0)
     try:
         started_nodes = (NODES + ((ANALYSIS_NODE,) if online_analysis else ())) if not attach else ()
         for package, name in started_nodes:
             logs[name] = out / f"{name}.log"
+            managed_node = managed and (package, name) != ANALYSIS_NODE
             with logs[name].open("wb") as log:
                 processes[name] = subprocess.Popen(
-                    [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides],
+                    [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides,
+                     *(["-p", "autostart:=false"] if managed_node else [])],
                     env=env, stdout=log, stderr=subprocess.STDOUT,
                     # the online analysis is an observer: it yields the CPU to the loop and the recording
                     preexec_fn=(lambda: os.nice(ANALYSIS_NICE)) if (package, name) == ANALYSIS_NODE else None)
@@ -327,53 +364,58 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             # the recorder runs just below the loop nodes (after starting them: children inherit the policy),
             # so that nothing else on this host takes the CPU it needs to keep up with the loop topics
             try:
-                recording.scheduling = enter_fifo_scheduling(rt_priority - 1)
+                recording_scheduling = enter_fifo_scheduling(rt_priority - 1)
             except OSError as error:
                 print(f"{PROGRAM}: SCHED_FIFO {rt_priority - 1} refused for the recorder ({error})", file=sys.stderr)
-        interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
+        if managed:
+            from rtds_bringup.lifecycle import LifecycleManager
+
+            manager = LifecycleManager(names)
+            missing = manager.wait_for_services(float(limit))
+            if missing:
+                raise UsageError(f"no lifecycle services from {', '.join(missing)} (see their logs in {out})")
+            # their /diagnostics (a refused transition says why there) must reach this recorder from the start
+            diagnostics = [sub for sub in node.subscriptions if sub.topic_name == DIAGNOSTICS]
+            loop.spin_until(lambda: all(sub.get_publisher_count() >= len(names) for sub in diagnostics), 10.0)
         expected = len(NODES) + int(online_analysis)
-        loop_started: float | None = None
-        while len(recording.statuses) < expected and time.monotonic() - started < limit:
-            if not loop.spin_once(0.02 if inject_kill else 0.05):
-                interrupted = True
-                break
-            if inject_kill is not None and inject_kill[0] in processes and "injected_kill" not in recording.notes:
-                if loop_started is None and _has_sample(recording.commands):  # not the start probes
-                    loop_started = time.monotonic()
-                if loop_started is not None and time.monotonic() - loop_started >= inject_kill[1]:
-                    processes[inject_kill[0]].send_signal(signal.SIGKILL)
-                    recording.notes["injected_kill"] = {"node": inject_kill[0], "after_s": inject_kill[1],
-                                                        "commands_recorded": len(recording.commands)}
-            if any(p.poll() not in (None, 0) for p in processes.values()):
-                failed = [n for n, p in processes.items() if p.poll() not in (None, 0)]
-                if all(n in recording.statuses for n in failed):
-                    continue
-                # a node died without its final status (e.g. killed): the others detect it (watchdog, idle
-                # timeout), stop safely, report and exit by themselves; record until they have
-                end = time.monotonic() + FAULT_WAIT_S
-                while time.monotonic() < end and loop.spin_once(0.05):
-                    if all(p.poll() is not None for p in processes.values()):
+        for index in range(1, runs + 1):
+            run = new_run(out if runs == 1 else out / f"run_{index:02d}", index)
+            run.recording.scheduling = recording_scheduling
+            current[:] = [run]
+            done.append(run)
+            if manager is not None:  # downstream first: a node's peers have rebuilt their run before it starts
+                order = list(reversed(names))
+                if index > 1 and reset_between_runs:
+                    run.recording.notes["safety_reset"] = manager.safety_reset()
+                transitions = ["configure", "activate"] if index == 1 else ["activate"]
+                for transition in transitions:
+                    refused = manager.change_all(order, transition)
+                    if refused:
+                        run.recording.notes["lifecycle_refused"] = {"transition": transition, "nodes": refused}
+                        # those already started end their run (a deactivate while waiting for their peers)
+                        manager.change_all([n for n in names if manager.state(n) == "active"], "deactivate")
                         break
+                run.recording.notes["lifecycle_states"] = {name: manager.state(name) for name in names}
+                if "lifecycle_refused" in run.recording.notes:
+                    loop.spin_until(lambda: False, 0.5)  # the refusal's /diagnostics status
+                    break
+            interrupted = _record_run(loop, run, processes, expected, limit, inject_kill, deactivate, restart_after,
+                                      manager)
+            if manager is not None and not interrupted:  # after the run: nothing left to stop
+                run.recording.notes["lifecycle_deactivate_refused"] = manager.change_all(
+                    [name for name in names if manager.state(name) == "active"], "deactivate")
+            if interrupted:
                 break
-        # A node's final status and its last loop messages travel on different topics (no order across
-        # writers): keep recording until each loop topic's end marker is in, then until nothing arrives.
-        finished = all(status.get("message") == "finished" for status in recording.statuses.values())
-        if not interrupted and finished and len(recording.statuses) >= expected:
-            interrupted = not loop.spin_until(lambda: len(ended) == 3, END_WAIT_S) and not node.context.ok()
-        end = time.monotonic() + END_WAIT_S
-        while not interrupted and time.monotonic() < end:
-            before = received[0]
-            if not loop.spin_once(END_GRACE_S):
-                interrupted = True
-            if received[0] == before:
-                break
-        # the nodes exit by themselves after their final status; give them the time to do so
-        end = time.monotonic() + 10.0
+        if manager is not None and not interrupted:
+            for name in names:  # inactive (or unconfigured after a refusal) -> finalized: the process exits 0
+                manager.change(name, "shutdown")
+        # the nodes exit by themselves after their final status (or shutdown); give them the time to do so
+        end = time.monotonic() + (0.0 if any("refused_to_start" in run.recording.notes for run in done) else 10.0)
         while not interrupted and any(p.poll() is None for p in processes.values()) and time.monotonic() < end:
             if not loop.spin_once(0.02):
                 break
     finally:
-        if recording.scheduling != "other":
+        if recording_scheduling != "other":
             enter_fifo_scheduling(0)  # back to normal scheduling (a sweep's next run starts its nodes from here)
         for process in processes.values():
             if process.poll() is None:
@@ -384,24 +426,126 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+        if manager is not None:
+            manager.close()
         loop.close()
         node.destroy_node()
-        if writer is not None:
-            writer.close()
+        for run in done:
+            if run.writer is not None:
+                run.writer.close()
         try_shutdown()
         in_use = _shm_files_in_use()
         for name in set(os.listdir("/dev/shm")) - shm_before if os.path.isdir("/dev/shm") else ():
             if ("fastrtps" in name or "fastdds" in name) and name not in in_use:
                 with contextlib.suppress(OSError):
                     os.unlink(os.path.join("/dev/shm", name))
-    summary = _summarise(recording, processes, logs, out, mode, delay if delay is not None else (
-        params.delay if equation_units else params.delay_s), equation_units)  # type: ignore[union-attr]
-    summary.update(recording.notes)
-    if writer is not None:
-        summary["bag"] = str(writer.path)
-        summary["bag_counts"] = dict(writer.counts)
-        (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    return summary
+    nominal_delay = delay if delay is not None else (
+        params.delay if equation_units else params.delay_s)  # type: ignore[union-attr]
+    summaries = []
+    for run in done:
+        summary = _summarise(run.recording, processes, logs, run.out, mode, nominal_delay, equation_units)
+        summary.update(run.recording.notes)
+        if managed:
+            summary["run"] = run.index
+            summary["pids"] = {name: p.pid for name, p in processes.items()}
+            summary["lifecycle"] = [list(entry) for entry in manager.log] if manager is not None else []
+            summary["ok"] = summary["ok"] and "lifecycle_refused" not in run.recording.notes
+        if run.writer is not None:
+            summary["bag"] = str(run.writer.path)
+            summary["bag_counts"] = dict(run.writer.counts)
+        (run.out / "summary.json").write_text(json.dumps(summary, indent=1))
+        summaries.append(summary)
+    if runs == 1:
+        return summaries[0]
+    manifest = {"runs": summaries, "ok": len(summaries) == runs and all(s["ok"] for s in summaries),
+                "same_processes": True, "pids": {name: p.pid for name, p in processes.items()},
+                "out": str(out), "samples": sum(s["samples"] for s in summaries), "mode": mode,
+                "delay": nominal_delay}
+    (out / "runs.json").write_text(json.dumps(manifest, indent=1))
+    return manifest
+
+
+@dataclass
+class _Run:
+    """One run's recording (a managed graph records several in the same processes)."""
+
+    index: int
+    out: Path
+    recording: Recording
+    writer: Any  # rtds_analysis.bag.BagWriter or None
+    ended: set[str] = field(default_factory=set)  # loop topics whose end-of-run marker arrived
+    received: int = 0  # messages of any topic
+
+
+def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, limit: float,
+                inject_kill: tuple[str, float] | None, deactivate: tuple[str, float] | None,
+                restart_after: float | None, manager: Any) -> bool:
+    """Record until every node's final status of this run (and the loop topics' end markers); a fault test kills
+    a node, a managed one may deactivate a node (and activate it again). True when interrupted (SIGINT/SIGTERM)."""
+    recording = run.recording
+    started = time.monotonic()
+    loop_started: float | None = None
+    timed = inject_kill is not None or deactivate is not None
+
+    def restart_pending() -> bool:  # the restarted node has not reported the end of its new run yet
+        if deactivate is None or restart_after is None or manager is None:
+            return False
+        if "restarted" not in recording.notes:
+            return True
+        seen = [entry for entry in recording.notes.get("statuses_seen", []) if entry[0] == deactivate[0]]
+        return bool(recording.notes["restarted"]["accepted"]) and len(seen) < 2
+
+    while (len(recording.statuses) < expected or restart_pending()) and time.monotonic() - started < limit:
+        if not loop.spin_once(0.02 if timed else 0.05):
+            return True
+        if loop_started is None and timed and _has_sample(recording.commands):  # not the start probes
+            loop_started = time.monotonic()
+        if inject_kill is not None and inject_kill[0] in processes and "injected_kill" not in recording.notes \
+                and loop_started is not None and time.monotonic() - loop_started >= inject_kill[1]:
+            processes[inject_kill[0]].send_signal(signal.SIGKILL)
+            recording.notes["injected_kill"] = {"node": inject_kill[0], "after_s": inject_kill[1],
+                                                "commands_recorded": len(recording.commands)}
+        if deactivate is not None and manager is not None and loop_started is not None:
+            since = time.monotonic() - loop_started
+            if "deactivated" not in recording.notes and since >= deactivate[1]:
+                recording.notes["deactivated"] = {"node": deactivate[0], "after_s": deactivate[1],
+                                                  "commands_recorded": len(recording.commands),
+                                                  "accepted": manager.change(deactivate[0], "deactivate")}
+            if restart_after is not None and "restarted" not in recording.notes \
+                    and since >= deactivate[1] + restart_after:
+                recording.notes["restarted"] = {"node": deactivate[0], "after_s": deactivate[1] + restart_after,
+                                                "accepted": manager.change(deactivate[0], "activate")}
+        if any(p.poll() not in (None, 0) for p in processes.values()):
+            failed = [n for n, p in processes.items() if p.poll() not in (None, 0)]
+            if all(processes[n].returncode == 2 for n in failed) and not any(
+                    _has_sample([message]) for message in recording.commands):
+                # refused its parameters at start (exit 2, the reason in its log): nothing can run, stop the others
+                recording.notes["refused_to_start"] = failed
+                break
+            if all(n in recording.statuses for n in failed):
+                continue
+            # a node died without its final status (e.g. killed): the others detect it (watchdog, idle
+            # timeout), stop safely, report and exit by themselves; record until they have
+            end = time.monotonic() + FAULT_WAIT_S
+            while time.monotonic() < end and loop.spin_once(0.05):
+                if all(p.poll() is not None for p in processes.values()):
+                    break
+            break
+    # A node's final status and its last loop messages travel on different topics (no order across
+    # writers): keep recording until each loop topic's end marker is in, then until nothing arrives.
+    finished = all(status.get("message") == "finished" or status.get("message", "").startswith("deactivated")
+                   for status in recording.statuses.values())
+    if finished and len(recording.statuses) >= expected and \
+            not loop.spin_until(lambda: len(run.ended) == 3, END_WAIT_S) and not loop.context_ok():
+        return True
+    end = time.monotonic() + END_WAIT_S
+    while time.monotonic() < end:
+        before = run.received
+        if not loop.spin_once(END_GRACE_S):
+            return True
+        if run.received == before:
+            break
+    return False
 
 
 def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, Path], out: Path, mode: str,
@@ -454,7 +598,8 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
         "exit_codes": {name: p.returncode for name, p in processes.items()},
         "nodes": recording.statuses,
         "logs": {k: str(v) for k, v in logs.items()},
-        "transfer": {k: transfer.get(k) for k in ("late", "missing", "out_of_order", "middleware_delay_s.p50",
+        "transfer": {k: transfer.get(k) for k in ("late", "missing", "out_of_order", "reordered", "resequenced",
+                                                   "middleware_delay_s.p50",
                                                    "middleware_delay_s.p99") if k in transfer},
         "missing_statuses": missing_statuses,
         "ok": all(p.returncode == 0 for p in processes.values()) and not missing_statuses
@@ -571,6 +716,19 @@ def main(argv: list[str] | None = None) -> int:
                         help="fault test: SIGKILL msd_node, transfer_node or beam_node SECONDS after the loop started")
     parser.add_argument("--ros-param", action="append", default=[], metavar="NAME:=VALUE",
                         help="any further ROS parameter for the nodes (repeatable), e.g. delay.model:=jitter")
+    parser.add_argument("--managed", action="store_true",
+                        help="lifecycle-managed nodes (autostart:=false): this process configures and activates them, "
+                             "and deactivates and shuts them down after the run")
+    parser.add_argument("--runs", type=int, default=1,
+                        help="with --managed: this many runs in the same processes (OUT/run_NN each, OUT/runs.json)")
+    parser.add_argument("--deactivate", metavar="NODE:SECONDS",
+                        help="with --managed: deactivate NODE SECONDS after the loop started (transfer_node: the safe "
+                             "stop of a deactivate; beam_node: a stopped rig)")
+    parser.add_argument("--restart-after", type=float, metavar="SECONDS",
+                        help="with --deactivate: activate that node again SECONDS later (the loop must not resume)")
+    parser.add_argument("--reset-between-runs", action="store_true",
+                        help="with --runs: call transfer_node's safety_reset before each later run (after an emergency "
+                             "stop the next run is refused without it)")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
@@ -586,15 +744,18 @@ def main(argv: list[str] | None = None) -> int:
             extra += ["-p", assignment]
         inject_kill = None
         if args.inject_kill is not None:
-            node_name, _, seconds = args.inject_kill.partition(":")
-            try:
-                inject_kill = (node_name, float(seconds))
-            except ValueError:
-                raise UsageError(f"--inject-kill expects NODE:SECONDS, got {args.inject_kill!r}") from None
-            if node_name not in {name for _, name in NODES} or not inject_kill[1] >= 0:
-                raise UsageError(f"--inject-kill: NODE is one of {', '.join(n for _, n in NODES)}, SECONDS >= 0")
+            inject_kill = _node_and_seconds("--inject-kill", args.inject_kill)
             if args.attach or args.sweep_frequency or args.sweep_delay:
                 raise UsageError("--inject-kill needs one run started here (no --attach, no sweep)")
+        if (args.runs != 1 or args.deactivate is not None or args.reset_between_runs) and not args.managed:
+            raise UsageError("--runs, --deactivate and --reset-between-runs need --managed")
+        if args.runs < 1:
+            raise UsageError("--runs must be >= 1")
+        deactivate = _node_and_seconds("--deactivate", args.deactivate) if args.deactivate is not None else None
+        if args.restart_after is not None and (deactivate is None or not args.restart_after >= 0):
+            raise UsageError("--restart-after needs --deactivate and must be >= 0")
+        if args.managed and (args.attach or args.sweep_frequency or args.sweep_delay):
+            raise UsageError("--managed starts one graph here (no --attach, no sweep)")
         if args.sweep_frequency and args.sweep_delay:
             raise UsageError("--sweep-frequency and --sweep-delay cannot be combined")
         if args.attach and (args.sweep_frequency or args.sweep_delay):
@@ -627,16 +788,47 @@ def main(argv: list[str] | None = None) -> int:
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
                             attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag,
                             online_analysis=args.online_analysis, parameters=transfer, extra=extra,
-                            inject_kill=inject_kill)
+                            inject_kill=inject_kill, managed=args.managed, runs=args.runs,
+                            deactivate=deactivate, restart_after=args.restart_after,
+                            reset_between_runs=args.reset_between_runs)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(summary))
-    else:
-        print(f"{summary['samples']} samples, mode {summary['mode']}, delay {summary['delay']}, "
-              f"measured loop delay {summary['measured_loop_delay']}; wrote {summary['csv']}"
-              + (f" and the bag {summary['bag']}" if "bag" in summary else ""))
+    for run in summary.get("runs", [summary]):
+        if not args.json:
+            print(("" if "run" not in run else f"run {run['run']}: ")
+                  + f"{run['samples']} samples, mode {run['mode']}, delay {run['delay']}, "
+                  f"measured loop delay {run['measured_loop_delay']}; wrote {run['csv']}"
+                  + (f" and the bag {run['bag']}" if "bag" in run else ""))
+        _report_problems(run)
+    return 0 if summary["ok"] else 1
+
+
+def _node_and_seconds(option: str, value: str) -> tuple[str, float]:
+    """NODE:SECONDS of --inject-kill / --deactivate, checked."""
+    node_name, _, seconds = value.partition(":")
+    try:
+        parsed = (node_name, float(seconds))
+    except ValueError:
+        raise UsageError(f"{option} expects NODE:SECONDS, got {value!r}") from None
+    if node_name not in {name for _, name in NODES} or not parsed[1] >= 0:
+        raise UsageError(f"{option}: NODE is one of {', '.join(n for _, n in NODES)}, SECONDS >= 0")
+    return parsed
+
+
+def _report_problems(summary: dict[str, Any]) -> None:
+    """What went wrong in a run, on stderr (missing final statuses, an incomplete recording, a refusal)."""
+    if summary.get("lifecycle_refused"):
+        refused = summary["lifecycle_refused"]
+        print(f"{PROGRAM}: lifecycle {refused['transition']} refused by {', '.join(refused['nodes'])} (reason on "
+              "/diagnostics and in the logs)", file=sys.stderr)
+    if summary.get("refused_to_start"):
+        print(f"{PROGRAM}: {', '.join(summary['refused_to_start'])} refused to start (the reason is in its log: "
+              f"{', '.join(summary['logs'].get(n, '-') for n in summary['refused_to_start'])}); the others were "
+              "stopped", file=sys.stderr)
+        return
     if summary["missing_statuses"]:
         print(f"{PROGRAM}: no final status from {', '.join(summary['missing_statuses'])} (its log: "
               f"{', '.join(summary['logs'].get(n, '-') for n in summary['missing_statuses'])})", file=sys.stderr)
@@ -645,8 +837,6 @@ def main(argv: list[str] | None = None) -> int:
         lost = {k: v for k, v in recording.items() if k.startswith("missing") and v}
         print(f"{PROGRAM}: recording incomplete: {lost} of {recording.get('expected_samples', '?')} samples "
               "(a recorder that could not keep up, or a node that did not send them)", file=sys.stderr)
-    return 0 if summary["ok"] else 1
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -18,7 +18,7 @@ from rtds_core.closed_loop import LoopComponents, build_loop
 from rtds_core.compensation import TransferDynamics
 from rtds_core.parameters import EquationParameters, ExperimentParameters, parameters_from_mapping
 from rtds_core.safety import SafetyLimits, reference_motion
-from rtds_core.transfer_models import MISSING_SAMPLE_POLICIES, DelayProfile, SampleLoss
+from rtds_core.transfer_models import MISSING_SAMPLE_POLICIES, DelayProfile, SampleLoss, SampleReordering
 from rtds_core.validation import ParameterError
 
 EXPERIMENT_SPECS: tuple[ParameterSpec, ...] = (
@@ -93,6 +93,18 @@ TRANSFER_MODEL_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("loss.seed", 0, "seed of the losses", 0, 2**31 - 1),
     ParameterSpec("loss.missing_sample", "hold", "what replaces a lost command: 'hold' (the last position, at rest) "
                   "or 'extrapolate' (the last command carried on at constant acceleration)"),
+    ParameterSpec("loss.reorder_probability", 0.0,
+                  "test option: each MSD command is delivered after the next one with this probability (seeded with "
+                  "loss.seed + 1), as a network that reorders would", 0.0, 0.99),
+    ParameterSpec("loss.resequence_depth", 0,
+                  "commands that arrive ahead of the next expected one are kept (up to this many) and put back in "
+                  "order; 0 = strict: each is rejected (a resequencer trusts the stamps of what it keeps: off unless "
+                  "the network reorders; the loop topics' single reliable writer never does)", 0, 1000),
+    ParameterSpec("fault.clock_jump_s", 0.0,
+                  "test option, real time: the transfer node's wall clock steps forward by this much (s) at "
+                  "fault.clock_jump_at_s into the run, as an NTP step would", 0.0, 10.0),
+    ParameterSpec("fault.clock_jump_at_s", 1.0, "when the clock steps (s after the transfer node's first sample)",
+                  0.0, 1e6),
 )
 
 
@@ -190,6 +202,12 @@ def transfer_models(values: dict[str, Any], delay_s: float,
     except ValueError as error:
         raise ParameterError(f"delay/loss parameters: {error}") from None
     return profile, loss
+
+
+def sample_reordering(values: dict[str, Any]) -> SampleReordering[tuple[float, float, float]] | None:
+    """The injected reordering of the declared ``loss.reorder_probability`` (None: none)."""
+    probability = float(values["loss.reorder_probability"])
+    return SampleReordering(probability, int(values["loss.seed"]) + 1) if probability > 0.0 else None
 
 
 def transfer_dynamics(values: dict[str, Any]) -> TransferDynamics:

@@ -6,7 +6,9 @@ Time stamps (all as ns; in ``units: equation`` runs one "second" is one equation
   sample time whose displacement it carries), time_from_start = i h + applied delay, i.e. the time the
   actuator executes the point (JointTrajectory semantics: executed at stamp + time_from_start).
 * An empty JointTrajectory (no points) on a loop topic is the end-of-run marker; each node forwards it
-  downstream and finishes.
+  downstream and finishes. With ``header.frame_id`` = ``rtds/abort`` it is the end of a run that failed (the MSD
+  node's failure, e.g. a lost peer or no force): the transfer node then stops the test safely (its emergency
+  stop ramps the actuator to the safe position) instead of leaving the actuator where the run broke off.
 * Start handshake: an empty JointTrajectory with ``header.frame_id`` = ``rtds/start_probe`` is a probe
   (stamp = its number). The transfer and beam nodes forward probes at once; the MSD node sends one
   every ``PROBE_INTERVAL_S`` until one comes back and only then publishes sample 0. A probe that made the
@@ -31,7 +33,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_common.experiment import ExperimentSetup, declare_experiment
@@ -60,13 +62,23 @@ NS = 1_000_000_000
 PROBE_FRAME_ID = "rtds/start_probe"
 #: the serialized end-of-run marker (an empty JointTrajectory): observers compare received bytes with it
 END_MARKER = bytes(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
+ABORT_FRAME_ID = "rtds/abort"
+#: ... of a run that failed (module doc)
+ABORT_MARKER = bytes(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME, frame_id=ABORT_FRAME_ID))
 PROBE_INTERVAL_S = 0.02
 PRIMING_PROBE = 0  # the probe number a forwarding node uses to prove its own output (the origin counts from 1)
 #: header.frame_id of the transfer node's safe-stop motion (after an emergency stop) and of the beam's forces
 #: answering it: the MSD stops at the first one and never integrates them
 SAFE_STOP_FRAME_ID = "rtds/safe_stop"
+#: ... of the same ramp after a lifecycle deactivate of the transfer node (a deliberate stop, not a fault): the beam
+#: answers in kind, the MSD ends its run as deactivated
+DISARM_FRAME_ID = "rtds/disarm"
+STOP_FRAME_IDS = (SAFE_STOP_FRAME_ID, DISARM_FRAME_ID)
 WATCHDOG_SAMPLES = 10  # the default real-time watchdog, in sample periods
 
+AUTOSTART_SPEC = ParameterSpec(
+    "autostart", True, "configure and activate at start-up, run once and exit (false: a managed lifecycle node that "
+    "waits for configure/activate/deactivate/cleanup/shutdown and serves runs until shutdown)")
 COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
     ParameterSpec("min_subscribers", 1, "wait for this many subscribers on each output topic before starting", 1, 16),
@@ -88,23 +100,65 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
 )
 
 
-class LoopNode(Node):
-    """Common plumbing; subclasses implement ``run()``."""
+class LoopNode(LifecycleNode):
+    """Common plumbing of a managed (lifecycle) loop node; subclasses implement ``build()`` and ``run()``.
+
+    Lifecycle (``lifecycle_msgs`` services ``~/change_state``, ``~/get_state``, ...):
+    * configure: declare and validate the parameters (a bad one fails the transition with a one-line reason,
+      logged and on /diagnostics; the node stays unconfigured) and build the run: steppers, publishers,
+      subscriptions, services (``build()``).
+    * activate: start the run (``run()``: wait for the peers, start handshake, loop). A second activate rebuilds
+      the run from the parameters first (a run starts from rest); ``activation_refusal()`` may refuse it (the
+      transfer node while its emergency stop is latched).
+    * deactivate during a run: a safe stop (``on_stop_request()``: the transfer node ramps the actuator to
+      safety.safe_position, the others end their run); after a run: nothing to stop.
+    * cleanup: destroy the run's entities; shutdown: end the process.
+    With ``autostart`` (the default: ``ros2 run`` alone runs a test) the node configures and activates itself,
+    runs once and exits (exit status 2 on a bad parameter). With ``autostart:=false`` a lifecycle manager
+    (rtds_experiment --managed, or ``ros2 lifecycle set``) drives it, and the process serves runs until shutdown.
+    """
 
     def __init__(self, name: str, extra_specs: tuple[ParameterSpec, ...] = ()) -> None:
         super().__init__(name)
+        self.specs = COMMON_SPECS + extra_specs
+        self.autostart = bool(declare_parameters(self, (AUTOSTART_SPEC,))["autostart"])
+        self.diagnostics = DiagnosticsPublisher(self, name)
+        #: the lifecycle services: answered in the run's loop too (a deactivate during a run is a safe stop)
+        self.lifecycle_services = [s for s in self.services if "/" + name + "/" in s.srv_name
+                                   and s.srv_type.__module__.startswith("lifecycle_msgs")]
+        self.configure_error: str | None = None  # the last configure's one-line refusal
+        self.configure_exception: Exception | None = None  # ... or the unexpected error (autostart re-raises it)
+        self.stop_requested: str | None = None  # a deactivate (or shutdown) during the run: why it stopped
+        self.running = False
+        self.runs = 0  # runs started by this process
+        self._fresh = False  # built and not yet run
+        self._built: tuple[set[Any], set[Any], set[Any]] | None = None  # entities before the build (kept)
+        self._activation_pending = False
+        self._shutdown_requested = False
+        self.entities_version = 0  # changes whenever the run's entities are built or destroyed
+        #: managed: answers the lifecycle services while the node waits for its peers (without taking messages)
+        self.service_loop = LeanLoop(self)
+        self.service_loop.adopt(self.lifecycle_services)
+
+    def build_run(self) -> None:
+        """Read and validate the parameters and build everything one run needs (``build()``)."""
+        self._built = (set(self.publishers), set(self.subscriptions), set(self.services))
+        self.entities_version += 1
         self.setup: ExperimentSetup = declare_experiment(self)
-        self.options: dict[str, Any] = declare_parameters(self, COMMON_SPECS + extra_specs)
+        self.options: dict[str, Any] = declare_parameters(self, self.specs)
         if self.options["mode"] not in ("stepped", "realtime"):
             raise ParameterError(f"parameter mode must be 'stepped' or 'realtime', got {self.options['mode']!r}")
         self.stepped = self.options["mode"] == "stepped"
         self.sample_period_ns = round(self.setup.sample_period * NS)
         self.loop = LeanLoop(self)
-        self.diagnostics = DiagnosticsPublisher(self, name)
+        if not self.autostart:
+            self.loop.adopt(self.lifecycle_services)
         self.failure: str | None = None
+        self.stop_requested = None
         self.rejected = 0  # malformed loop messages (counted, logged, never used)
         self.rejected_reasons: dict[str, int] = {}  # reason -> count (logged once per reason)
         self.end_seen = False  # the upstream end-of-run marker arrived
+        self.upstream_aborted = False  # ... and it was the abort marker (the run failed upstream)
         self.received = 0  # loop messages taken (any kind)
         self.probe_forward: Any = None  # publisher that start probes are forwarded to (transfer, beam)
         self.probes_returned: dict[int, int] = {}  # probe number -> arrival time (ns, monotonic)
@@ -112,6 +166,124 @@ class LoopNode(Node):
         watchdog = float(self.options["watchdog_timeout_s"])
         #: realtime: the watchdog in ns (stepped runs have no time base: idle_timeout_s watches them)
         self.watchdog_ns = round((watchdog if watchdog > 0.0 else WATCHDOG_SAMPLES * self.setup.sample_period) * NS)
+        self.build()
+        self._fresh = True
+
+    def build(self) -> None:
+        """The node's own part of a run: steppers, topics, services (the parameters are in ``options``)."""
+
+    def destroy_run(self) -> None:
+        """Destroy what ``build_run`` made (the lifecycle services, parameters and /diagnostics stay)."""
+        if self._built is None:
+            return
+        publishers, subscriptions, services = self._built
+        self._built = None
+        self.entities_version += 1
+        if hasattr(self, "loop"):
+            self.loop.close()
+        for publisher in [p for p in self.publishers if p not in publishers]:
+            self.destroy_publisher(publisher)
+        for subscription in [s for s in self.subscriptions if s not in subscriptions]:
+            self.destroy_subscription(subscription)
+        for service in [s for s in self.services if s not in services]:
+            self.destroy_service(service)
+        self._fresh = False
+
+    # --- lifecycle transitions (called by rclpy's state machine, from a served change_state or trigger_*)
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.configure_error = self.configure_exception = None
+        try:
+            self.build_run()
+        except Exception as error:  # a refusal, never an exception into rclpy's state machine (it hides it)
+            if isinstance(error, (ParameterError, ValueError)):
+                self.configure_error = str(error).splitlines()[0]
+            else:
+                self.configure_exception = error
+                self.configure_error = f"{type(error).__name__}: {error}".splitlines()[0]
+            if not self.autostart:  # (autostart: main() prints it, as the one line of a refusal to start)
+                self.get_logger().error(f"configure refused: {self.configure_error}")
+            self.diagnostics.publish(DiagnosticStatus.ERROR, f"configure refused: {self.configure_error}", {})
+            self.diagnostics.wait_for_all_acked(2.0)  # before the manager hears of the refusal
+            self.destroy_run()
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info("configured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        refusal = self.activation_refusal()
+        if refusal is None and not self._fresh:  # a run was made since the configure: a new one from rest
+            self.destroy_run()
+            if self.on_configure(state) != TransitionCallbackReturn.SUCCESS:
+                refusal = f"rebuilding the run failed: {self.configure_error}"
+        if refusal is not None:
+            self.get_logger().error(f"activate refused: {refusal}")
+            self.diagnostics.publish(DiagnosticStatus.ERROR, f"activate refused: {refusal}", {})
+            self.diagnostics.wait_for_all_acked(2.0)
+            return TransitionCallbackReturn.FAILURE
+        self._fresh = False
+        self._activation_pending = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self.running and self.stop_requested is None:
+            self.stop_requested = "deactivated"
+            self.get_logger().warning("deactivated during the run: safe stop")
+            self.on_stop_request()
+        self._activation_pending = False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.destroy_run()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._shutdown_requested = True
+        if self.running and self.stop_requested is None:
+            self.stop_requested = "deactivated (shutdown)"
+            self.on_stop_request()
+        return TransitionCallbackReturn.SUCCESS
+
+    def activation_refusal(self) -> str | None:
+        """Why the node cannot start a run now (None: it can)."""
+        return None
+
+    def on_stop_request(self) -> None:
+        """A deactivate during the run (``stop_requested`` is set): the run loops check it; the transfer node
+        also starts its safe ramp here."""
+
+    def serve_managed(self) -> int:
+        """Managed (``autostart:=false``): answer lifecycle (and parameter, and the run's) services, start a run
+        at each activate, until shutdown (exit 0) or SIGINT."""
+        self.get_logger().info("unconfigured: waiting for lifecycle transitions (configure, activate)")
+        idle: LeanLoop | None = None
+        version = -1
+        try:
+            while not self._shutdown_requested:
+                if idle is None or version != self.entities_version:  # served: every service the node has now
+                    if idle is not None:
+                        idle.close()
+                    idle, version = LeanLoop(self), self.entities_version
+                    idle.adopt(list(self.services))
+                if not idle.spin_once(0.1):
+                    break
+                if self._activation_pending:
+                    self.start_run()
+        finally:
+            if idle is not None:
+                idle.close()
+        return 0
+
+    def start_run(self) -> int:
+        """One run of the activated node (its exit status: 0 finished or deliberately stopped, 1 failed)."""
+        self._activation_pending = False
+        self.running, self.runs = True, self.runs + 1
+        try:
+            return self.run()
+        finally:
+            self.running = False
+
+    def run(self) -> int:
+        raise NotImplementedError
 
     def enter_realtime_scheduling(self) -> str:
         """Give every thread of this process (the loop and the DDS threads it waits on) SCHED_FIFO at
@@ -186,12 +358,13 @@ class LoopNode(Node):
                 return None
             if batch.frame_id == PROBE_FRAME_ID:
                 self.on_probe(int(batch.stamp_ns))
-            elif batch.frame_id == "":
+            elif batch.frame_id in ("", ABORT_FRAME_ID):
                 self.end_seen = True
+                self.upstream_aborted = batch.frame_id == ABORT_FRAME_ID
             else:
                 self.reject(f"empty {topic} message with frame_id {batch.frame_id[:40]!r}", "unknown marker")
             return None
-        if batch.frame_id not in ("", SAFE_STOP_FRAME_ID):
+        if batch.frame_id not in ("", *STOP_FRAME_IDS):
             self.reject(f"{topic} message with frame_id {batch.frame_id[:40]!r}", "unknown frame_id")
             return None
         missing = [name for name in required if getattr(batch, name) is None]
@@ -259,7 +432,7 @@ class LoopNode(Node):
         set) if none came back within startup_timeout_s."""
         deadline = time.monotonic() + float(self.options["startup_timeout_s"])
         sent: dict[int, int] = {}
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and self.stop_requested is None:
             number = len(sent) + 1
             sent[number] = time.monotonic_ns()
             self.publish_probe(publisher, number)
@@ -272,13 +445,16 @@ class LoopNode(Node):
             if not self.await_acknowledged(publisher):
                 return None
             return {"startup_probes": float(len(sent)), "startup_handshake_s": (first_back - sent[1]) / NS}
+        if self.stop_requested is not None:
+            return None
         self.failure = self.failure or "start probe did not come back through the ring within startup_timeout_s"
         self.get_logger().error(self.failure)
         return None
 
-    def publish_end(self, publisher: Any) -> None:
-        """The end-of-run marker; waits (<= 2 s) until every subscriber acknowledged it: the node exits next."""
-        publisher.publish(END_MARKER)
+    def publish_end(self, publisher: Any, aborted: bool = False) -> None:
+        """The end-of-run marker (``aborted``: the abort marker); waits (<= 2 s) until every subscriber acknowledged
+        it: the node exits next."""
+        publisher.publish(ABORT_MARKER if aborted else END_MARKER)
         publisher.wait_for_all_acked(Duration(seconds=2))
 
     def serve_until_end(self, progress: Callable[[], int] | None = None, peer: str = "the peer",
@@ -287,21 +463,23 @@ class LoopNode(Node):
         idle_timeout_s (a lost peer: reported as a failure). Real time, with ``progress`` (a count of the
         inputs accepted): once it has moved, a pause longer than watchdog_timeout_s while ``watching()`` is
         a failure that names ``peer``."""
-        idle = float(self.options["idle_timeout_s"])
+        idle, startup = float(self.options["idle_timeout_s"]), float(self.options["startup_timeout_s"])
         last = time.monotonic()
         watchdog = progress is not None and not self.stepped
         last_progress, progress_ns = (progress() if progress is not None else 0), time.monotonic_ns()
         poll = min(0.1, self.watchdog_ns / NS / 4) if watchdog else 0.1
-        while not self.end_seen and self.failure is None:
+        while not self.end_seen and self.failure is None and self.stop_requested is None:
             before = self.received
             if not self.loop.spin_once(poll):
                 break
             if self.received != before:
                 last = time.monotonic()
-            elif time.monotonic() - last > idle:
+            elif time.monotonic() - last > (idle if self.received else startup):  # before any input: the peers may
+                # still be matching (startup_timeout_s governs that), the idle timeout counts from the first input
                 if watching is not None and not watching():
                     break  # the silence was announced (the beam after the transfer node's safe stop): the end
-                self.failure = "no input within idle_timeout_s"
+                self.failure = "no input within idle_timeout_s" if self.received else \
+                    "no input within startup_timeout_s (the loop never started)"
             if watchdog:
                 assert progress is not None
                 now, count = time.monotonic_ns(), progress()
@@ -325,8 +503,13 @@ class LoopNode(Node):
         # Poll the graph without taking messages: an input that arrives now must wait until our own
         # outputs are matched, or what we publish in answer would be lost (volatile topics).
         deadline = time.monotonic() + float(self.options["startup_timeout_s"])
-        while not matched() and time.monotonic() < deadline and self.context.ok():
-            time.sleep(0.01)
+        while not matched() and time.monotonic() < deadline and self.context.ok() and self.stop_requested is None:
+            if self.autostart:
+                time.sleep(0.01)
+            else:
+                self.service_loop.spin_once(0.01)  # a deactivate now ends the run before it started
+        if self.stop_requested is not None:
+            return False
         ok = matched()
         if not ok:
             self.failure = "peers not matched within startup_timeout_s"
@@ -344,13 +527,22 @@ class LoopNode(Node):
 
     # --- reporting ------------------------------------------------------------------------------
     def report(self, values: dict[str, Any]) -> None:
-        level = DiagnosticStatus.OK if self.failure is None else DiagnosticStatus.ERROR
-        values = {**values, **{f"rejected.{reason}": count for reason, count in sorted(self.rejected_reasons.items())}}
-        self.diagnostics.publish(level, "finished" if self.failure is None else self.failure, values)
+        """The final status of a run: ERROR with the failure, WARN with the reason of a deliberate stop
+        (``deactivated...``), else OK ``finished``."""
+        level, message = DiagnosticStatus.OK, "finished"
+        if self.failure is not None:
+            level, message = DiagnosticStatus.ERROR, self.failure
+        elif self.stop_requested is not None:
+            level, message = DiagnosticStatus.WARN, self.stop_requested
+        values = {**values, "run": self.runs,
+                  **{f"rejected.{reason}": count for reason, count in sorted(self.rejected_reasons.items())}}
+        self.diagnostics.publish(level, message, values)
         self.diagnostics.wait_for_all_acked(2.0)  # the node exits next: do not lose its final status
 
     def close(self) -> None:
-        self.loop.close()
+        if hasattr(self, "loop"):
+            self.loop.close()
+        self.service_loop.close()
 
 
 def percentiles(values: Sequence[float] | np.ndarray, scale: float = 1.0) -> dict[str, float]:
@@ -379,6 +571,18 @@ class TickTimer:
         self.periods_ns: list[int] = []
         self.overruns = 0
         self._previous: int | None = None
+        self._jump_tick: int | None = None  # fault injection: from this tick on the clock reads _jump_ns ahead
+        self._jump_ns = 0
+
+    def step_clock(self, at_tick: int, jump_ns: int) -> None:
+        """Fault injection: from tick ``at_tick`` on this timer's wall clock reads ``jump_ns`` ahead (an NTP step
+        of this host's clock: every deadline from then on looks that much nearer)."""
+        self._jump_tick, self._jump_ns = at_tick, jump_ns
+
+    def _now(self, k: int) -> int:
+        if self._jump_tick is not None and k >= self._jump_tick:
+            return time.time_ns() + self._jump_ns
+        return time.time_ns()
 
     def deadline(self, k: int) -> int:
         return self.epoch_ns + k * self.period_ns
@@ -386,16 +590,16 @@ class TickTimer:
     def wait(self, k: int) -> int | None:
         """Block until tick k's deadline (serving messages); None if shut down meanwhile."""
         deadline = self.deadline(k)
-        if deadline - time.time_ns() <= 0 and not self.node.loop.spin_once(0.0):
+        if deadline - self._now(k) <= 0 and not self.node.loop.spin_once(0.0):
             return None  # late: still take what has arrived (a late node must not ignore its input)
         while True:
-            remaining = deadline - time.time_ns()
+            remaining = deadline - self._now(k)
             if remaining <= 0:
                 break
             timeout = (remaining - self.busy_tail_ns) / NS if remaining > self.busy_tail_ns else 0.0
             if not self.node.loop.spin_once(timeout):
                 return None
-        now = time.time_ns()
+        now = self._now(k)
         lateness = now - deadline
         self.lateness_ns.append(lateness)
         if lateness > self.period_ns:

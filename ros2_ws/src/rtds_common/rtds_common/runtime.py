@@ -9,7 +9,9 @@
   (BENCHMARKS.md, bare ring), which is why the loop topics use it. Parameters are read at start-up; the
   node's parameter services are not served while the loop runs (change a parameter by restarting).
 * ``enter_fifo_scheduling``: SCHED_FIFO for every thread of the process (the real-time nodes, the recorder).
-* ``run_node``: rclpy init, construction (refusal on bad parameters), run, clean shutdown.
+* ``run_node``: rclpy init, construction, then either (``autostart``, the default) configure, one run and a clean
+  exit (refusal on bad parameters: exit 2), or (managed) the node waits for lifecycle transitions
+  (``LoopNode.serve_managed``).
 """
 
 from __future__ import annotations
@@ -84,7 +86,10 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, 
             descriptor.floating_point_range = [
                 FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
         try:
-            value = node.declare_parameter(spec.name, spec.default, descriptor).value
+            if node.has_parameter(spec.name):  # a managed node's next configure: the value in effect (set_parameters
+                value = node.get_parameter(spec.name).value  # checked it against the same range)
+            else:
+                value = node.declare_parameter(spec.name, spec.default, descriptor).value
         except InvalidParameterValueException:
             override = node._parameter_overrides.get(spec.name)  # rclpy has no public accessor
             shown = override.value if override is not None else "?"
@@ -110,6 +115,7 @@ class LeanLoop:
         self._guard = SignalHandlerGuardCondition(context=node.context)
         self._wait_set: Any = None
         self._services: list[tuple[Any, Callable[[Any, Any], Any]]] = []  # (rclpy Service, handler)
+        self._closed = False
 
     def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS) -> None:
         """Subscribe (loop QoS unless given); ``handler`` gets the CDR bytes of each message."""
@@ -132,6 +138,12 @@ class LeanLoop:
         response)`` fills and returns the response."""
         service = self._node.create_service(srv_type, name, handler)
         self._services.append((service, handler))
+        self._wait_set = None
+
+    def adopt(self, services: Sequence[Any]) -> None:
+        """Also answer these existing rclpy services (e.g. a managed node's lifecycle services) with their own
+        callbacks."""
+        self._services.extend((service, service.callback) for service in services)
         self._wait_set = None
 
     def inputs_matched(self) -> bool:
@@ -173,6 +185,8 @@ class LeanLoop:
 
     def _answer(self, ready: set[Any]) -> None:
         for service, handler in self._services:
+            if not any(alive is service for alive in self._node.services):
+                continue  # destroyed by an earlier handler (a lifecycle transition rebuilds a run's entities)
             if service.handle.pointer not in ready:
                 continue
             while True:
@@ -181,6 +195,10 @@ class LeanLoop:
                     break
                 request, header = taken
                 service.send_response(handler(request, service.srv_type.Response()), header)
+
+    def context_ok(self) -> bool:
+        """False once shutdown was requested (SIGINT/SIGTERM)."""
+        return bool(self._node.context.ok())
 
     def spin_until(self, done: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
         """Spin until ``done()`` (True) or timeout/shutdown (False)."""
@@ -196,7 +214,9 @@ class LeanLoop:
         them: left to the interpreter's exit, after the node and the context were gone, a transfer node with
         a service hung at exit now and then (2 in ~60 runs, killed 15 s after its final status)."""
         self._wait_set = None
-        self._guard.destroy()
+        if not self._closed:  # once (a managed node closes a run's loop when it destroys the run)
+            self._closed = True
+            self._guard.destroy()
 
 
 def key_values(values: dict[str, Any]) -> list[KeyValue]:
@@ -264,7 +284,19 @@ def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | Non
         except (ParameterError, ValueError) as error:
             print(f"{program}: error: {str(error).splitlines()[0]}", file=sys.stderr, flush=True)
             return 2
-        result = node.run()
+        if not getattr(node, "autostart", True):
+            return int(node.serve_managed())
+        if hasattr(node, "trigger_configure"):  # a lifecycle loop node: configure and activate it itself
+            node.trigger_configure()
+            if node.configure_exception is not None:
+                raise node.configure_exception
+            if node.configure_error is not None:
+                print(f"{program}: error: {node.configure_error}", file=sys.stderr, flush=True)
+                return 2
+            node.trigger_activate()
+            result = node.start_run()
+        else:
+            result = node.run()
         return int(result) if result is not None else 0
     except KeyboardInterrupt:
         return 0

@@ -222,6 +222,11 @@ class SafetyMonitor:
         self.trips += 1
         return trip
 
+    def stream_ended(self) -> None:
+        """The run is over: the last command and force are no condition for a reset any more (a managed node's
+        next run starts from rest)."""
+        self.last_displacement = self.last_velocity = self.last_force = 0.0
+
     def blocking_condition(self) -> str | None:
         """Why a reset is refused now (the latest command or force still beyond a limit), or None."""
         limits = self.limits

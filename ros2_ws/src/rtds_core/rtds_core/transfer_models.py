@@ -10,12 +10,16 @@ loop (``run_closed_loop(..., delay_profile=, loss=)``) sample for sample.
 * ``SampleLoss``: each MSD command is lost with probability p (seeded); the transfer system then uses, per
   ``missing_sample``: ``hold`` (the previous command's displacement, at rest: v = a = 0) or ``extrapolate``
   (the previous command carried one sample on at constant acceleration). Every loss is counted.
+* ``SampleReordering`` (a fault injection of the transfer node's input): command k is delivered after command
+  k + 1 with probability p (seeded), as a network that reorders would; ``Resequencer`` puts them back in order
+  (what the transfer node does with commands that arrive ahead of the one it expects), counting each.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Generic, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -24,6 +28,7 @@ from rtds_core.steppers import Command
 from rtds_core.validation import checked_number
 
 FloatArray = npt.NDArray[np.float64]
+Item = TypeVar("Item")  # what travels with a command's sample index (its values)
 DELAY_MODELS = ("constant", "jitter", "trace")
 MISSING_SAMPLE_POLICIES = ("hold", "extrapolate")
 _BLOCK = 4096
@@ -164,3 +169,77 @@ class SampleLoss:
         x, v, a = self.pass_values(index, command.displacement_m, command.velocity_m_per_s,
                                    command.acceleration_m_per_s2)
         return Command(command.time_s, x, v, a)
+
+
+class SampleReordering(Generic[Item]):
+    """Seeded swaps of neighbouring commands: command k (>= 1) is delivered after command k + 1 with probability
+    ``probability`` (never two swaps in a row: k + 1 is then delivered in its place)."""
+
+    def __init__(self, probability: float, seed: int) -> None:
+        self.probability = checked_number("reorder probability", probability, non_negative=True)
+        if self.probability >= 1.0:
+            raise ValueError(f"reorder probability must be < 1, got {probability}")
+        self._uniform = _SeededUniform(seed)
+        self.reset()
+
+    def reset(self) -> None:
+        self.swapped = 0
+        self._held: tuple[int, Item] | None = None
+
+    def held_back(self, index: int) -> bool:
+        """Whether command ``index`` is delivered after the next one."""
+        return index >= 1 and self._uniform(index) < self.probability
+
+    def deliver(self, index: int, item: Item) -> list[tuple[int, Item]]:
+        """The commands to hand on now, in delivery order, when command ``index`` (carrying ``item``) comes in order
+        from the MSD: none (it is held back), one, or two (the next one, then the one held back)."""
+        if self._held is not None:
+            held, self._held = self._held, None
+            self.swapped += 1
+            return [(index, item), held]
+        if self.held_back(index):
+            self._held = (index, item)
+            return []
+        return [(index, item)]
+
+    def flush(self) -> list[tuple[int, Item]]:
+        """At the end of the stream: a command still held back (it had no successor to swap with)."""
+        held, self._held = self._held, None
+        return [held] if held is not None else []
+
+
+class Resequencer(Generic[Item]):
+    """Commands by sample index back into order: the next expected one is handed on with every one after it that
+    already arrived; one ahead is kept (up to ``depth`` of them, counted ``resequenced`` once handed on); a repeated
+    or older one, or one further ahead than ``depth``, is refused (the caller counts and rejects it)."""
+
+    def __init__(self, depth: int) -> None:
+        if depth < 0:
+            raise ValueError(f"resequencing depth must be >= 0, got {depth}")
+        self.depth = depth
+        self.reset()
+
+    def reset(self, next_index: int = 0) -> None:
+        self.next_index = next_index
+        self.resequenced = 0
+        self._ahead: dict[int, Item] = {}
+
+    @property
+    def waiting(self) -> int:
+        return len(self._ahead)
+
+    def accept(self, index: int, item: Item) -> list[tuple[int, Item]] | None:
+        """The commands now in order (possibly none: ``index`` is kept until the gap before it fills); None: refused
+        (repeated or older than the next expected, or beyond ``depth`` ahead)."""
+        if index < self.next_index or index in self._ahead or index > self.next_index + self.depth:
+            return None
+        if index > self.next_index:
+            self._ahead[index] = item
+            return []
+        ready = [(index, item)]
+        self.next_index += 1
+        while self.next_index in self._ahead:
+            ready.append((self.next_index, self._ahead.pop(self.next_index)))
+            self.next_index += 1
+            self.resequenced += 1
+        return ready

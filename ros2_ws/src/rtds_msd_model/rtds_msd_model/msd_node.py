@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_common.loop_node import NS, SAFE_STOP_FRAME_ID, LoopNode, TickTimer, percentiles
+from rtds_common.loop_node import DISARM_FRAME_ID, NS, SAFE_STOP_FRAME_ID, LoopNode, TickTimer, percentiles
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE
 
@@ -38,6 +38,8 @@ SPECS = (
 class MsdNode(LoopNode):
     def __init__(self) -> None:
         super().__init__("msd_node", SPECS)
+
+    def build(self) -> None:
         components = self.setup.loop()
         self.msd = components.msd
         self.sample_count = round(float(self.options["duration_s"]) / self.setup.sample_period)
@@ -83,6 +85,11 @@ class MsdNode(LoopNode):
                 self.failure = ("stopped by the transfer node's emergency stop (its reason is on safety_status and "
                                 "/diagnostics)")
                 self.get_logger().error(self.failure)
+            return
+        if batch.frame_id == DISARM_FRAME_ID:  # ... after the transfer node was deactivated: a deliberate stop
+            if self.stop_requested is None:
+                self.stop_requested = "deactivated: stopped by the transfer node's safe stop (it was deactivated)"
+                self.get_logger().warning(self.stop_requested)
             return
         if not self.stepped:  # kept by sample index until its tick: a force from ahead is not used early
             first = self._force_index(batch.stamp_ns, int(batch.offsets_ns[0])) - self.realtime_index_offset
@@ -154,11 +161,11 @@ class MsdNode(LoopNode):
     def run(self) -> int:
         if not self.wait_for_peers([self.publisher], [INTERFACE_FORCE]):
             self.report({})
-            return 1
+            return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         handshake = self.start_handshake(self.publisher)
         if handshake is None:
             self.report({})
-            return 1
+            return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         self.startup = handshake
         return self._run_stepped() if self.stepped else self._run_realtime()
 
@@ -169,7 +176,7 @@ class MsdNode(LoopNode):
         started = time.perf_counter()
         idle = float(self.options["idle_timeout_s"])
         last_index, last_progress = self.index, time.monotonic()
-        while self.index < self.sample_count and self.failure is None:
+        while self.index < self.sample_count and self.failure is None and self.stop_requested is None:
             if not self.loop.spin_once(0.1):
                 self.failure = "shut down before the end of the run"
                 break
@@ -178,7 +185,7 @@ class MsdNode(LoopNode):
             elif time.monotonic() - last_progress > idle:
                 self.failure = f"no force for sample {self.index + 1} within idle_timeout_s"
         elapsed = time.perf_counter() - started
-        self.publish_end(self.publisher)
+        self.publish_end(self.publisher, aborted=self.failure is not None)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
         self.report({"samples": self.index, "mode": "stepped", "epoch_ns": 0, "sample_period_ns": self.sample_period_ns,
                      "wall_time_s": elapsed,
@@ -205,8 +212,8 @@ class MsdNode(LoopNode):
                 if timer.wait(k) is None:
                     self.failure = "shut down before the end of the run"
                     break
-                if self.failure is not None:  # an emergency stop (the transfer node's safe-stop motion)
-                    break
+                if self.failure is not None or self.stop_requested is not None:  # an emergency stop (the
+                    break  # transfer node's safe-stop motion), a deactivate
                 if k - max(self.latest_force_index, first_force_due) > watchdog_ticks:
                     self.failure = (f"watchdog: no interface_force (transfer_node -> beam_node) for more than "
                                     f"{self.watchdog_ns / NS:.6g} s (gone?)")
@@ -226,7 +233,7 @@ class MsdNode(LoopNode):
                                  command.acceleration_m_per_s2)
         finally:
             gc.enable()
-        self.publish_end(self.publisher)
+        self.publish_end(self.publisher, aborted=self.failure is not None)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
         values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": epoch,
                                   "sample_period_ns": h,

@@ -50,21 +50,29 @@ from rtds_common.experiment import (
     TRANSFER_DYNAMICS_SPECS,
     TRANSFER_MODEL_SPECS,
     safety_settings,
+    sample_reordering,
     transfer_dynamics,
     transfer_models,
 )
-from rtds_common.loop_node import NS, SAFE_STOP_FRAME_ID, LoopNode, TickTimer, percentiles
+from rtds_common.loop_node import DISARM_FRAME_ID, NS, SAFE_STOP_FRAME_ID, LoopNode, TickTimer, percentiles
 from rtds_common.qos import LATCHED_QOS
 from rtds_common.runtime import key_values, run_node
 from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND, INTERFACE_FORCE, SAFETY_RESET, SAFETY_STATUS
 from rtds_core.safety import FAULT, LATE, WATCHDOG, SafeRamp, SafetyMonitor, Trip
 from rtds_core.steppers import Command, DelayLine
+from rtds_core.transfer_models import Resequencer
 from rtds_core.transfer_system import TransferSystem
+
+ABORTED = "msd_node aborted the run (its reason is on /diagnostics)"
 
 
 class TransferNode(LoopNode):
     def __init__(self) -> None:
         super().__init__("transfer_node", TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS + SAFETY_SPECS)
+        #: the emergency stop that is latched (kept across the runs of a managed node until a reset is accepted)
+        self.latched: Trip | None = None
+
+    def build(self) -> None:
         self.setup.loop()  # validates the delay (>= one sample) with the parameter's name
         self.dynamics = transfer_dynamics(self.options)
         delay_profile, loss = transfer_models(self.options, self.setup.delay, self.setup.sample_period)
@@ -80,6 +88,15 @@ class TransferNode(LoopNode):
                                        self.dynamics.actuator(self.setup.sample_period), self.dynamics.limits(),
                                        delay_profile, loss)
         self.unobserved = 0  # adaptive predictor: samples whose actuator displacement was not there in time
+        #: test option: commands delivered out of order (loss.reorder_probability); and the resequencer that puts
+        #: commands arriving ahead back in order (loss.resequence_depth > 0; 0: each is rejected)
+        self.reordering = sample_reordering(self.options)
+        depth = int(self.options["loss.resequence_depth"])
+        self.resequencer: Resequencer[tuple[float, float, float]] | None = None
+        if depth > 0:
+            self.resequencer = Resequencer(depth)
+        self.clock_jump_ns = round(float(self.options["fault.clock_jump_s"]) * NS)  # test option (real time)
+        self.clock_jump_at_tick = round(float(self.options["fault.clock_jump_at_s"]) / self.setup.sample_period)
         self.delay_ns = round(self.setup.delay * 1e9)
         self.publisher = self.raw_publisher(ACTUATOR_COMMAND)
         self.probe_forward = self.publisher
@@ -103,7 +120,11 @@ class TransferNode(LoopNode):
         if self.monitor is not None:
             self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
             self.loop.serve(Trigger, SAFETY_RESET, self._on_reset)
-        self._publish_safety_status(DiagnosticStatus.OK, "armed" if self.monitor is not None else "safety disabled")
+        self.stop_frame = SAFE_STOP_FRAME_ID  # the frame of the ramp once one runs (DISARM_FRAME_ID after a deactivate)
+        if self.latched is not None:
+            self._publish_safety_status(DiagnosticStatus.ERROR, f"stopped (latched): {self.latched.reason}")
+        else:
+            self._publish_safety_status(DiagnosticStatus.OK, "armed" if self.monitor is not None else "safety disabled")
 
     def _on_command(self, data: bytes) -> None:
         h = self.sample_period_ns
@@ -121,6 +142,8 @@ class TransferNode(LoopNode):
             return
         batch = self.take_batch(data, INTERFACE_COMMAND, ("positions", "velocities", "accelerations"))
         if batch is None:
+            if self.end_seen:
+                self._flush_reordering()
             return
         assert batch.positions is not None and batch.velocities is not None and batch.accelerations is not None
         if self.epoch_ns is None:
@@ -136,6 +159,32 @@ class TransferNode(LoopNode):
             self._release_up_to(self.pushed + self.transfer.lookahead)
 
     def _push(self, index: int, position: float, velocity: float, acceleration: float) -> bool:
+        """Command ``index`` as it arrived: through the injected reordering and the resequencer (when set) into
+        ``_push_in_order`` (False: stop handling this message)."""
+        if self.reordering is None and self.resequencer is None:
+            return self._push_in_order(index, position, velocity, acceleration)
+        if self.reordering is None:
+            return self._resequence(index, (position, velocity, acceleration))
+        arrivals = self.reordering.deliver(index, (position, velocity, acceleration))
+        return all(self._resequence(i, values) for i, values in arrivals)
+
+    def _resequence(self, index: int, values: tuple[float, float, float]) -> bool:
+        if self.resequencer is None or self.ramp is not None:
+            return self._push_in_order(index, *values)
+        ready = self.resequencer.accept(index, values)
+        if ready is None:  # repeated, older or too far ahead: rejected and counted there
+            return self._push_in_order(index, *values)
+        return all(self._push_in_order(i, *v) for i, v in ready)
+
+    def _flush_reordering(self) -> None:
+        """The end marker came: a command the injected reordering still holds back is delivered now."""
+        if self.reordering is not None:
+            for index, values in self.reordering.flush():
+                self._resequence(index, values)
+            if self.stepped:
+                self._release_up_to(self.pushed + self.transfer.lookahead)
+
+    def _push_in_order(self, index: int, position: float, velocity: float, acceleration: float) -> bool:
         """Command ``index`` into the delay line (False: stop handling this message). Rejected and counted: a
         repeated or older one (out_of_order), one ahead of the next expected (missing); checked against the
         limits first; after an emergency stop only checked (for the reset's condition), never forwarded."""
@@ -195,11 +244,32 @@ class TransferNode(LoopNode):
     def _emergency_stop(self, trip: Trip) -> None:
         """Latched: stop forwarding, ramp the actuator to the safe position, say why (module doc)."""
         self.failure = self.failure or trip.reason
+        self.latched = trip
         self.get_logger().error(trip.reason)
         values = {"kind": trip.kind, "sample": trip.sample, "value": trip.value, "limit": trip.limit,
                   "safe_position": self.safety.safe_position}
         self._publish_safety_status(DiagnosticStatus.ERROR, trip.reason, values)
         self.diagnostics.publish(DiagnosticStatus.ERROR, trip.reason, values)
+        self._start_ramp(SAFE_STOP_FRAME_ID)
+
+    def on_stop_request(self) -> None:
+        """A lifecycle deactivate during the run: the same ramp to the safe position (frame rtds/disarm), not
+        latched (a deliberate stop, no reset needed)."""
+        if self.ramp is not None:
+            return  # already stopping (an emergency stop)
+        values = {"safe_position": self.safety.safe_position, "sample": self.released}
+        self._publish_safety_status(DiagnosticStatus.WARN, "deactivated: the actuator ramps to safety.safe_position",
+                                    values)
+        self._start_ramp(DISARM_FRAME_ID)
+
+    def activation_refusal(self) -> str | None:
+        if self.latched is not None:
+            return f"the emergency stop is latched ({self.latched.reason}): call safety_reset first"
+        return None
+
+    def _start_ramp(self, frame_id: str) -> None:
+        """Stop forwarding; the actuator from where it is to rest at safety.safe_position (SafeRamp)."""
+        self.stop_frame = frame_id
         h = self.setup.sample_period
         start = self.last_output._replace(time_s=self.released * h)
         self.ramp = SafeRamp(start, self.safety.safe_position, self.safety.ramp_duration)
@@ -209,7 +279,7 @@ class TransferNode(LoopNode):
             points = [self.ramp.at((first + i) * h) for i in range(count)]
             self._publish(first, np.array([p.displacement_m for p in points]),
                           np.array([p.velocity_m_per_s for p in points]),
-                          np.array([p.acceleration_m_per_s2 for p in points]), SAFE_STOP_FRAME_ID)
+                          np.array([p.acceleration_m_per_s2 for p in points]), frame_id)
             self.released += count
             self.last_output = points[-1]
 
@@ -218,11 +288,16 @@ class TransferNode(LoopNode):
         condition = None
         if self.ramp is not None and not self.ramp.done(self.released * self.setup.sample_period):
             condition = "the safe ramp is still running"
-        trip = self.monitor.trip
-        silent = self._silent_peer() if condition is None and trip is not None and trip.kind == WATCHDOG else None
+        trip = self.monitor.trip or self.latched
+        silent = self._silent_peer() if condition is None and trip is not None and trip.kind == WATCHDOG \
+            and self.running else None  # after the run every peer is silent
         if silent is not None:
             condition = f"{silent} is still silent"
         accepted, message = self.monitor.reset(condition)
+        if accepted and trip is not None and self.monitor.trip is None:  # a trip of an earlier run: rebuilt since
+            message = f"reset accepted (was: {trip.reason})"
+        if accepted:
+            self.latched = None
         if accepted and trip is not None:
             self._publish_safety_status(DiagnosticStatus.WARN, "reset: armed for the next run; this run stays "
                                         f"stopped (it was stopped by: {trip.reason})")
@@ -292,22 +367,29 @@ class TransferNode(LoopNode):
     def run(self) -> int:
         if not self.wait_for_peers([self.publisher], [INTERFACE_COMMAND]):
             self.report({})
-            return 1
+            return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         started = time.perf_counter()
         values: dict[str, Any] = {}
         if self.stepped:
             self.serve_until_end()
+            if self.ramp is None and self.upstream_aborted:
+                self._stop_or_fail(FAULT, self.released, ABORTED)
             if self.ramp is None and self.failure is not None and self.monitor is not None:
                 self._stop_or_fail(FAULT, self.released, self.failure)  # e.g. no input: the actuator to safety
         else:
             values = self._run_realtime()
         if self.ramp is not None:
             self._serve_while_stopped()
+        if self.monitor is not None:
+            self.monitor.stream_ended()
         self.publish_end(self.publisher)
         values.update({
             "mode": self.options["mode"], "released": self.released, "injected_delay_s": self.setup.delay,
             "rejected": self.rejected, "missing": self.missing, "out_of_order": self.out_of_order,
             "late": self.late, "wall_time_s": time.perf_counter() - started,
+            "reordered": self.reordering.swapped if self.reordering is not None else 0,
+            "resequenced": self.resequencer.resequenced if self.resequencer is not None else 0,
+            "clock_jump_s": self.clock_jump_ns / NS,
             "compensation_order": self.dynamics.prediction_order,
             "actuator_time_constant_s": self.dynamics.actuator_time_constant_s,
             "actuator_servo_natural_frequency_rad_per_s": self.dynamics.servo_natural_frequency_rad_per_s,
@@ -358,9 +440,11 @@ class TransferNode(LoopNode):
         self.warm_up(self._exercise_delay_line)
         scheduling = self.enter_realtime_scheduling()
         while self.epoch_ns is None:
-            if not self.loop.spin_once(0.1) or (self.end_seen and self.epoch_ns is None):
+            if not self.loop.spin_once(0.1) or (self.end_seen and self.epoch_ns is None) or self.stop_requested:
                 return {}  # shut down, or the run ended before its first command
         timer = TickTimer(self, self.epoch_ns)
+        if self.clock_jump_ns:
+            timer.step_clock(self.clock_jump_at_tick, self.clock_jump_ns)
         held = Command(0.0, 0.0, 0.0, 0.0)
         k = 1
         gc.disable()  # no collector pauses inside the deadline loop
@@ -372,15 +456,19 @@ class TransferNode(LoopNode):
         # After the end marker, the samples up to the MSD's last one that are still due (the node ran late)
         # are released too, each at its deadline or at once if that has passed. After an emergency stop the
         # ticks carry the safe ramp until it is done.
-        while self.failure is None or (self.ramp is not None and not self.ramp.done((k - 1) * h)):
+        while (self.failure is None and self.ramp is None) or (self.ramp is not None
+                                                                and not self.ramp.done((k - 1) * h)):
             if self.ramp is None and self.end_seen and k > self.pushed:
+                if self.upstream_aborted:  # the MSD's run failed: the actuator goes to safety
+                    self._stop_or_fail(FAULT, k, ABORTED)
+                    continue
                 break
             if timer.wait(k) is None:
                 break
             if self.ramp is not None:
                 command = self.ramp.at(k * h)
                 self._publish(k, np.array([command.displacement_m]), np.array([command.velocity_m_per_s]),
-                              np.array([command.acceleration_m_per_s2]), SAFE_STOP_FRAME_ID)
+                              np.array([command.acceleration_m_per_s2]), self.stop_frame)
                 self.last_output, self.released = command, k
                 k += 1
                 continue
