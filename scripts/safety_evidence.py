@@ -66,7 +66,8 @@ def ring_peer(node: str, fuzz: int) -> dict[str, Any]:
 def experiment(out: Path, *arguments: str) -> dict[str, Any]:
     subprocess.run([str(EXPERIMENT), *arguments, "--out", str(out), "--json"], capture_output=True, text=True,
                    timeout=400)
-    summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
+    single = out / "summary.json"  # one run; several (--runs): runs.json
+    summary: dict[str, Any] = json.loads((single if single.exists() else out / "runs.json").read_text())
     return summary
 
 
