@@ -74,6 +74,9 @@ SPECS = (
 )
 
 
+READY_TIMEOUT_S = 10.0  # how long the "ready" status waits for a /diagnostics reader (a runner)
+
+
 class AnalysisNode(Node):
     def __init__(self) -> None:
         super().__init__("analysis_node")
@@ -255,6 +258,13 @@ class AnalysisNode(Node):
         self.spectrum_publisher.publish(message)
 
     def run(self) -> int:
+        # "ready": a runner that started this observer first starts the loop once it has it (a stepped run can be
+        # over within a second, before a late observer has matched anything)
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while self.diagnostics.subscription_count() < 1 and time.monotonic() < deadline and self.context.ok():
+            time.sleep(0.01)
+        self.diagnostics.publish(DiagnosticStatus.OK, "ready", {})
+        self.diagnostics.wait_for_all_acked(2.0)
         period = float(self.options["publish_period_s"])
         next_publish = time.monotonic() + period
         idle = float(self.options["idle_timeout_s"])

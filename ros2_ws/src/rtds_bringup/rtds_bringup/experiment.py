@@ -47,6 +47,7 @@ ANALYSIS_NICE = 10  # niceness of analysis_node started by --online-analysis
 END_WAIT_S = 5.0  # after the last final status: wait at most this long for the loop topics' end markers
 FAULT_WAIT_S = 15.0  # after a node died without reporting: how long the others get to stop and exit by themselves
 END_GRACE_S = 0.3  # then record until nothing arrived for this long
+ANALYSIS_READY_TIMEOUT_S = 30.0  # --online-analysis: how long the loop waits for analysis_node's "ready"
 
 
 class UsageError(Exception):
@@ -333,12 +334,15 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         for status in message.status:
             name = status.name.rsplit("/", 1)[-1]
             level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
+            if name == ANALYSIS_NODE[1] and status.message == "ready":
+                analysis_ready.append(True)
             if status.message == "finished" or level >= 2 or status.message.startswith("deactivated"):
                 values = {kv.key: kv.value for kv in status.values}
                 run.recording.statuses[name] = {"level": str(level), "message": status.message, **values}
                 if managed:  # every final status, in order (a node restarted within a run reports twice)
                     run.recording.notes.setdefault("statuses_seen", []).append([name, str(level), status.message])
 
+    analysis_ready: list[bool] = []  # analysis_node said "ready" (it is started first and waited for)
     loop.subscribe_raw(DiagnosticArray, DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
     processes: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
@@ -349,8 +353,15 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     recording_scheduling = "other"  # the recorder's own scheduling policy while it records
     limit = timeout_s if timeout_s is not None else 60.0 + (3.0 * duration if mode == "realtime" else 600.0)
     try:
-        started_nodes = (NODES + ((ANALYSIS_NODE,) if online_analysis else ())) if not attach else ()
+        first_run = new_run(out if runs == 1 else out / "run_01", 1)  # recording from the first process on
+        current[:] = [first_run]
+        done.append(first_run)
+        # the online analysis first: the loop starts once it is ready (a stepped run can be over within a second)
+        started_nodes = (((ANALYSIS_NODE,) if online_analysis else ()) + NODES) if not attach else ()
         for package, name in started_nodes:
+            if name != ANALYSIS_NODE[1] and online_analysis and not analysis_ready:
+                loop.spin_until(lambda: bool(analysis_ready) or processes[ANALYSIS_NODE[1]].poll() is not None,
+                                ANALYSIS_READY_TIMEOUT_S)
             logs[name] = out / f"{name}.log"
             managed_node = managed and (package, name) != ANALYSIS_NODE
             with logs[name].open("wb") as log:
@@ -379,10 +390,11 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             loop.spin_until(lambda: all(sub.get_publisher_count() >= len(names) for sub in diagnostics), 10.0)
         expected = len(NODES) + int(online_analysis)
         for index in range(1, runs + 1):
-            run = new_run(out if runs == 1 else out / f"run_{index:02d}", index)
+            run = first_run if index == 1 else new_run(out / f"run_{index:02d}", index)
             run.recording.scheduling = recording_scheduling
             current[:] = [run]
-            done.append(run)
+            if run is not first_run:
+                done.append(run)
             if manager is not None:  # downstream first: a node's peers have rebuilt their run before it starts
                 order = list(reversed(names))
                 if index > 1 and reset_between_runs:
