@@ -7,7 +7,7 @@
   heartbeatPeriod: a reliable writer announces what it has (and so resends what a reader missed) every 100 ms instead
   of Fast DDS's default 3 s. A reader that matches its writer a little after the writer's first samples (each DDS
   endpoint discovers its peer on its own) otherwise waits up to 3 s for them: measured here, a graph's start-up
-  handshake took 3-6 s with the default and 0.2-1 s with this (BENCHMARKS.md, start-up). At 100 ms it costs a few
+  handshake took 3.7 s with the default and 0.11 s with this (medians; BENCHMARKS.md row 6s). At 100 ms it costs a few
   small messages per second per writer; samples lost on a real network are also resent 30x sooner.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
