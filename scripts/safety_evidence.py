@@ -211,12 +211,22 @@ def plot_disarm(actuator: Any, path: Path) -> None:
     x = np.asarray(actuator.index[window]) - actuator.index[first]
     y = np.asarray(actuator.value[window]) * 1e3
     ramp = np.asarray([bool(f) for f in actuator.frame[window]])
+    plot_actuator_stop(x, y, ramp, "actuator: safe ramp (frame rtds/disarm)",
+                       [(0.0, ":", "lifecycle deactivate of transfer_node")], "samples after the deactivate (1 kHz)",
+                       "transfer_node deactivated mid-run: the actuator ramps to rest, no latch, the next run starts",
+                       path)
+
+
+def plot_actuator_stop(x: Any, y: Any, ramp: Any, ramp_label: str, marks: list[tuple[float, str, str]],
+                       xlabel: str, title: str, path: Path) -> None:
+    """The actuator (mm) against samples: forwarded commands, then the ramp in red; vertical marks (x, style,
+    label)."""
     figure, axis = plt.subplots(figsize=(9, 4))
     axis.plot(x[~ramp], y[~ramp], lw=1.0, label="actuator: delayed MSD command")
-    axis.plot(x[ramp], y[ramp], "r", lw=1.6, label="actuator: safe ramp (frame rtds/disarm)")
-    axis.axvline(0, color="k", lw=0.8, ls=":", label="lifecycle deactivate of transfer_node")
-    axis.set(xlabel="samples after the deactivate (1 kHz)", ylabel="actuator displacement (mm)",
-             title="transfer_node deactivated mid-run: the actuator ramps to rest, no latch, the next run starts")
+    axis.plot(x[ramp], y[ramp], "r", lw=1.6, label=ramp_label)
+    for position, style, label in marks:
+        axis.axvline(position, color="k", lw=0.8, ls=style, label=label)
+    axis.set(xlabel=xlabel, ylabel="actuator displacement (mm)", title=title)
     axis.legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=120)
@@ -247,20 +257,14 @@ def plot_kill(samples: dict[str, Any], path: Path) -> None:
     command, actuator = samples["/interface_command"], samples["/actuator_command"]
     last = command.index[-1]
     window = [i for i, k in enumerate(actuator.index) if last - 300 <= k <= last + 400]
-    figure, axis = plt.subplots(figsize=(9, 4))
     x = np.asarray(actuator.index)[window] - last
     y = np.asarray(actuator.value)[window] * 1e3
     ramp = np.asarray([actuator.frame[i] == "rtds/safe_stop" for i in window])
-    axis.plot(x[~ramp], y[~ramp], lw=1.0, label="actuator: delayed MSD command")
-    axis.plot(x[ramp], y[ramp], "r", lw=1.6, label="actuator: safe ramp to 0")
-    axis.axvline(0, color="k", lw=0.8, ls=":", label="last command of the killed msd_node")
-    axis.axvline(WATCHDOG_S * 1e3, color="k", lw=0.8, ls="--", label="watchdog (0.25 s)")
-    axis.set(xlabel="samples after the last MSD command (1 kHz)", ylabel="actuator displacement (mm)",
-             title="msd_node SIGKILLed in a real-time run: the transfer node stops the actuator")
-    axis.legend(fontsize=7)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
+    plot_actuator_stop(x, y, ramp, "actuator: safe ramp to 0",
+                       [(0.0, ":", "last command of the killed msd_node"),
+                        (WATCHDOG_S * 1e3, "--", "watchdog (0.25 s)")],
+                       "samples after the last MSD command (1 kHz)",
+                       "msd_node SIGKILLed in a real-time run: the transfer node stops the actuator", path)
 
 
 def tables(evidence: dict[str, Any]) -> str:
