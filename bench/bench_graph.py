@@ -365,12 +365,26 @@ def run_nodes(preset: str, overrides: list[str], timeout_s: float, logdir: Path,
             "hung": [name for name, code in codes.items() if code is None], "domain": domain, "load": load.finish()}
 
 
+#: the largest delay of the throughput runs (section 5, equation units): the loop is stable up to it (tau = 0.2
+#: is the issue's periodic case); tau = 1.0 (d = 1000 at h = 1e-3) grows, and transfer_node's instability guard
+#: stops such a run within 5 000 samples (as it should), so it would not measure a whole run
+MAX_STABLE_DELAY = 0.2
+
+
+def throughput_step(delay_samples: int) -> tuple[float, float]:
+    """(sample period h, delay tau = d h) of a stepped run with d samples in flight: h = 1e-3 while tau <= 0.2,
+    else the h that makes tau = 0.2 (d = 1000: h = 2e-4). Both as exact decimals."""
+    if delay_samples * SAMPLE_PERIOD <= MAX_STABLE_DELAY:
+        return SAMPLE_PERIOD, delay_samples / 1000.0  # d / 1000 is the exact decimal of d h
+    return MAX_STABLE_DELAY / delay_samples, MAX_STABLE_DELAY
+
+
 def stepped_overrides(delay_samples: int, samples: int, sensors: bool) -> list[str]:
-    delay = delay_samples / 1000.0  # h = 1e-3; d / 1000 is the exact decimal of d h
-    duration = samples / 1000.0
+    sample_period, delay = throughput_step(delay_samples)
+    duration = samples * sample_period
     return ["-p", "mode:=stepped", "-p", f"duration_s:={duration!r}", "-p", "min_subscribers:=1",
             "-p", "units:=equation", "-p", f"equation.delay:={delay!r}", "-p", "beam_model:=single_mode",
-            "-p", f"sample_period_s:={SAMPLE_PERIOD!r}", "-p", f"publish_sensor_topics:={str(sensors).lower()}"]
+            "-p", f"sample_period_s:={sample_period!r}", "-p", f"publish_sensor_topics:={str(sensors).lower()}"]
 
 
 LOST: dict[str, int] = {"runs": 0, "msd_status_lost": 0, "other_status_lost": 0, "hung_after_end": 0}
@@ -435,13 +449,25 @@ def runner_stepped(delay_samples: int, samples: int, out: Path, attempts: int = 
     """One stepped runner run; repeated on the next domain (up to ``attempts``) when it did not finish cleanly
     (the runner's graph has no namespace, so another graph on the same domain would disturb it)."""
     result: dict[str, Any] = {}
+    sample_period, delay = throughput_step(delay_samples)
+    extra = [] if sample_period == SAMPLE_PERIOD else ["--sample-period", repr(sample_period)]
     for attempt in range(attempts):
-        result = run_runner("paper_section5", delay_samples / 1000.0, "stepped", samples / 1000.0,
-                            out / f"attempt{attempt}", timeout_s=60.0 + samples / 200.0)
+        result = run_runner("paper_section5", delay, "stepped", samples * sample_period,
+                            out / f"attempt{attempt}", timeout_s=60.0 + samples / 200.0, extra=extra)
         result["attempts"] = attempt + 1
         if result.get("ok") and math.isfinite(result["samples_per_s"]):
             break
     return result
+
+
+def _failure(result: dict[str, Any]) -> str:
+    """Why a run was not clean: its error, else the first node status that is not "finished"."""
+    if "error" in result:
+        return str(result["error"])
+    for name, status in (result.get("nodes") or {}).items():
+        if status.get("message") != "finished":
+            return f"{name}: {status.get('message')}"
+    return "not ok"
 
 
 def _samples_per_s(result: dict[str, Any]) -> float:
@@ -561,9 +587,9 @@ def part_throughput(settings: Settings, work: Path) -> dict[str, Any]:
                     result = runner_stepped(d, n, work / f"throughput_runner_d{d}_{repeat}")
                 else:
                     result = nodes_stepped(d, n, key.endswith("on"), work / f"throughput_{key}_d{d}_{repeat}")
-                if not result.get("ok"):
-                    failures.append(f"{key} d={d} repeat {repeat}: {result.get('error', 'not ok')}")
-                table[key].setdefault(str(d), []).append(result["samples_per_s"])
+                if not result.get("ok"):  # its samples/s is not a whole run's: not counted (n/a)
+                    failures.append(f"{key} d={d} repeat {repeat}: {_failure(result)}")
+                table[key].setdefault(str(d), []).append(result["samples_per_s"] if result.get("ok") else math.nan)
             print(f"[bench_graph] throughput d={d} repeat {repeat + 1}: "
                   + ", ".join(f"{k} {table[k][str(d)][-1]:.0f}/s" for k in table), file=sys.stderr, flush=True)
     return {"samples_per_s": table, "samples": {str(d): n for d, n in settings.throughput_samples.items()},
@@ -660,8 +686,8 @@ def machine_floor(duration_s: float, work: Path, priority: int = 20) -> dict[str
 
 def _realtime_figures(result: dict[str, Any]) -> dict[str, Any]:
     figures: dict[str, Any] = {"ok": bool(result.get("ok")), "load": result.get("load", {})}
-    if "error" in result:
-        figures["error"] = result["error"]
+    if not figures["ok"]:
+        figures["error"] = _failure(result)
     nodes = result.get("nodes", {}) or {}
     for node, keys in REALTIME_KEYS.items():
         values = nodes.get(node, {})
@@ -848,7 +874,11 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
             "**Samples/s against the delay d (samples)**, median of "
             f"{len(next(iter(table['nodes_sensors_off'].values())))} runs per cell (runs of "
             + ", ".join(f"{n} samples at d = {d}" for d, n in throughput["samples"].items())
-            + "). Goal: >= 20000 samples/s for d >= 100.",
+            + "; h = 1e-3 and tau = d h up to d = 200, "
+            + ", ".join(f"h = {throughput_step(d)[0]:g} at d = {d}" for d in DELAYS
+                        if throughput_step(d)[0] != SAMPLE_PERIOD)
+            + f" so that tau = {MAX_STABLE_DELAY:g}: with tau = 1.0 the section-5 loop grows and the safety monitor "
+            "stops it). A run that did not finish cleanly is not counted (n/a). Goal: >= 20000 samples/s for d >= 100.",
             "",
             "| d | " + " | ".join(labels.values()) + " |",
             "|---|" + "---|" * len(labels),

@@ -370,6 +370,7 @@ class TransferNode(LoopNode):
             return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         started = time.perf_counter()
         values: dict[str, Any] = {}
+        timing: tuple[TickTimer, str] | None = None
         if self.stepped:
             self.serve_until_end()
             if self.ramp is None and self.upstream_aborted:
@@ -377,12 +378,16 @@ class TransferNode(LoopNode):
             if self.ramp is None and self.failure is not None and self.monitor is not None:
                 self._stop_or_fail(FAULT, self.released, self.failure)  # e.g. no input: the actuator to safety
         else:
-            values = self._run_realtime()
+            timing = self._run_realtime()
         if self.ramp is not None:
             self._serve_while_stopped()
         if self.monitor is not None:
             self.monitor.stream_ended()
+        # the end marker first: the beam's watchdog allows one watchdog period after the last sample, and the
+        # tick statistics of a long run take longer than that (17 ms for 60 000 ticks)
         self.publish_end(self.publisher)
+        if timing is not None:
+            values = {**timing[0].summary(), "scheduling": timing[1]}
         values.update({
             "mode": self.options["mode"], "released": self.released, "injected_delay_s": self.setup.delay,
             "rejected": self.rejected, "missing": self.missing, "out_of_order": self.out_of_order,
@@ -436,12 +441,14 @@ class TransferNode(LoopNode):
         if actuator is not None:
             actuator.step(Command(0.0, 0.0, 0.0, 0.0))
 
-    def _run_realtime(self) -> dict[str, Any]:
+    def _run_realtime(self) -> tuple[TickTimer, str] | None:
+        """The deadline loop; its timer (for the statistics) and the scheduling it ran with, None when the run
+        never started."""
         self.warm_up(self._exercise_delay_line)
         scheduling = self.enter_realtime_scheduling()
         while self.epoch_ns is None:
             if not self.loop.spin_once(0.1) or (self.end_seen and self.epoch_ns is None) or self.stop_requested:
-                return {}  # shut down, or the run ended before its first command
+                return None  # shut down, or the run ended before its first command
         timer = TickTimer(self, self.epoch_ns)
         if self.clock_jump_ns:
             timer.step_clock(self.clock_jump_at_tick, self.clock_jump_ns)
@@ -511,7 +518,7 @@ class TransferNode(LoopNode):
             self.released = k
             k += 1
         gc.enable()
-        return {**timer.summary(), "scheduling": scheduling}
+        return timer, scheduling
 
     def _stop_or_fail(self, kind: str, k: int, detail: str) -> None:
         """An emergency stop (safety on) or a plain failure (safety off: nothing is ramped)."""
