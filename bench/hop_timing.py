@@ -35,13 +35,13 @@ HOOK = textwrap.dedent('''
     def _patch_runtime(runtime):
         subscribe = runtime.LeanLoop._subscribe
 
-        def _subscribe(self, msg_type, topic, handler, with_info, qos):
+        def _subscribe(self, msg_type, topic, handler, with_info, qos, *rest):
             def timed(*args):
                 start = _current[0] = time.perf_counter()
                 handler(*args)
                 _stats["handler"].append(time.perf_counter() - start)
                 _current[0] = None
-            return subscribe(self, msg_type, topic, timed, with_info, qos)
+            return subscribe(self, msg_type, topic, timed, with_info, qos, *rest)
         runtime.LeanLoop._subscribe = _subscribe
 
     def _patch_publisher(module):

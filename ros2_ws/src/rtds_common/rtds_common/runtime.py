@@ -112,14 +112,18 @@ class LeanLoop:
         self._node = node
         # (subscription, handler, whether the handler also takes the message info)
         self._subscriptions: list[tuple[Any, Callable[..., None], bool]] = []
+        self._polled: list[tuple[Any, Callable[..., None], bool]] = []  # subscriptions that do not wake the loop
         self._guard = SignalHandlerGuardCondition(context=node.context)
         self._wait_set: Any = None
         self._services: list[tuple[Any, Callable[[Any, Any], Any]]] = []  # (rclpy Service, handler)
         self._closed = False
 
-    def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS) -> None:
-        """Subscribe (loop QoS unless given); ``handler`` gets the CDR bytes of each message."""
-        self._subscribe(msg_type, topic, handler, False, qos)
+    def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS,
+                      wake: bool = True) -> None:
+        """Subscribe (loop QoS unless given); ``handler`` gets the CDR bytes of each message. ``wake=False``: its
+        messages do not wake the loop; they are taken at every wake-up (a message of another subscription, a
+        service request or the timeout), before anything else is handled."""
+        self._subscribe(msg_type, topic, handler, False, qos, wake)
 
     def subscribe_raw_with_info(self, msg_type: Any, topic: str, handler: RawInfoHandler,
                                 qos: QoSProfile = LOOP_QOS) -> None:
@@ -128,9 +132,9 @@ class LeanLoop:
         self._subscribe(msg_type, topic, handler, True, qos)
 
     def _subscribe(self, msg_type: Any, topic: str, handler: Callable[..., None], with_info: bool,
-                   qos: QoSProfile) -> None:
+                   qos: QoSProfile, wake: bool = True) -> None:
         subscription = self._node.create_subscription(msg_type, topic, lambda _msg: None, qos, raw=True)
-        self._subscriptions.append((subscription, handler, with_info))
+        (self._subscriptions if wake else self._polled).append((subscription, handler, with_info))
         self._wait_set = None
 
     def serve(self, srv_type: Any, name: str, handler: Callable[[Any, Any], Any]) -> None:
@@ -148,7 +152,8 @@ class LeanLoop:
 
     def inputs_matched(self) -> bool:
         """Every subscription has matched at least one writer (DDS reader-side match, not the graph cache)."""
-        return all(subscription.get_publisher_count() >= 1 for subscription, _, _ in self._subscriptions)
+        return all(subscription.get_publisher_count() >= 1
+                   for subscription, _, _ in self._subscriptions + self._polled)
 
     def spin_once(self, timeout_s: float) -> bool:
         """Wait up to timeout_s; handle every available message. False once shutdown was requested."""
@@ -159,36 +164,45 @@ class LeanLoop:
                                             self._node.context.handle)
         wait_set = self._wait_set
         wait_set.clear_entities()
+        # entity i of a kind is the i-th one added: readiness is asked by index (no lists of pointers per wait)
         for subscription, _, _ in self._subscriptions:
             wait_set.add_subscription(subscription.handle)
         for service, _ in self._services:
             wait_set.add_service(service.handle)
         wait_set.add_guard_condition(self._guard.handle)
         wait_set.wait(max(0, int(timeout_s * 1e9)))
-        if self._guard.handle.pointer in wait_set.get_ready_entities("guard_condition"):
+        if wait_set.is_ready("guard_condition", 0):
             return False
+        for subscription, handler, with_info in self._polled:
+            self._take_all(subscription, handler, with_info)
         if self._services:
-            self._answer(set(wait_set.get_ready_entities("service")))
-        ready = set(wait_set.get_ready_entities("subscription"))
-        for subscription, handler, with_info in self._subscriptions:
-            if subscription.handle.pointer not in ready:
-                continue
-            while True:
-                taken = subscription.handle.take_message(subscription.msg_type, True)
-                if taken is None:
-                    break
-                if with_info:
-                    handler(taken[0], taken[1])
-                else:
-                    handler(taken[0])
-        return self._node.context.ok()
+            ready = [i for i in range(len(self._services)) if wait_set.is_ready("service", i)]
+            if ready:
+                self._answer(ready)
+        for index, (subscription, handler, with_info) in enumerate(self._subscriptions):
+            if wait_set.is_ready("subscription", index):
+                self._take_all(subscription, handler, with_info)
+        return True  # a shutdown meanwhile: the guard condition woke this wait, or the next call's check sees it
 
-    def _answer(self, ready: set[Any]) -> None:
-        for service, handler in self._services:
+    @staticmethod
+    def _take_all(subscription: Any, handler: Callable[..., None], with_info: bool) -> None:
+        handle, msg_type = subscription.handle, subscription.msg_type
+        while True:
+            taken = handle.take_message(msg_type, True)
+            if taken is None:
+                return
+            if with_info:
+                handler(taken[0], taken[1])
+            else:
+                handler(taken[0])
+
+    def _answer(self, ready: list[int]) -> None:
+        """Answer the requests of the services with these indices in ``_services``."""
+        services = self._services
+        for index in ready:
+            service, handler = services[index]
             if not any(alive is service for alive in self._node.services):
                 continue  # destroyed by an earlier handler (a lifecycle transition rebuilds a run's entities)
-            if service.handle.pointer not in ready:
-                continue
             while True:
                 taken = service.handle.service_take_request(service.srv_type.Request)
                 if taken is None or taken[1] is None:

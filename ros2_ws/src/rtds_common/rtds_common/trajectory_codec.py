@@ -19,7 +19,8 @@ from a template that the general path produced. Encoding: the template is the ge
 for that layout, so the bytes are the same by construction. Decoding: a message is decoded by a template
 only if all its constant bytes equal those of a message the general decoder parsed before (same length
 too), so it has the same layout and the general decoder would return the same batch; anything else goes
-through the general decoder. About 1-3 us per call instead of 15-50 us.
+through the general decoder. Each layout's pack and match are written out as straight-line code and compiled
+once (``_one_point_functions``, as ``collections.namedtuple`` does): about 1 us per call instead of 15-50 us.
 
 ``encode_one_point`` / ``decode_one_point`` are that fast path with plain floats and ints instead of numpy
 arrays (``OnePoint``): in the running graph, where each node wakes once per message with cold caches, the
@@ -163,6 +164,11 @@ class _OnePointTemplate:
     present: tuple[bool, bool, bool, bool]
     joint_name: str
     frame_id: str
+    #: ``pack(stamp_ns, offset_ns, position, velocity, acceleration, effort)``: the message (the absent fields'
+    #: arguments are ignored), None when a time does not fit int32 seconds
+    pack: typing.Callable[[int, int, float | None, float | None, float | None, float | None], bytes | None]
+    #: ``match(data)``: the point if data (of the template's length) has all the constant bytes, else None
+    match: typing.Callable[[bytes], OnePoint | None]
 
 
 def _one_point_template(message: bytes, point_offset: int, present: tuple[bool, bool, bool, bool],
@@ -196,8 +202,57 @@ def _one_point_template(message: bytes, point_offset: int, present: tuple[bool, 
     packer = struct.Struct("".join(fmt))
     if packer.size != len(message):  # layout and message disagree: never for messages of this schema
         raise AssertionError("one-point template does not cover the message")
-    return _OnePointTemplate(packer, tuple(args), tuple(variables), tuple(args[i] for i in constant_indices),  # type: ignore[misc]
-                             tuple(constant_indices), present, joint_name, frame_id)
+    constants = tuple(typing.cast(bytes, args[i]) for i in constant_indices)
+    pack, match = _one_point_functions(packer, len(args), variables, constant_indices, constants, present)
+    return _OnePointTemplate(packer, tuple(args), tuple(variables), constants, tuple(constant_indices), present,
+                             joint_name, frame_id, pack, match)
+
+
+def _one_point_functions(packer: struct.Struct, count: int, variables: list[int], constant_indices: list[int],
+                         constants: tuple[bytes, ...], present: tuple[bool, bool, bool, bool]) -> tuple[
+        typing.Callable[[int, int, float | None, float | None, float | None, float | None], bytes | None],
+        typing.Callable[[bytes], OnePoint | None]]:
+    """The template's pack and match as straight-line code for its layout, written out and compiled once (as
+    ``collections.namedtuple`` does): the message is one ``struct`` call plus a few assignments, with no loop
+    over the fields and no lists (in the running graph each node wakes with cold caches, where every
+    bytecode counts; bench/hop_timing.py). The same bytes and values as the loops they replace."""
+    names = [f"_{i}" for i in range(count)]
+    fields = ("position", "velocity", "acceleration", "effort")
+    slot_of = {}
+    for number, (field, has) in enumerate(zip(fields, present, strict=True)):
+        if has:
+            slot_of[field] = names[variables[2 + sum(present[:number])]]
+    last = 2 + sum(present)
+    stamp = f"{names[variables[0]]} * NS + {names[variables[1]]}"
+    offset = f"{names[variables[last]]} * NS + {names[variables[last + 1]]}"
+    pack_args = list(names)
+    for i, constant in enumerate(constant_indices):
+        pack_args[constant] = f"C[{i}]"
+    pack_args[variables[0]], pack_args[variables[1]] = "sec", "nanosec"
+    for field in slot_of:
+        pack_args[names.index(slot_of[field])] = field
+    pack_args[variables[last]], pack_args[variables[last + 1]] = "point_sec", "point_nanosec"
+    unpacked = ", ".join(names) + ("," if count == 1 else "")
+    kept = ", ".join(names[i] for i in constant_indices) + ("," if len(constant_indices) == 1 else "")
+    source = f"""
+def pack(stamp_ns, offset_ns, position, velocity, acceleration, effort):
+    sec, nanosec = divmod(stamp_ns, NS)
+    point_sec, point_nanosec = divmod(offset_ns, NS)
+    if not (LOW <= point_sec <= HIGH and LOW <= sec <= HIGH):
+        return None
+    return PACK({", ".join(pack_args)})
+
+def match(data):
+    {unpacked} = UNPACK(data)
+    if ({kept}) != C:
+        return None
+    return POINT({stamp}, {offset}, {", ".join(slot_of.get(field, "None") for field in fields)})
+"""
+    namespace: dict[str, typing.Any] = {"NS": NANOSECONDS_PER_SECOND, "LOW": _INT32_MIN, "HIGH": _INT32_MAX,
+                                        "PACK": packer.pack, "UNPACK": packer.unpack, "C": constants,
+                                        "POINT": OnePoint}
+    exec(compile(source, f"<one-point template {packer.format}>", "exec"), namespace)
+    return namespace["pack"], namespace["match"]
 
 
 _ENCODE_TEMPLATES: dict[tuple[tuple[bool, bool, bool, bool], str, str], _OnePointTemplate] = {}
@@ -259,7 +314,9 @@ def encode_one_point(stamp_ns: int, offset_ns: int, joint_name: str, position: f
                      velocity: float | None = None, acceleration: float | None = None,
                      effort: float | None = None, frame_id: str = "") -> bytes:
     """``encode_trajectory`` of one point from plain numbers (the same bytes, without numpy)."""
-    packed = _pack_one_point(stamp_ns, offset_ns, joint_name, [position, velocity, acceleration, effort], frame_id)
+    template = _encode_template((position is not None, velocity is not None, acceleration is not None,
+                                 effort is not None), joint_name, frame_id)
+    packed = template.pack(stamp_ns, offset_ns, position, velocity, acceleration, effort)
     if packed is not None:
         return packed
     one = np.array([offset_ns], dtype=np.int64)
@@ -272,24 +329,9 @@ def _pack_one_point(stamp_ns: int, offset_ns: int, joint_name: str, values: list
                     frame_id: str) -> bytes | None:
     """The one-point template packed with these values (FIELDS order, None = absent); None when a time
     does not fit the message's int32 seconds (the general path then raises the error)."""
-    sec, nanosec = divmod(stamp_ns, NANOSECONDS_PER_SECOND)
-    point_sec, point_nanosec = divmod(offset_ns, NANOSECONDS_PER_SECOND)
-    if not (_INT32_MIN <= point_sec <= _INT32_MAX and _INT32_MIN <= sec <= _INT32_MAX):
-        return None
     template = _encode_template((values[0] is not None, values[1] is not None, values[2] is not None,
                                  values[3] is not None), joint_name, frame_id)
-    args = list(template.args)
-    variables = template.variables
-    args[variables[0]] = sec
-    args[variables[1]] = nanosec
-    slot = 2
-    for value in values:
-        if value is not None:
-            args[variables[slot]] = value
-            slot += 1
-    args[variables[slot]] = point_sec
-    args[variables[slot + 1]] = point_nanosec
-    return template.struct.pack(*args)
+    return template.pack(stamp_ns, offset_ns, values[0], values[1], values[2], values[3])
 
 
 def _encode_general(
@@ -389,18 +431,9 @@ def _match_one_point(data: bytes) -> tuple[_OnePointTemplate, OnePoint] | None:
     if templates is None:
         return None
     for template in templates:
-        values = template.struct.unpack(data)
-        if tuple([values[i] for i in template.constant_indices]) != template.constants:
-            continue
-        v = [values[i] for i in template.variables]
-        fields: list[float | None] = [None, None, None, None]
-        slot = 2
-        for i, has in enumerate(template.present):
-            if has:
-                fields[i] = v[slot]
-                slot += 1
-        return template, OnePoint(v[0] * NANOSECONDS_PER_SECOND + v[1], v[slot] * NANOSECONDS_PER_SECOND + v[slot + 1],
-                                  fields[0], fields[1], fields[2], fields[3])
+        point = template.match(data)
+        if point is not None:
+            return template, point
     return None
 
 

@@ -118,7 +118,10 @@ class TransferNode(LoopNode):
         self.forces_checked = 0
         self.status_publisher = self.create_publisher(DiagnosticStatus, SAFETY_STATUS, LATCHED_QOS)
         if self.monitor is not None:
-            self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
+            # stepped: the forces are checked when the node wakes for the next command, before it moves the
+            # actuator again (nothing moves in between), so they need not wake it: one wake-up per sample
+            # instead of two (in real time the watchdog needs them as they come)
+            self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force, wake=not self.stepped)
             self.loop.serve(Trigger, SAFETY_RESET, self._on_reset)
         self.stop_frame = SAFE_STOP_FRAME_ID  # the frame of the ramp once one runs (DISARM_FRAME_ID after a deactivate)
         if self.latched is not None:
