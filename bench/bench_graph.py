@@ -467,7 +467,10 @@ def _failure(result: dict[str, Any]) -> str:
     for name, status in (result.get("nodes") or {}).items():
         if status.get("message") != "finished":
             return f"{name}: {status.get('message')}"
-    return "not ok"
+    reasons = [f"{name} exit {code}" for name, code in (result.get("exit_codes") or {}).items() if code]
+    reasons += [f"{name}'s final status not received" for name in result.get("missing_statuses", [])]
+    reasons += [f"{name} still running" for name in result.get("hung", [])]
+    return ", ".join(reasons) or "not ok"
 
 
 def _samples_per_s(result: dict[str, Any]) -> float:
