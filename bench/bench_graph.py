@@ -496,21 +496,25 @@ RING_WORK_US = 18.0
 def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
     """Ring and graph (d = 1), alternating: ring, graph without sensor topics, graph with them."""
     rings: list[dict[str, Any]] = []
-    graphs: dict[str, list[dict[str, Any]]] = {"sensors_off": [], "sensors_on": []}
-    variants: list[tuple[str, bool, Path | None]] = [("sensors_off", False, None), ("sensors_on", True, None)]
+    graphs: dict[str, list[dict[str, Any]]] = {"sensors_off": [], "sensors_on": [], "python_hops": []}
+    # (key, sensor topics, PYTHONPATH first, extra overrides); python_hops: stepped.compiled_hop:=false
+    variants: list[tuple[str, bool, Path | None, list[str]]] = [
+        ("sensors_off", False, None, []), ("sensors_on", True, None, []),
+        ("python_hops", False, None, ["-p", "stepped.compiled_hop:=false"])]
     if BASELINE is not None:
         graphs["baseline_sensors_off"] = []
-        variants.append(("baseline_sensors_off", False, BASELINE))
+        variants.append(("baseline_sensors_off", False, BASELINE, []))
     worked: list[dict[str, Any]] = []
     for pair in range(settings.ratio_pairs):
         rings.append(run_ring(settings.ring_round_trips))
         worked.append(run_ring(settings.ring_round_trips, work_us=RING_WORK_US))
-        for key, sensors, path in variants:
+        for key, sensors, path, overrides in variants:
             graphs[key].append(nodes_stepped(1, settings.ratio_samples, sensors, work / f"ratio_{key}_{pair}",
-                                             pythonpath=path))
+                                             pythonpath=path, extra_overrides=overrides))
         print(f"[bench_graph] ratio pair {pair + 1}: ring {rings[-1].get('mean_round_trip_us', math.nan):.0f} us, "
               f"graph {1e6 / graphs['sensors_off'][-1]['samples_per_s']:.0f} us (sensors off), "
-              f"{1e6 / graphs['sensors_on'][-1]['samples_per_s']:.0f} us (on)"
+              f"{1e6 / graphs['sensors_on'][-1]['samples_per_s']:.0f} us (on), "
+              f"{1e6 / graphs['python_hops'][-1]['samples_per_s']:.0f} us (Python hops)"
               + (f", baseline {1e6 / graphs['baseline_sensors_off'][-1]['samples_per_s']:.0f} us" if BASELINE else ""),
               file=sys.stderr, flush=True)
     ring_mean = [float(r.get("mean_round_trip_us", math.nan)) for r in rings]
@@ -832,7 +836,8 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         ring_p50 = median(ratio["ring_rtt_p50_us"])
         off = median(ratio["graph_sensors_off_period_us"])
         on = median(ratio["graph_sensors_on_period_us"])
-        r_off, r_on = ratio["ratio_sensors_off"], ratio["ratio_sensors_on"]
+        python_hops = median(ratio["graph_python_hops_period_us"])
+        r_off, r_on, r_python = ratio["ratio_sensors_off"], ratio["ratio_sensors_on"], ratio["ratio_python_hops"]
         lines += [
             "**One-sample delay against a bare ring** (`equation.delay = 0.001`, d = 1: every sample is one full "
             "round trip msd -> transfer -> beam -> msd). The ring (`bench/ring_peer.py`) is three processes with "
@@ -840,33 +845,38 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
             "forwarded unchanged); its figure is its wall time / round trips (like the graph's samples/s), "
             f"{ratio['round_trips']} round trips after 200 warm-up ones; graph runs of {ratio['samples']} samples. "
             f"Ring and graph runs alternate, {len(ratio['ring_runs'])} rounds; ratio = median graph period / median "
-            "ring round trip.",
+            "ring round trip. The graph runs with its compiled hops (`rtds_common.compiled_hop`, the default) and, "
+            "for scale, with `stepped.compiled_hop:=false` (every message through the nodes' Python path).",
             "",
             "| round | ring round trip (mean) | ring round trip (p50 of single trips) | graph period, sensors off | "
-            "ratio | graph period, sensors on | ratio |",
-            "|---|---|---|---|---|---|---|",
+            "ratio | graph period, sensors on | ratio | graph period, Python hops | ratio |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
-        for i, (mean, p50, a, b) in enumerate(zip(ratio["ring_mean_round_trip_us"], ratio["ring_rtt_p50_us"],
-                                                 ratio["graph_sensors_off_period_us"],
-                                                 ratio["graph_sensors_on_period_us"], strict=True)):
+        for i, (mean, p50, a, b, c) in enumerate(zip(ratio["ring_mean_round_trip_us"], ratio["ring_rtt_p50_us"],
+                                                    ratio["graph_sensors_off_period_us"],
+                                                    ratio["graph_sensors_on_period_us"],
+                                                    ratio["graph_python_hops_period_us"], strict=True)):
             lines.append(f"| {i + 1} | {_f(mean, '.0f')} us | {_f(p50, '.0f')} us | {_f(a, '.0f')} us | "
-                         f"{_f(a / mean, '.2f')} | {_f(b, '.0f')} us | {_f(b / mean, '.2f')} |")
+                         f"{_f(a / mean, '.2f')} | {_f(b, '.0f')} us | {_f(b / mean, '.2f')} | {_f(c, '.0f')} us | "
+                         f"{_f(c / mean, '.2f')} |")
         lines += [f"| median | {_f(ring, '.0f')} us | {_f(ring_p50, '.0f')} us | {_f(off, '.0f')} us | "
-                  f"{_f(r_off, '.2f')} | {_f(on, '.0f')} us | {_f(r_on, '.2f')} |", ""]
+                  f"{_f(r_off, '.2f')} | {_f(on, '.0f')} us | {_f(r_on, '.2f')} | {_f(python_hops, '.0f')} us | "
+                  f"{_f(r_python, '.2f')} |", ""]
         if ratio.get("ring_with_work_mean_round_trip_us"):
             worked = median(ratio["ring_with_work_mean_round_trip_us"])
             added = worked - ring
             lines += [
-                f"Why the gap: the same ring with a busy wait of {ratio['ring_work_us']:g} us at every hop (about the "
-                "graph nodes' own handler time per hop, decode + stepper + encode, measured in a hot loop) has a "
+                f"How per-hop work shows: the same ring with a busy wait of {ratio['ring_work_us']:g} us at every hop "
+                "(about the nodes' Python work per hop, decode + stepper + encode, measured in a hot loop) has a "
                 f"round trip of {_f(worked, '.0f')} us (median; runs: "
                 + ", ".join(f"{v:.0f}" for v in ratio["ring_with_work_mean_round_trip_us"])
                 + f" us): {_f(added, '.0f')} us more for {3 * ratio['ring_work_us']:g} us of work per round trip. "
                 "On this 2-CPU machine per-hop CPU work in the three processes shows up in the round trip at "
-                "least 1:1, so the 1.25 goal needs the nodes' Python work per sample cut to a few microseconds "
-                "(a compiled decode-step-encode path), which is not done.", ""]
+                "least 1:1: what the compiled hops cut (21-38 us of Python work per hop with cold caches, 8 us "
+                "compiled: bench/hop_timing.py) is what the Python-hops column shows.", ""]
         rows.append((number, "stepped graph, d = 1 sample: sample period / bare-ring round trip (nodes alone, "
-                     "sensor topics off; on)", f"{off:.0f} us / {ring:.0f} us = {r_off:.2f}; sensors on {r_on:.2f}",
+                     "sensor topics off; on; Python hops)",
+                     f"{off:.0f} us / {ring:.0f} us = {r_off:.2f}; sensors on {r_on:.2f}; Python hops {r_python:.2f}",
                      f"<= {RATIO_GOAL}", _status(r_off <= RATIO_GOAL)))
     throughput = result.get("throughput")
     if throughput:

@@ -179,3 +179,20 @@ def test_after_the_stream_ended_the_last_values_no_longer_block_a_reset() -> Non
     monitor.stream_ended()  # the run is over: a managed node's next run starts from rest
     accepted, message = monitor.reset()
     assert accepted and "displacement 2" in message and monitor.blocking_condition() is None
+
+
+def test_envelope_guard_window_state_hand_over() -> None:
+    """A compiled caller adds the samples inside a window (rtds_common.compiled_hop) and leaves each window's
+    last sample to ``add``: the windows and peaks come out as if ``add`` had seen every sample."""
+    whole, split = EnvelopeGuard(0.1, 10, 1.01, 3), EnvelopeGuard(0.1, 10, 1.01, 3)
+    samples = [0.2 * math.sin(0.7 * k) * 1.05 ** (k // 10) for k in range(200)]
+    for k, x in enumerate(samples):
+        whole.add(x)
+        if k % 10 == 9:
+            split.add(x)
+        else:
+            count, peak = split.window_state
+            split.set_window_state(count + 1, max(peak, abs(x)))
+    assert split.peaks == whole.peaks and split.window_state == whole.window_state
+    with pytest.raises(ValueError):
+        split.set_window_state(10, 0.0)  # a window's last sample is add()'s

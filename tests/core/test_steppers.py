@@ -345,3 +345,35 @@ def test_delayed_by_a_per_sample_delay_equals_the_fixed_delay_reads() -> None:
                 assert line.delayed_by(k, tau) == fixed.delayed_at(k)
             else:
                 np.testing.assert_allclose(line.delayed_by(k, tau), fixed.delayed_at(k), rtol=1e-12, atol=1e-12)
+
+
+# --- state hand-over to a compiled caller (rtds_common.compiled_hop) ----------------------------------------
+
+
+def test_msd_state_export_and_import_continue_the_run_exactly() -> None:
+    reference, handed = MsdStepper(5.0, 1.0, 3500.0, 6.0, 2.0, 1e-3), MsdStepper(5.0, 1.0, 3500.0, 6.0, 2.0, 1e-3)
+    with pytest.raises(RuntimeError):
+        handed.export_state(np.zeros(6))
+    reference.start(0.0)
+    handed.start(0.0)
+    for k in range(1, 50):
+        reference.advance(0.01 * k)
+        handed.advance(0.01 * k)
+    state = np.zeros(6)
+    handed.export_state(state)
+    assert state[0] == 49 and state[5] == 0.49
+    other = MsdStepper(5.0, 1.0, 3500.0, 6.0, 2.0, 1e-3)
+    other.start(0.0)
+    other.import_state(state)  # another stepper continues from the state
+    assert other.index == 49
+    for k in range(50, 80):
+        assert other.advance(0.01 * k) == reference.advance(0.01 * k)
+
+
+def test_delay_line_buffer_and_count_for_a_compiled_caller() -> None:
+    line = DelayLine(0.003, 1e-3)
+    line.push_values(1.0, 2.0, 3.0)
+    assert line.buffer.shape == (line.capacity, 3) and line.buffer[0].tolist() == [1.0, 2.0, 3.0]
+    line.buffer[1] = (4.0, 5.0, 6.0)  # pushed by the caller itself
+    line.set_count(2)
+    assert line.count == 2 and line.delayed_at(4) == Command(0.004, 4.0, 5.0, 6.0)

@@ -253,7 +253,10 @@ def main() -> int:
             to_node.publish(fuzzer.message(next_index, newest))
 
     try:
-        while not (to_node.get_subscription_count() >= 1 and node.count_publishers(tested[1]) >= 1):
+        # (forces: the transfer node's reader of them must be matched by this writer too, or the first forces go
+        # to no one and its force check sees fewer; its own start waits for its reader's side only)
+        while not (to_node.get_subscription_count() >= 1 and node.count_publishers(tested[1]) >= 1
+                   and (forces is None or forces.get_subscription_count() >= 1)):
             if time.monotonic() > deadline:
                 raise TimeoutError("node under test not matched")
             spin_for(0.01)

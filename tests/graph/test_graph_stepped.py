@@ -229,11 +229,13 @@ class GraphRuns:
         self._runs: dict[tuple[str, float, float, str, bool], GraphRun] = {}
 
     def get(self, domain_id: int, preset: str, delay: float, duration: float, beam: str = "single_mode",
-            safety: bool = True) -> GraphRun:
-        key = (preset, delay, duration, beam, safety)
+            safety: bool = True, ros_params: tuple[str, ...] = ()) -> GraphRun:
+        key = (preset, delay, duration, beam, safety, ros_params)
         if key not in self._runs:
-            out = self.root / f"{preset}-{beam}-{delay!r}-{duration!r}{'' if safety else '-no-safety'}"
-            self._runs[key] = run_experiment(out, domain_id, preset, delay, duration, beam=beam, safety=safety)
+            out = self.root / (f"{preset}-{beam}-{delay!r}-{duration!r}{'' if safety else '-no-safety'}"
+                               + "".join(f"-{p.replace(':=', '=')}" for p in ros_params))
+            self._runs[key] = run_experiment(out, domain_id, preset, delay, duration, beam=beam, safety=safety,
+                                             ros_params=ros_params)
         run = self._runs[key]
         run.check_completed()
         return run
@@ -293,6 +295,7 @@ def compare_with_reference(run: GraphRun, preset: str, delay: float, beam: str) 
 
 # --- equality with the reference loop ---------------------------------------------------------------
 
+
 SECTION5_DURATIONS = {0.2: 40.0, 0.2005: 20.0, 0.9: 20.0, 1.2: 40.0}  # 0.2 and 1.2 also feed the theory tests
 #: the delays at which section 5 grows (the theory tests below assert it): those runs study the instability
 #: itself and run with --no-safety (the instability guard would stop them; tests/graph/test_safety_stop.py)
@@ -327,6 +330,32 @@ def test_stepped_graph_equals_reference_fe_beam(graph_runs: GraphRuns, ros_domai
     assert run.summary["samples"] == 20000
     assert run.summary["nodes"]["beam_node"]["beam_model"] == "fe"
     residuals = compare_with_reference(run, preset, delay, "fe")
+    assert max(residuals.values()) <= 1e-9, residuals
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_stepped_graph_equals_reference_at_a_one_sample_delay(graph_runs: GraphRuns, ros_domain_id: int,
+                                                              compiled: bool) -> None:
+    """paper_section5 at tau = h = 1e-3: the lookahead is one sample, so every message is one point, and the
+    steady state goes through the compiled hops of msd_node and beam_node (rtds_common.compiled_hop), or, with
+    ``stepped.compiled_hop:=false``, through their Python path: both equal the reference."""
+    run = graph_runs.get(ros_domain_id, "paper_section5", 0.001, 20.0,
+                         ros_params=() if compiled else ("stepped.compiled_hop:=false",))
+    samples = run.summary["samples"]
+    assert samples == 20000
+    msd, beam = run.summary["nodes"]["msd_node"], run.summary["nodes"]["beam_node"]
+    transfer = run.summary["nodes"]["transfer_node"]
+    # every force msd_node integrated and every command beam_node applied (one more: the lookahead's); in
+    # transfer_node every command but command 0, the last sample of each instability-guard window (one
+    # reference period, 1257 samples here: rtds_core.safety's EnvelopeGuard.add takes those) and the start probes
+    # that arrive once its loop runs (a few)
+    assert (int(msd["compiled_hops"]), int(beam["compiled_hops"])) == ((samples, int(beam["applied"])) if compiled
+                                                                       else (0, 0)), (msd, beam)
+    if compiled:
+        assert samples - samples // 1257 - 1 - 5 <= int(transfer["compiled_hops"]) < samples, transfer
+    else:
+        assert int(transfer["compiled_hops"]) == 0, transfer
+    residuals = compare_with_reference(run, "paper_section5", 0.001, "single_mode")
     assert max(residuals.values()) <= 1e-9, residuals
 
 

@@ -35,8 +35,9 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver, profile_function
+from rtds_common.compiled_hop import SingleModeBeamHop
 from rtds_common.experiment import BEAM_MODEL_SPECS
-from rtds_common.loop_node import STOP_FRAME_IDS, LoopNode, percentiles
+from rtds_common.loop_node import COMPILED_HOP_SPEC, STOP_FRAME_IDS, LoopNode, percentiles
 from rtds_common.qos import SENSOR_QOS
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.sensor_codec import JointStateArrayEncoder, JointStateEncoder, WrenchStampedEncoder
@@ -60,6 +61,7 @@ SPECS: tuple[ParameterSpec, ...] = (
                   "FE beam (or a driver with profile()): rate of the deflection profile on beam_profile "
                   "(1/s, or per equation time unit; every round(1/(rate h)) samples); 0 = off; the single-mode "
                   "beam publishes nothing", 0.0, 1000.0),
+    COMPILED_HOP_SPEC,
 )
 
 
@@ -116,6 +118,21 @@ class BeamNode(LoopNode):
         self.safe_stop_seen = False  # the transfer node's safe-stop motion arrived (its silence after is expected)
         self.out_of_order = 0
         self.execution_lags_ns: list[int] = []
+        self.hop: SingleModeBeamHop | None = None  # stepped, exact single-mode beam: the compiled hop (at the start)
+
+    def _compiled_hop(self) -> SingleModeBeamHop | None:
+        """Stepped with the emulated single-mode beam and exact sensors (no noise, quantisation or cubic term):
+        the compiled steady-state hop (rtds_common.compiled_hop); else None."""
+        driver = self.driver
+        if not (self.stepped and self.options["stepped.compiled_hop"] and isinstance(driver, EmulatedBeamDriver)
+                and type(driver.stepper) is SingleModeBeamStepper and self.profile is None):
+            return None
+        stepper = driver.stepper
+        if stepper.tip_cubic_stiffness_n_per_m3 or driver.force_noise_n or driver.force_resolution_n \
+                or driver.encoder_noise_m or driver.encoder_resolution_m:
+            return None
+        return SingleModeBeamHop(stepper.tip_mass_kg, stepper.tip_damping_n_s_per_m, stepper.tip_stiffness_n_per_m,
+                                 self.next_index, self.sample_period_ns, JOINT_NAME)
 
     def _setup_profile(self, rate: float) -> None:
         """beam_profile publisher and encoder when the driver has a profile and the rate is > 0 (module doc)."""
@@ -145,6 +162,20 @@ class BeamNode(LoopNode):
         self.profiles += 1
 
     def _on_command(self, data: bytes) -> None:
+        hop = self.hop
+        if self.publish_compiled(hop, data):  # the steady state: what _take_command does, the same bytes
+            assert hop is not None
+            self.applied += 1
+            self.next_index += 1
+            if self.sensors:
+                force, position, velocity = hop.measured.tolist()
+                self._publish_sensor_sample(hop.time_ns, position, force, velocity)
+            return
+        self._take_command(data)  # anything else (or no hop): the Python path
+        if hop is not None:
+            hop.next_index = self.next_index
+
+    def _take_command(self, data: bytes) -> None:
         point = self.take_one_point(data, ("position", "velocity", "acceleration"))
         if point is not None:  # one command as plain numbers (the same as the batch path below, faster)
             assert point.position is not None and point.velocity is not None and point.acceleration is not None
@@ -226,8 +257,10 @@ class BeamNode(LoopNode):
             emulated = isinstance(self.driver, EmulatedBeamDriver)
             self.warm_up((lambda: copy.deepcopy(self.driver).apply(0.0, 0.0, 0.0)) if emulated else None)
         scheduling = self.enter_realtime_scheduling() if not self.stepped else "other"
+        self.hop = self._compiled_hop()
         started = time.perf_counter()
         self.serve_until_end(lambda: self.applied, "transfer_node (actuator_command)", lambda: not self.safe_stop_seen)
+        self.hop = None
         self.driver.stop()  # the driver's safe state (a lab driver: e.g. the actuator's hydraulics off)
         self.publish_end(self.publisher)
         for sensor in (self.load_cell, self.encoder, self.profile_publisher):
@@ -238,7 +271,8 @@ class BeamNode(LoopNode):
                                   "driver": self.options["driver"],
                                   "beam_model": self.options["beam_model"], "scheduling": scheduling,
                                   "wall_time_s": time.perf_counter() - started, "profiles": self.profiles,
-                                  "profile_every_samples": self.profile_every if self.profile is not None else 0}
+                                  "profile_every_samples": self.profile_every if self.profile is not None else 0,
+                                  "compiled_hops": self.compiled_hops}
         for name, value in percentiles(self.execution_lags_ns, 1e-9).items():
             values[f"execution_lag_s.{name}"] = value
         self.report(values)

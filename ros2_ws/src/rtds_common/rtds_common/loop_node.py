@@ -79,6 +79,11 @@ WATCHDOG_SAMPLES = 10  # the default real-time watchdog, in sample periods
 AUTOSTART_SPEC = ParameterSpec(
     "autostart", True, "configure and activate at start-up, run once and exit (false: a managed lifecycle node that "
     "waits for configure/activate/deactivate/cleanup/shutdown and serves runs until shutdown)")
+#: msd_node and beam_node: the stepped loop's steady-state messages in one compiled call
+COMPILED_HOP_SPEC = ParameterSpec(
+    "stepped.compiled_hop", True, "stepped: take each steady-state message (one point, in sequence) with one compiled "
+    "call (rtds_common.compiled_hop: decode, model step, encode); false: the Python path for every message (the same "
+    "bytes, slower)")
 COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
     ParameterSpec("min_subscribers", 1, "wait for this many subscribers on each output topic before starting", 1, 16),
@@ -160,6 +165,8 @@ class LoopNode(LifecycleNode):
         self.end_seen = False  # the upstream end-of-run marker arrived
         self.upstream_aborted = False  # ... and it was the abort marker (the run failed upstream)
         self.received = 0  # loop messages taken (any kind)
+        self.compiled_hops = 0  # ... of them by the node's compiled hop (publish_compiled)
+        self.publisher: Any = None  # the loop output (built by the node)
         self.probe_forward: Any = None  # publisher that start probes are forwarded to (transfer, beam)
         self.probes_returned: dict[int, int] = {}  # probe number -> arrival time (ns, monotonic)
         self.output_acknowledged = False  # forwarding nodes: every reader of probe_forward acknowledged
@@ -322,6 +329,18 @@ class LoopNode(LifecycleNode):
                     effort: float | None = None) -> None:
         """``publish_batch`` of one point from plain numbers (the same bytes, without numpy)."""
         publisher.publish(encode_one_point(stamp_ns, offset_ns, JOINT_NAME, position, velocity, acceleration, effort))
+
+    def publish_compiled(self, hop: Any, data: bytes) -> bool:
+        """``hop`` (an rtds_common.compiled_hop hop, or None) takes ``data`` and its answer goes out on
+        ``self.publisher`` (True: counted in ``received`` and ``compiled_hops``); False: not taken, for the
+        node's Python path."""
+        answer = hop.step(data) if hop is not None else None
+        if answer is None:
+            return False
+        self.received += 1
+        self.compiled_hops += 1
+        self.publisher.publish(answer)
+        return True
 
     def take_one_point(self, data: bytes, required: tuple[str, ...]) -> OnePoint | None:
         """The fast path of ``take_batch`` (every message of the real-time loop and of the stepped loop at a

@@ -32,6 +32,7 @@ one-point message of a layout already seen (the caller then uses ``decode_trajec
 from __future__ import annotations
 
 import functools
+import re
 import struct
 import typing
 from dataclasses import dataclass
@@ -273,6 +274,29 @@ def _encode_template(present: tuple[bool, bool, bool, bool], joint_name: str, fr
             _ENCODE_TEMPLATES.clear()
         _ENCODE_TEMPLATES[key] = template
     return template
+
+
+def one_point_layout(present: tuple[bool, bool, bool, bool], joint_name: str,
+                     frame_id: str = "") -> tuple[bytes, dict[str, int]]:
+    """The bytes ``encode_one_point`` gives a one-point message of this layout (fields ``present`` in FIELDS
+    order) with every variable 0, and the message offset of each variable: ``sec`` (int32), ``nanosec``
+    (uint32) of the header stamp, each present field of FIELDS (float64, little endian), ``point_sec``
+    (int32), ``point_nanosec`` (uint32) of the point's time_from_start. All other bytes are the same in every
+    message of the layout (``rtds_common.compiled_hop`` builds its messages on this)."""
+    template = _encode_template(present, joint_name, frame_id)
+    message = template.pack(0, 0, 0.0, 0.0, 0.0, 0.0)
+    assert message is not None
+    offsets: list[int] = []
+    position = 0
+    for count, code in re.findall(r"(\d*)([siId])", template.struct.format.lstrip("<")):
+        if code == "s":
+            position += int(count)
+            continue
+        offsets.append(position)
+        position += 8 if code == "d" else 4
+    names = ["sec", "nanosec", *[f for f, has in zip(FIELDS, present, strict=True) if has], "point_sec",
+             "point_nanosec"]
+    return message, dict(zip(names, offsets, strict=True))
 
 
 def _points_offset(message: bytes) -> int:

@@ -143,6 +143,18 @@ class EnvelopeGuard:
         self._growing = 0
         self.peaks: list[float] = []  # completed windows
 
+    @property
+    def window_state(self) -> tuple[int, float]:
+        """(samples so far in the current window, their peak |x|): for a compiled caller that adds the samples
+        inside a window itself (and leaves each window's last sample to ``add``)."""
+        return self._count, self._peak
+
+    def set_window_state(self, count: int, peak: float) -> None:
+        """The inverse of ``window_state``; ``count`` < window_samples."""
+        if not 0 <= count < self.window_samples:
+            raise ValueError(f"window count {count} outside [0, {self.window_samples})")
+        self._count, self._peak = int(count), float(peak)
+
     def add(self, displacement: float) -> str | None:
         """One sample; a description of the growth when it trips, else None."""
         magnitude = abs(displacement)

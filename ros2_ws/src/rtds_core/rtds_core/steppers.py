@@ -222,6 +222,20 @@ class MsdStepper:
         acceleration = msd_acceleration(self.coefficients, self._sin, self._x, self._v, self._force)
         return Command(0.0, self._x, self._v, acceleration)
 
+    def export_state(self, out: FloatArray) -> None:
+        """Write the state after the last command into ``out``, shape (6,): index k, x_k (m), v_k (m/s),
+        sin and cos of omega t_k, F_k (N) (``msd_advance``'s inputs; for a compiled caller that advances it)."""
+        if not self._started:
+            raise RuntimeError("MsdStepper.export_state called before start()")
+        out[:] = (self._index, self._x, self._v, self._sin, self._cos, self._force)
+
+    def import_state(self, state: FloatArray) -> None:
+        """The inverse of ``export_state``: continue from that state (after the caller advanced it)."""
+        if not self._started:
+            raise RuntimeError("MsdStepper.import_state called before start()")
+        self._index = int(state[0])
+        self._x, self._v, self._sin, self._cos, self._force = (float(value) for value in state[1:6])
+
     def advance(self, next_force_n: float) -> Command:
         """Advance k -> k+1 with F_{k+1} = ``next_force_n`` (N); returns command_{k+1}."""
         if not self._started:
@@ -373,6 +387,16 @@ class DelayLine:
     def count(self) -> int:
         """Number of commands pushed since construction or ``reset``."""
         return self._count
+
+    @property
+    def buffer(self) -> FloatArray:
+        """The ring buffer itself, shape (capacity, 3): row j & mask holds sample j (x, v, a). For a compiled
+        caller that pushes with ``ring_push`` and reads with ``delay_read``; it then sets ``count``."""
+        return self._ring
+
+    def set_count(self, count: int) -> None:
+        """After a compiled caller pushed samples up to ``count - 1`` into ``buffer`` itself."""
+        self._count = int(count)
 
     def reset(self) -> None:
         """Forget all samples (back to the at-rest history)."""

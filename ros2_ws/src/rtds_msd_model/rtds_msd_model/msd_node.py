@@ -24,14 +24,24 @@ from typing import Any
 import numpy as np
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_common.loop_node import DISARM_FRAME_ID, NS, SAFE_STOP_FRAME_ID, LoopNode, TickTimer, percentiles
+from rtds_common.compiled_hop import MsdHop
+from rtds_common.loop_node import (
+    COMPILED_HOP_SPEC,
+    DISARM_FRAME_ID,
+    NS,
+    SAFE_STOP_FRAME_ID,
+    LoopNode,
+    TickTimer,
+    percentiles,
+)
 from rtds_common.runtime import ParameterSpec, run_node
-from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE
+from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME
 
 SPECS = (
     ParameterSpec("duration_s", 10.0, "length of the run (s, or equation time units)", 0.0, 1e7),
     ParameterSpec("realtime.force_wait_fraction", 0.6,
                   "realtime: sample k is computed this fraction of a period after t_k, to let F_k arrive", 0.0, 0.95),
+    COMPILED_HOP_SPEC,
 )
 
 
@@ -58,9 +68,21 @@ class MsdNode(LoopNode):
         self.out_of_sequence = 0  # forces rejected for their sample index
         self.lookahead = components.delay_line.whole_samples  # floor(tau / h), as the transfer node's line
         self.startup: dict[str, float] = {}  # start handshake figures
+        self.hop: MsdHop | None = None  # stepped: the compiled steady-state hop (set when the run starts)
 
     # --- stepped ----------------------------------------------------------------------------
     def _on_force(self, data: bytes) -> None:
+        if self.publish_compiled(self.hop, data):  # the steady state: what _take_force does, the same bytes
+            self.index += 1
+            return
+        if self.hop is None:
+            self._take_force(data)
+            return
+        self.hop.store(self.msd)  # anything else: the Python path, on the MSD state the hop has advanced
+        self._take_force(data)
+        self.hop.load(self.msd)
+
+    def _take_force(self, data: bytes) -> None:
         point = self.take_one_point(data, ("effort",))
         if point is not None:  # one force as plain numbers (the same as the batch path below, faster)
             assert point.effort is not None
@@ -171,6 +193,8 @@ class MsdNode(LoopNode):
 
     def _run_stepped(self) -> int:
         command = self.msd.start(0.0)
+        if self.options["stepped.compiled_hop"]:
+            self.hop = MsdHop(self.msd, self.sample_period_ns, self.sample_count, JOINT_NAME)
         self._publish_commands(0, np.array([command.displacement_m]), np.array([command.velocity_m_per_s]),
                                np.array([command.acceleration_m_per_s2]))
         started = time.perf_counter()
@@ -185,12 +209,15 @@ class MsdNode(LoopNode):
             elif time.monotonic() - last_progress > idle:
                 self.failure = f"no force for sample {self.index + 1} within idle_timeout_s"
         elapsed = time.perf_counter() - started
+        if self.hop is not None:
+            self.hop.store(self.msd)
+            self.hop = None
         self.publish_end(self.publisher, aborted=self.failure is not None)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
         self.report({"samples": self.index, "mode": "stepped", "epoch_ns": 0, "sample_period_ns": self.sample_period_ns,
                      "wall_time_s": elapsed,
                      "samples_per_s": self.index / elapsed if elapsed > 0 else math.nan, "rejected": self.rejected,
-                     "out_of_sequence": self.out_of_sequence,
+                     "out_of_sequence": self.out_of_sequence, "compiled_hops": self.compiled_hops,
                      **self.startup})
         return 0 if self.failure is None else 1
 

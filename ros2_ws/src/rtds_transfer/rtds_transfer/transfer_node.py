@@ -45,6 +45,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from rtds_common.compiled_hop import TransferHop
 from rtds_common.experiment import (
     SAFETY_SPECS,
     TRANSFER_DYNAMICS_SPECS,
@@ -54,10 +55,25 @@ from rtds_common.experiment import (
     transfer_dynamics,
     transfer_models,
 )
-from rtds_common.loop_node import DISARM_FRAME_ID, NS, SAFE_STOP_FRAME_ID, LoopNode, TickTimer, percentiles
+from rtds_common.loop_node import (
+    COMPILED_HOP_SPEC,
+    DISARM_FRAME_ID,
+    NS,
+    SAFE_STOP_FRAME_ID,
+    LoopNode,
+    TickTimer,
+    percentiles,
+)
 from rtds_common.qos import LATCHED_QOS
 from rtds_common.runtime import key_values, run_node
-from rtds_common.topics import ACTUATOR_COMMAND, INTERFACE_COMMAND, INTERFACE_FORCE, SAFETY_RESET, SAFETY_STATUS
+from rtds_common.topics import (
+    ACTUATOR_COMMAND,
+    INTERFACE_COMMAND,
+    INTERFACE_FORCE,
+    JOINT_NAME,
+    SAFETY_RESET,
+    SAFETY_STATUS,
+)
 from rtds_core.safety import FAULT, LATE, WATCHDOG, SafeRamp, SafetyMonitor, Trip
 from rtds_core.steppers import Command, DelayLine
 from rtds_core.transfer_models import Resequencer
@@ -68,7 +84,8 @@ ABORTED = "msd_node aborted the run (its reason is on /diagnostics)"
 
 class TransferNode(LoopNode):
     def __init__(self) -> None:
-        super().__init__("transfer_node", TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS + SAFETY_SPECS)
+        super().__init__("transfer_node",
+                         TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS + SAFETY_SPECS + (COMPILED_HOP_SPEC,))
         #: the emergency stop that is latched (kept across the runs of a managed node until a reset is accepted)
         self.latched: Trip | None = None
 
@@ -116,6 +133,9 @@ class TransferNode(LoopNode):
         self.last_command_ns: int | None = None  # monotonic arrival of the newest accepted MSD command
         self.last_force_ns: int | None = None  # ... of the newest measured force
         self.forces_checked = 0
+        #: stepped, bare delay line: the compiled steady-state hop (set when the run starts; dropped at a safe stop)
+        self.hop: TransferHop | None = None
+        self.compiled_force_checks = 0  # forces it checked
         self.status_publisher = self.create_publisher(DiagnosticStatus, SAFETY_STATUS, LATCHED_QOS)
         if self.monitor is not None:
             # stepped: the forces are checked when the node wakes for the next command, before it moves the
@@ -129,7 +149,37 @@ class TransferNode(LoopNode):
         else:
             self._publish_safety_status(DiagnosticStatus.OK, "armed" if self.monitor is not None else "safety disabled")
 
+    def _compiled_hop(self) -> TransferHop | None:
+        """Stepped with the bare delay line (no prediction, actuator model, limits, delay profile, loss or
+        reordering): the compiled steady-state hop (rtds_common.compiled_hop); else None."""
+        if not (self.stepped and self.options["stepped.compiled_hop"] and self.transfer.plain
+                and self.reordering is None and self.resequencer is None and self.ramp is None):
+            return None
+        return TransferHop(self.delay_line, self.transfer.lookahead, self.monitor, self.pushed, self.released,
+                           self.sample_period_ns, self.delay_ns, JOINT_NAME)
+
+    def _settle_hop(self) -> None:
+        """The compiled hop's state back into the node, before anything else reads or changes it."""
+        if self.hop is None:
+            return
+        self.pushed, self.released, last = self.hop.store()
+        if last is not None:
+            self.last_output = Command(self.released * self.delay_line.sample_period_s, *last)
+
     def _on_command(self, data: bytes) -> None:
+        if self.publish_compiled(self.hop, data):  # the steady state: what _take_command does, the same bytes
+            if self.monitor is not None:
+                self.last_command_ns = time.monotonic_ns()
+            return
+        if self.hop is None:
+            self._take_command(data)
+            return
+        self._settle_hop()  # anything else: the Python path, on the state the hop has advanced
+        self._take_command(data)
+        if self.hop is not None:  # (a safe stop drops it)
+            self.hop.load(self.pushed, self.released)
+
+    def _take_command(self, data: bytes) -> None:
         h = self.sample_period_ns
         point = self.take_one_point(data, ("position", "velocity", "acceleration"))
         if point is not None:  # one command as plain numbers (the same as the batch path below, faster)
@@ -219,6 +269,23 @@ class TransferNode(LoopNode):
     def _on_force(self, data: bytes) -> None:
         """The measured force (the beam's answer, also read by the MSD): checked against the force limit."""
         assert self.monitor is not None
+        hop = self.hop
+        if hop is None:
+            self._take_force(data)
+            return
+        if hop.check_force(data):  # within the limit, in one compiled call: what _take_force does
+            self.received += 1
+            self.forces_checked += 1
+            self.compiled_force_checks += 1
+            self.last_force_ns = time.monotonic_ns()
+            return
+        self._settle_hop()  # anything else (a force beyond the limit: the Python path trips)
+        self._take_force(data)
+        if self.hop is not None:  # (a safe stop drops it)
+            self.hop.load(self.pushed, self.released)
+
+    def _take_force(self, data: bytes) -> None:
+        assert self.monitor is not None
         point = self.take_one_point(data, ("effort",))
         if point is not None:
             assert point.effort is not None
@@ -258,6 +325,7 @@ class TransferNode(LoopNode):
     def on_stop_request(self) -> None:
         """A lifecycle deactivate during the run: the same ramp to the safe position (frame rtds/disarm), not
         latched (a deliberate stop, no reset needed)."""
+        self._settle_hop()
         if self.ramp is not None:
             return  # already stopping (an emergency stop)
         values = {"safe_position": self.safety.safe_position, "sample": self.released}
@@ -272,6 +340,8 @@ class TransferNode(LoopNode):
 
     def _start_ramp(self, frame_id: str) -> None:
         """Stop forwarding; the actuator from where it is to rest at safety.safe_position (SafeRamp)."""
+        self._settle_hop()
+        self.hop = None
         self.stop_frame = frame_id
         h = self.setup.sample_period
         start = self.last_output._replace(time_s=self.released * h)
@@ -288,6 +358,7 @@ class TransferNode(LoopNode):
 
     def _on_reset(self, _request: Any, response: Any) -> Any:
         assert self.monitor is not None
+        self._settle_hop()
         condition = None
         if self.ramp is not None and not self.ramp.done(self.released * self.setup.sample_period):
             condition = "the safe ramp is still running"
@@ -375,7 +446,10 @@ class TransferNode(LoopNode):
         values: dict[str, Any] = {}
         timing: tuple[TickTimer, str] | None = None
         if self.stepped:
+            self.hop = self._compiled_hop()
             self.serve_until_end()
+            self._settle_hop()
+            self.hop = None
             if self.ramp is None and self.upstream_aborted:
                 self._stop_or_fail(FAULT, self.released, ABORTED)
             if self.ramp is None and self.failure is not None and self.monitor is not None:
@@ -394,7 +468,8 @@ class TransferNode(LoopNode):
         values.update({
             "mode": self.options["mode"], "released": self.released, "injected_delay_s": self.setup.delay,
             "rejected": self.rejected, "missing": self.missing, "out_of_order": self.out_of_order,
-            "late": self.late, "wall_time_s": time.perf_counter() - started,
+            "late": self.late, "wall_time_s": time.perf_counter() - started, "compiled_hops": self.compiled_hops,
+            "compiled_force_checks": self.compiled_force_checks,
             "reordered": self.reordering.swapped if self.reordering is not None else 0,
             "resequenced": self.resequencer.resequenced if self.resequencer is not None else 0,
             "clock_jump_s": self.clock_jump_ns / NS,
