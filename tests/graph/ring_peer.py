@@ -192,7 +192,7 @@ def main() -> int:
               "msd": (INTERFACE_FORCE, INTERFACE_COMMAND)}[args.node]
     to_node = node.create_publisher(JointTrajectory, tested[0], LOOP_QOS)
     forces = node.create_publisher(JointTrajectory, INTERFACE_FORCE, LOOP_QOS) if args.node == "transfer" else None
-    state: dict[str, Any] = {"probe_back": False, "end": False}
+    state: dict[str, Any] = {"probe_back": False, "end": False, "forces_sent": 0, "forces_acked": None}
     out_index: list[int] = []
     out_values: list[float] = []
     out_frames: list[str] = []
@@ -220,6 +220,7 @@ def main() -> int:
         out_values.extend(values.tolist())
         out_frames.extend([batch.frame_id] * batch.size)
         if forces is not None:  # the beam's answer (for the transfer node's force check)
+            state["forces_sent"] += batch.size
             forces.publish(encode_trajectory(int(batch.stamp_ns), batch.offsets_ns, JOINT_NAME,
                                              positions=values, effort=FORCE_PER_M * values, frame_id=batch.frame_id))
         if args.node == "msd":
@@ -343,7 +344,7 @@ def main() -> int:
                 while (max(out_index) if out_index else 0) < last and time.monotonic() < deadline:
                     loop.spin_once(0.01)
                 if forces is not None:
-                    forces.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
+                    state["forces_acked"] = forces.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
             to_node.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
             to_node.publish(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
         loop.spin_until(lambda: bool(state["end"]) and any(s["level"] in "02" and s["message"] != "armed"
@@ -352,6 +353,7 @@ def main() -> int:
         output, _ = child.communicate(timeout=max(1.0, deadline - time.monotonic()))
         final = [s for s in statuses if "rejected" in s]
         result = {"index": out_index, "value": out_values, "frames": out_frames, "exit": child.returncode,
+                  "forces_sent": state["forces_sent"], "forces_acked": state["forces_acked"],
                   "status": final[-1] if final else None, "fuzz_sent": fuzzer.sent, "resets": resets,
                   "safety_status": safety, "log": output.decode(errors="replace")[-3000:]}
     except (TimeoutError, RuntimeError, subprocess.TimeoutExpired) as error:
