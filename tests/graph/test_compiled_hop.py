@@ -42,7 +42,7 @@ def test_layout_is_the_encoders_and_the_general_decoder_parses_it(present: tuple
     values = [0.5, -1.25, 3.0, 7.5]
     message = encode_one_point(12_000_000_123, 4_000_000_005, JOINT_NAME,
                                *[v if has else None for v, has in zip(values, present, strict=True)])
-    assert len(message) == layout.slots[0] == layout.template.size
+    assert len(message) == layout.template.size
     data = np.frombuffer(message, np.uint8)
     constant = layout.variable == 0
     np.testing.assert_array_equal(data[constant], layout.template[constant])  # only the variables differ

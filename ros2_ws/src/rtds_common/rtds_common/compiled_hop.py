@@ -20,6 +20,8 @@ handles that message as before.
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 import numpy.typing as npt
 
@@ -41,23 +43,27 @@ IntArray = npt.NDArray[np.int64]
 ByteArray = npt.NDArray[np.uint8]
 Message = bytes | ByteArray  # the kernels read a message's bytes (numba: a read-only uint8 buffer)
 
-# slots array of a layout (int64): message length, then the offset of each variable (-1: field absent)
-_LENGTH, _SEC, _NANOSEC, _POINT_SEC, _POINT_NANOSEC = 0, 1, 2, 3, 4
-_FIELD_SLOT = 5  # positions, velocities, accelerations, effort: slots 5..8
+# slots array of a layout (int64): the offset of each variable (-1: field absent)
+_SEC, _NANOSEC, _POINT_SEC, _POINT_NANOSEC = 0, 1, 2, 3
+_FIELD_SLOT = 4  # positions, velocities, accelerations, effort: slots 4..7
 _INT32_MAX = 2**31 - 1
+
+
+class Hop(Protocol):
+    """What a node's loop calls: the answer's bytes for a message, or None (not taken, nothing changed)."""
+
+    def step(self, data: bytes) -> bytes | None: ...
 
 
 class Layout:
     """A one-point layout as the kernels read and write it: the template bytes (every variable 0), a mask of
-    the variable bytes and the slots (message length and variable offsets)."""
+    the variable bytes and the slots (the variables' offsets)."""
 
     def __init__(self, present: tuple[bool, bool, bool, bool], joint_name: str, frame_id: str = "") -> None:
         message, offsets = one_point_layout(present, joint_name, frame_id)
-        self.present = present
         self.template: ByteArray = np.frombuffer(message, np.uint8).copy()
         self.variable: ByteArray = np.zeros(len(message), np.uint8)
         self.slots: IntArray = np.full(_FIELD_SLOT + len(FIELDS), -1, np.int64)
-        self.slots[_LENGTH] = len(message)
         for slot, name in ((_SEC, "sec"), (_NANOSEC, "nanosec"), (_POINT_SEC, "point_sec"),
                            (_POINT_NANOSEC, "point_nanosec")):
             self.slots[slot] = offsets[name]
@@ -280,7 +286,6 @@ class SingleModeBeamHop:
                            self.force.slots, self.scratch, self.beam, self.counters, self.measured):
             return self.out.tobytes()
         return None
-
 
 
 # --- the transfer system's hop: MSD command k in, actuator command k + d out ------------------------------------

@@ -36,6 +36,7 @@ from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from trajectory_msgs.msg import JointTrajectory
 
+from rtds_common.compiled_hop import Hop
 from rtds_common.experiment import ExperimentSetup, declare_experiment
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import (
@@ -79,7 +80,7 @@ WATCHDOG_SAMPLES = 10  # the default real-time watchdog, in sample periods
 AUTOSTART_SPEC = ParameterSpec(
     "autostart", True, "configure and activate at start-up, run once and exit (false: a managed lifecycle node that "
     "waits for configure/activate/deactivate/cleanup/shutdown and serves runs until shutdown)")
-#: msd_node and beam_node: the stepped loop's steady-state messages in one compiled call
+#: the three loop nodes: the stepped loop's steady-state messages in one compiled call
 COMPILED_HOP_SPEC = ParameterSpec(
     "stepped.compiled_hop", True, "stepped: take each steady-state message (one point, in sequence) with one compiled "
     "call (rtds_common.compiled_hop: decode, model step, encode); false: the Python path for every message (the same "
@@ -330,7 +331,7 @@ class LoopNode(LifecycleNode):
         """``publish_batch`` of one point from plain numbers (the same bytes, without numpy)."""
         publisher.publish(encode_one_point(stamp_ns, offset_ns, JOINT_NAME, position, velocity, acceleration, effort))
 
-    def publish_compiled(self, hop: Any, data: bytes) -> bool:
+    def publish_compiled(self, hop: Hop | None, data: bytes) -> bool:
         """``hop`` (an rtds_common.compiled_hop hop, or None) takes ``data`` and its answer goes out on
         ``self.publisher`` (True: counted in ``received`` and ``compiled_hops``); False: not taken, for the
         node's Python path."""

@@ -38,6 +38,7 @@ import gc
 import math
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -171,12 +172,14 @@ class TransferNode(LoopNode):
             if self.monitor is not None:
                 self.last_command_ns = time.monotonic_ns()
             return
-        if self.hop is None:
-            self._take_command(data)
-            return
-        self._settle_hop()  # anything else: the Python path, on the state the hop has advanced
-        self._take_command(data)
-        if self.hop is not None:  # (a safe stop drops it)
+        self._through_python(self._take_command, data)  # anything else (or no hop)
+
+    def _through_python(self, take: Callable[[bytes], None], data: bytes) -> None:
+        """``take`` (a Python path) of ``data`` on the state the compiled hop has advanced; the hop takes the
+        state again after (unless a safe stop dropped it)."""
+        self._settle_hop()
+        take(data)
+        if self.hop is not None:
             self.hop.load(self.pushed, self.released)
 
     def _take_command(self, data: bytes) -> None:
@@ -269,20 +272,13 @@ class TransferNode(LoopNode):
     def _on_force(self, data: bytes) -> None:
         """The measured force (the beam's answer, also read by the MSD): checked against the force limit."""
         assert self.monitor is not None
-        hop = self.hop
-        if hop is None:
-            self._take_force(data)
-            return
-        if hop.check_force(data):  # within the limit, in one compiled call: what _take_force does
+        if self.hop is not None and self.hop.check_force(data):  # within the limit, compiled: what _take_force does
             self.received += 1
             self.forces_checked += 1
             self.compiled_force_checks += 1
             self.last_force_ns = time.monotonic_ns()
             return
-        self._settle_hop()  # anything else (a force beyond the limit: the Python path trips)
-        self._take_force(data)
-        if self.hop is not None:  # (a safe stop drops it)
-            self.hop.load(self.pushed, self.released)
+        self._through_python(self._take_force, data)  # anything else (a force beyond the limit: it trips)
 
     def _take_force(self, data: bytes) -> None:
         assert self.monitor is not None
