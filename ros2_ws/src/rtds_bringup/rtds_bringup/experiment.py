@@ -108,9 +108,12 @@ class Recording:
 
 
 def _shm_files_in_use() -> set[str]:
-    """Names of /dev/shm files that a live process has mapped or open (other graphs on this host)."""
+    """Names of /dev/shm files that another live process has mapped or open (other graphs on this host). This
+    process's own mappings do not count: once its context is shut down they are what Fast DDS kept of its
+    participant and of its peers' segments (a killed node's included), and an unlinked name stays mapped."""
     names: set[str] = set()
-    for pid in (p for p in os.listdir("/proc") if p.isdigit()):
+    own = str(os.getpid())
+    for pid in (p for p in os.listdir("/proc") if p.isdigit() and p != own):
         with contextlib.suppress(OSError), open(f"/proc/{pid}/maps", encoding="utf-8", errors="replace") as maps:
             names.update(line.rsplit("/dev/shm/", 1)[1].strip() for line in maps if "/dev/shm/" in line)
         with contextlib.suppress(OSError):
