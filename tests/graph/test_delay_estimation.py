@@ -39,7 +39,11 @@ def test_online_estimate_equals_a_constant_delay_within_one_sample(tmp_path: Pat
     estimate = float(status["estimated_delay"])
     print(f"delay {delay}: estimated {estimate:.6f} from {status['estimation_samples']} samples; J2 "
           f"{status['tracking_rms_error_percent']} %")
-    assert int(status["estimation_samples"]) >= 1000  # the longest gap-free stretch (an observer may miss samples)
+    # the observer sees its whole 10 s window (the loop waits for its readers, the sensors come with their writers'
+    # depth, it drains after the end marker): the last 10 000 commands against the tip, less the delay's shift
+    # (before those three: longest gap-free stretches of 967 to 9983 samples, 190 encoder samples in a row lost)
+    assert int(status["estimation_missed_samples"]) == 0, status
+    assert int(status["estimation_samples"]) >= 10_000 - round(delay / SAMPLE_PERIOD_S) - 1, status
     assert abs(estimate - delay) < SAMPLE_PERIOD_S
 
 

@@ -53,6 +53,7 @@ from rtds_analysis.analyze import forcing_frequency, spectral_summary, theory
 from rtds_analysis.signals import AnalysisError, tracking_criteria
 from rtds_common.experiment import declare_experiment
 from rtds_common.loop_node import ABORT_FRAME_ID
+from rtds_common.qos import SENSOR_QOS
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
 from rtds_common.topics import ENCODER, ESTIMATED_LOOP_DELAY, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
 from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
@@ -75,6 +76,7 @@ SPECS = (
 
 
 READY_TIMEOUT_S = 10.0  # how long the "ready" status waits for a /diagnostics reader (a runner)
+END_QUIET_S = 0.5  # after the end marker: take what still comes until nothing came for this long (s)
 
 
 class AnalysisNode(Node):
@@ -107,8 +109,11 @@ class AnalysisNode(Node):
         self.delays: deque[float] = deque(maxlen=size)
         self.lateness: deque[float] = deque(maxlen=size)
         self.loop = LeanLoop(self)
-        self.loop.subscribe_raw(JointState, ENCODER, self._on_encoder)
-        self.loop.subscribe_raw(WrenchStamped, LOAD_CELL, self._on_load_cell)
+        # the sensor topics with their writers' deeper history: this niced observer falls behind in a stepped
+        # run (two sensor messages a sample), and a reader history of the loop's depth dropped what the writer
+        # still held (measured: 190 encoder samples in a row lost in a 12 000-sample run)
+        self.loop.subscribe_raw(JointState, ENCODER, self._on_encoder, SENSOR_QOS)
+        self.loop.subscribe_raw(WrenchStamped, LOAD_CELL, self._on_load_cell, SENSOR_QOS)
         self.loop.subscribe_raw_with_info(JointTrajectory, INTERFACE_FORCE, self._on_force)
         self.loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, self._on_command)
         self.spectrum_publisher = self.create_publisher(Float64MultiArray, TIP_SPECTRUM, 10)
@@ -116,16 +121,19 @@ class AnalysisNode(Node):
         self.diagnostics = DiagnosticsPublisher(self, "analysis_node")
         self.end_seen = False
         self.loop_messages = 0  # interface_command and interface_force messages taken
+        self.sensor_messages = 0  # encoder and load_cell messages taken
         self.published = 0
         self.last: dict[str, Any] = {}
 
     def _on_encoder(self, data: bytes) -> None:
+        self.sensor_messages += 1
         message = deserialize_message(data, JointState)
         stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
         if message.position:
             self.tip.append((stamp, float(message.position[0])))
 
     def _on_load_cell(self, data: bytes) -> None:
+        self.sensor_messages += 1
         message = deserialize_message(data, WrenchStamped)
         self.force.append((message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec,
                            float(message.wrench.force.z)))
@@ -282,11 +290,27 @@ class AnalysisNode(Node):
                 if self.last:
                     self.published += 1
                     self.diagnostics.publish(DiagnosticStatus.OK, "running", self.last)
+        if self.end_seen:
+            self._drain(END_QUIET_S, idle)
         self.last = self.analyse() or self.last
         self.diagnostics.publish(DiagnosticStatus.OK, "finished", {**self.last, "statuses_published": self.published,
                                                                   "end_marker_seen": self.end_seen})
         self.diagnostics.wait_for_all_acked(2.0)
         return 0
+
+    def _drain(self, quiet_s: float, limit_s: float) -> None:
+        """Take what is still queued or on its way after the end marker, until nothing came for ``quiet_s``
+        (at most ``limit_s``): topics are not ordered among each other, and the force's end marker overtook
+        commands and encoder samples of this niced observer (measured: the last 2429 commands of a 12 000-sample
+        stepped run were not yet taken when it finished)."""
+        deadline = time.monotonic() + limit_s
+        taken, quiet_since = -1, time.monotonic()
+        while time.monotonic() < deadline and self.loop.spin_once(0.02):
+            now, count = time.monotonic(), self.loop_messages + self.sensor_messages
+            if count != taken:
+                taken, quiet_since = count, now
+            elif now - quiet_since >= quiet_s:
+                return
 
     def close(self) -> None:
         self.loop.close()

@@ -57,6 +57,8 @@ SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("sensor.encoder_noise_m", 0.0, "emulated encoder noise, standard deviation (m)", 0.0, 10.0),
     ParameterSpec("sensor.encoder_resolution_m", 0.0, "emulated encoder quantisation step (m), 0 = off", 0.0, 10.0),
     ParameterSpec("sensor.seed", 0, "seed of the emulated sensor noise", 0, 2**31 - 1),
+    ParameterSpec("sensor.observers", 0, "processes that must see every load_cell and encoder sample (a recorder "
+                  "with a bag, an online analysis): before starting, each waits for this many readers", 0, 16),
     ParameterSpec("profile_rate_hz", 50.0,
                   "FE beam (or a driver with profile()): rate of the deflection profile on beam_profile "
                   "(1/s, or per equation time unit; every round(1/(rate h)) samples); 0 = off; the single-mode "
@@ -249,8 +251,11 @@ class BeamNode(LoopNode):
         self.encoder.publish(self.joint_state_bytes.encode(time_ns, position, velocity))
 
     def run(self) -> int:
-        publishers = [self.publisher] + ([self.load_cell] if self.load_cell is not None else [])
-        if not self.wait_for_peers(publishers[:1], [ACTUATOR_COMMAND]):
+        # the force is read by msd_node (and by transfer_node's force check, unless its safety is off: that reader
+        # waits for this writer itself); the sensors by observers only
+        sensors = [sensor for sensor in (self.load_cell, self.encoder) if sensor is not None]
+        if not self.wait_for_peers([(self.publisher, 1)], [ACTUATOR_COMMAND], sensors,
+                                   int(self.options["sensor.observers"])):
             self.report({})
             return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         if not self.stepped:  # a lab driver is never exercised: only the emulated beam, on a copy

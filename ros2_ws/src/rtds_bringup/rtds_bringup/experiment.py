@@ -43,6 +43,9 @@ PROGRAM = "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
 ANALYSIS_NODE = ("rtds_analysis", "analysis_node")
 PRESETS = ("paper_section5", "paper_experiment")
+#: the loop nodes whose outputs analysis_node reads (msd_node: interface_command; beam_node: interface_force,
+#: load_cell, encoder; not transfer_node's actuator_command). The recorder reads them all.
+ANALYSED_NODES = frozenset({"msd_node", "beam_node"})
 ANALYSIS_NICE = 10  # niceness of analysis_node started by --online-analysis
 END_WAIT_S = 5.0  # after the last final status: wait at most this long for the loop topics' end markers
 FAULT_WAIT_S = 15.0  # after a node died without reporting: how long the others get to stop and exit by themselves
@@ -192,6 +195,20 @@ def _parameter_value(value: float | int | bool) -> float | int | bool:
     return value if isinstance(value, (int, bool)) else float(value)
 
 
+def observer_overrides(name: str, online_analysis: bool, bag: bool) -> list[str]:
+    """The ``observers`` (and beam_node's ``sensor.observers``) overrides of a node started here: this recorder
+    (the sensors only with a bag), plus analysis_node where it reads the node's outputs. The loop starts only once
+    they have matched: an observer matched late misses the first samples (measured without it: analysis_node's
+    first encoder sample was 7787 of a 12 000-sample stepped run). Analysis_node itself gets none."""
+    if name not in {node for _, node in NODES}:
+        return []
+    analysed = int(online_analysis and name in ANALYSED_NODES)
+    overrides = ["-p", f"observers:={1 + analysed}"]
+    if name == "beam_node":
+        overrides += ["-p", f"sensor.observers:={int(bag) + analysed}"]
+    return overrides
+
+
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
               timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
@@ -250,8 +267,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     if fastdds_profile(root).is_file():  # unless the caller chose a profile of their own
         env.setdefault(FASTDDS_PROFILE_VARIABLE, str(fastdds_profile(root)))
         os.environ.setdefault(FASTDDS_PROFILE_VARIABLE, str(fastdds_profile(root)))  # this recorder's participant
-    overrides = ["-p", f"mode:={mode}", "-p", f"duration_s:={duration!r}", "-p", "min_subscribers:=2",
-                 "-p", f"beam_model:={beam}"]
+    overrides = ["-p", f"mode:={mode}", "-p", f"duration_s:={duration!r}", "-p", f"beam_model:={beam}"]
     if equation_units:
         overrides += ["-p", "units:=equation"]
     if delay is not None:
@@ -370,6 +386,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             with logs[name].open("wb") as log:
                 processes[name] = subprocess.Popen(
                     [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides,
+                     *observer_overrides(name, online_analysis, bag),
                      *(["-p", "autostart:=false"] if managed_node else [])],
                     env=env, stdout=log, stderr=subprocess.STDOUT,
                     # the online analysis is an observer: it yields the CPU to the loop and the recording

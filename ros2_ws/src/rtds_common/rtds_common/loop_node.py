@@ -88,6 +88,9 @@ COMPILED_HOP_SPEC = ParameterSpec(
 COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("mode", "stepped", "'stepped' (one sample per message, deterministic) or 'realtime' (wall clock)"),
     ParameterSpec("min_subscribers", 1, "wait for this many subscribers on each output topic before starting", 1, 16),
+    ParameterSpec("observers", 0, "processes besides the loop that must see every sample of this node's loop outputs "
+                  "(a recorder, an online analysis): before starting, each waits for its loop readers plus this many, "
+                  "and /diagnostics for one (beam_node's sensors: sensor.observers)", 0, 16),
     ParameterSpec("startup_timeout_s", 30.0, "give up if peers are not matched within this time (s)", 0.1, 3600.0),
     ParameterSpec("realtime.sched_priority", 0,
                   "realtime: SCHED_FIFO priority (1-98) of all the node's threads, 0 = normal scheduling; "
@@ -510,15 +513,23 @@ class LoopNode(LifecycleNode):
                                     "(gone?)")
                     self.get_logger().error(self.failure)
 
-    def wait_for_peers(self, publishers: list[Any], input_topics: list[str]) -> bool:
-        """Spin until every publisher has min_subscribers and every input topic has a publisher."""
-        need = int(self.options["min_subscribers"])
+    def wait_for_peers(self, outputs: Sequence[tuple[Any, int]], input_topics: list[str],
+                       sensors: Sequence[Any] = (), sensor_observers: int = 0) -> bool:
+        """Spin until every output publisher has its subscribers and every input topic has a publisher.
+
+        ``outputs``: (publisher, its readers in the loop itself); each waits for max(min_subscribers, loop readers
+        + observers) subscribers; each of ``sensors`` (publishers no loop node reads) for ``sensor_observers``.
+        With an observer expected (observers >= 1, or min_subscribers >= 2: a recorder) /diagnostics waits for
+        one too."""
+        minimum, observers = int(self.options["min_subscribers"]), int(self.options["observers"])
+        needs = [(publisher, max(minimum, loop_readers + observers)) for publisher, loop_readers in outputs]
+        needs += [(sensor, sensor_observers) for sensor in sensors]
+        observed = observers >= 1 or minimum >= 2
 
         def matched() -> bool:
-            # with an observer expected (min_subscribers >= 2: a recorder), it must also read our /diagnostics
-            return all(p.get_subscription_count() >= need for p in publishers) and all(
+            return all(p.get_subscription_count() >= need for p, need in needs) and all(
                 self.count_publishers(t) >= 1 for t in input_topics) and self.loop.inputs_matched() and (
-                need < 2 or self.diagnostics.subscription_count() >= 1)
+                not observed or self.diagnostics.subscription_count() >= 1)
 
         # Poll the graph without taking messages: an input that arrives now must wait until our own
         # outputs are matched, or what we publish in answer would be lost (volatile topics).
@@ -536,7 +547,7 @@ class LoopNode(LifecycleNode):
             self.get_logger().error(self.failure)
         else:
             self.get_logger().info("peers matched")
-            if need >= 2:  # the observer's reader must have matched ours too, or a stop's reason would be lost
+            if observed:  # the observer's reader must have matched ours too, or a stop's reason would be lost
                 self.diagnostics.publish(DiagnosticStatus.OK, "starting", {})
                 if not self.diagnostics.wait_for_all_acked(float(self.options["startup_timeout_s"])):
                     ok = False

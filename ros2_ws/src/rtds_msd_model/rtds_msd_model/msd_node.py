@@ -181,7 +181,7 @@ class MsdNode(LoopNode):
                            positions=xs, velocities=vs, accelerations=accs)
 
     def run(self) -> int:
-        if not self.wait_for_peers([self.publisher], [INTERFACE_FORCE]):
+        if not self.wait_for_peers([(self.publisher, 1)], [INTERFACE_FORCE]):  # read by transfer_node
             self.report({})
             return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         handshake = self.start_handshake(self.publisher)

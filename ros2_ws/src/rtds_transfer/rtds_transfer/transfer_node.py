@@ -435,7 +435,7 @@ class TransferNode(LoopNode):
         self.last_output = command
 
     def run(self) -> int:
-        if not self.wait_for_peers([self.publisher], [INTERFACE_COMMAND]):
+        if not self.wait_for_peers([(self.publisher, 1)], [INTERFACE_COMMAND]):  # read by beam_node
             self.report({})
             return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         started = time.perf_counter()

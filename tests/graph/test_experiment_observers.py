@@ -1,0 +1,26 @@
+"""rtds_experiment's observer overrides: each loop node waits for every process of this run that reads its
+outputs (the recorder; the sensors only with a bag; analysis_node on what it reads: interface_command,
+interface_force, load_cell, encoder, not actuator_command). Too few and an observer misses the first samples
+(tests/graph/test_delay_estimation.py); too many and the node never starts (peers not matched)."""
+
+from __future__ import annotations
+
+import pytest
+
+from rtds_bringup.experiment import observer_overrides
+
+
+def _values(name: str, online_analysis: bool, bag: bool) -> dict[str, int]:
+    overrides = observer_overrides(name, online_analysis, bag)
+    assert overrides[::2] == ["-p"] * (len(overrides) // 2)
+    return {key: int(value) for key, value in (item.split(":=") for item in overrides[1::2])}
+
+
+@pytest.mark.parametrize(("online_analysis", "bag"), [(False, True), (True, True), (False, False), (True, False)])
+def test_each_node_waits_for_the_observers_of_its_outputs(online_analysis: bool, bag: bool) -> None:
+    analysed = int(online_analysis)
+    assert _values("msd_node", online_analysis, bag) == {"observers": 1 + analysed}
+    assert _values("transfer_node", online_analysis, bag) == {"observers": 1}
+    assert _values("beam_node", online_analysis, bag) == {"observers": 1 + analysed,
+                                                          "sensor.observers": int(bag) + analysed}
+    assert _values("analysis_node", online_analysis, bag) == {}
