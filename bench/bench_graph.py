@@ -14,8 +14,8 @@ Figures:
   ring round trip.
 * **throughput** (stepped): samples/s (msd_node's own figure) against the delay d in samples, goal
   >= 20000 samples/s for d >= 100. Three set-ups, each labelled: the three nodes alone (min_subscribers 1,
-  publish_sensor_topics false / true) and the runner (``rtds_experiment``: a 4th process records the loop
-  topics, min_subscribers 2, sensor topics on).
+  publish_sensor_topics false / true) and the runner (``rtds_experiment``: a 4th process records the loop and
+  sensor topics into its bag, each node waits for it: observers 1, beam_node's sensor.observers 1).
 * **reference**: one runner recording compared sample for sample with ``rtds_core.closed_loop.run_closed_loop``.
 * **realtime** (paper_experiment, 17 ms, 1 kHz, 60 s; through the runner with its default SCHED_FIFO 20, then
   the same with normal scheduling, then the nodes alone): on-time fraction (goal >= 99.9 %),
@@ -85,7 +85,8 @@ class Settings:
     def make(cls, quick: bool) -> Settings:
         if quick:
             return cls(True, 2, 2000, 2000, 1, {1: 2000, 10: 5000, 100: 20000, 200: 20000, 1000: 40000}, 10.0)
-        return cls(False, 5, 5000, 5000, 3, {1: 5000, 10: 20000, 100: 60000, 200: 60000, 1000: 100000}, 60.0)
+        # 9 ratio pairs: single pairs scatter widely on this shared machine (1.14-1.42 in one 5-pair run)
+        return cls(False, 9, 5000, 5000, 3, {1: 5000, 10: 20000, 100: 60000, 200: 60000, 1000: 100000}, 60.0)
 
 
 # --- processes, domains, shared memory ---------------------------------------------------------------
@@ -792,7 +793,7 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         "wall time of its stepped loop, start-up excluded). Set-ups: **nodes alone** = the three nodes with "
         "`min_subscribers:=1` (plus a process listening to /diagnostics only, no loop topic), "
         "`publish_sensor_topics` false or true; **runner** = `rtds_experiment` (a 4th process records the loop "
-        "topics; `min_subscribers:=2`, sensor topics on, nobody subscribes to them).")
+        "and sensor topics into its bag; each node waits for it: `observers:=1`, beam_node's `sensor.observers:=1`).")
     lines.append("")
     codec = result.get("codec")
     if codec and codec.get("has_general_path"):
@@ -882,7 +883,7 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
     if throughput:
         table = throughput["samples_per_s"]
         labels = {"nodes_sensors_off": "nodes alone, sensors off", "nodes_sensors_on": "nodes alone, sensors on",
-                  "runner": "runner (recorder, min_subscribers 2)"}
+                  "runner": "runner (recorder, observers 1)"}
         lines += [
             "**Samples/s against the delay d (samples)**, median of "
             f"{len(next(iter(table['nodes_sensors_off'].values())))} runs per cell (runs of "

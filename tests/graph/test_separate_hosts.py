@@ -214,11 +214,13 @@ def test_nodes_on_separate_hosts_stepped_equals_reference(
 ) -> None:
     """paper_section5 (delay 0.2 from the file, stepped mode by default), 20000 samples, one node per host.
 
-    ``-p min_subscribers:=2`` is the only override besides ``duration_s``. It is needed for the recorder:
-    with the default (1) a node starts as soon as its downstream node is matched, and the recorder, a
-    volatile subscriber that may be matched later, would miss the first samples. With 2, each node waits
-    until its output topic is matched by its downstream node *and* the recorder. The recorded trajectory
-    must equal ``run_closed_loop`` of the same parameters (<= 1e-9 of each signal's amplitude).
+    ``-p observers:=1 -p sensor.observers:=1`` (the README's way) are the only overrides besides
+    ``duration_s``. They are needed for the recorder: without them a node starts as soon as its downstream
+    node is matched, and the recorder, a volatile subscriber that may be matched later, would miss the first
+    samples. With them each node waits until its output topic is matched by its downstream node *and* the
+    recorder, and beam_node until the recorder reads its load_cell and encoder: the bag has every sensor
+    sample. The recorded trajectory must equal ``run_closed_loop`` of the same parameters (<= 1e-9 of each
+    signal's amplitude).
     """
     preset = CONFIG / "paper_section5.yaml"
     samples = 20000
@@ -228,7 +230,7 @@ def test_nodes_on_separate_hosts_stepped_equals_reference(
     run = run_on_separate_hosts(
         vh,
         preset,
-        ["-p", "min_subscribers:=2", "-p", f"duration_s:={duration!r}"],
+        ["-p", "observers:=1", "-p", "sensor.observers:=1", "-p", f"duration_s:={duration!r}"],
         ["--duration", f"{duration!r}"],
         tmp_path / "stepped",
         timeout_s=STEPPED_TIMEOUT_S,
@@ -242,6 +244,8 @@ def test_nodes_on_separate_hosts_stepped_equals_reference(
     assert run.summary["mode"] == "stepped"
     assert run.summary["delay"] == pytest.approx(0.2)
     assert run.summary["samples"] == samples, run.explain()
+    applied = int(run.summary["nodes"]["beam_node"]["applied"])
+    assert run.summary["bag_counts"]["/encoder"] == run.summary["bag_counts"]["/load_cell"] == applied, run.explain()
     check_traffic_crossed_the_bridge(run, samples, ros_domain_id)
 
     # The loop itself: the recorded samples against the reference, whatever happened at shutdown.
@@ -283,7 +287,8 @@ def test_nodes_on_separate_hosts_realtime_completes(
 ) -> None:
     """paper_experiment (SI, delay 17 ms from the file) in real time (``-p mode:=realtime``) for 5 s at 500 Hz.
 
-    ``-p min_subscribers:=2`` as in the stepped test, so that the recorder is matched before sample 0.
+    ``-p observers:=1 -p sensor.observers:=1`` as in the stepped test, so that the recorder is matched before
+    sample 0.
     The virtual hosts share this machine's clock, which real-time mode needs (CLOCK_REALTIME stamps).
     """
     preset = CONFIG / "paper_experiment.yaml"
@@ -297,7 +302,7 @@ def test_nodes_on_separate_hosts_realtime_completes(
     run = run_on_separate_hosts(
         vh,
         preset,
-        ["-p", "min_subscribers:=2", "-p", f"duration_s:={duration!r}", "-p", "mode:=realtime",
+        ["-p", "observers:=1", "-p", "sensor.observers:=1", "-p", f"duration_s:={duration!r}", "-p", "mode:=realtime",
          "-p", f"sample_period_s:={sample_period!r}", "-p", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"],
         ["--duration", f"{duration!r}", "--mode", "realtime", "--sample-period", repr(sample_period)],
         tmp_path / "realtime",
