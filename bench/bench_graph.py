@@ -494,29 +494,38 @@ def median(values: Sequence[float]) -> float:
 RING_WORK_US = 18.0
 
 
+#: the graph variants of the ratio part: key -> (label, sensor topics, extra overrides)
+RATIO_VARIANTS: dict[str, tuple[str, bool, list[str]]] = {
+    "sensors_off": ("sensors off", False, []),
+    "sensors_on": ("sensors on", True, []),
+    "load_cell_force": ("load-cell force check", False, ["-p", "safety.independent_force_check:=true"]),
+    "python_hops": ("Python hops", False, ["-p", "stepped.compiled_hop:=false"]),
+}
+
+
 def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
-    """Ring and graph (d = 1), alternating: ring, graph without sensor topics, graph with them."""
+    """Ring and graph (d = 1), alternating: in each pair the ring, the ring with work, then the graph variants
+    (RATIO_VARIANTS, and the --baseline one) in an order rotated by one each pair (no variant always runs
+    right after the ring)."""
     rings: list[dict[str, Any]] = []
-    graphs: dict[str, list[dict[str, Any]]] = {"sensors_off": [], "sensors_on": [], "python_hops": []}
-    # (key, sensor topics, PYTHONPATH first, extra overrides); python_hops: stepped.compiled_hop:=false
     variants: list[tuple[str, bool, Path | None, list[str]]] = [
-        ("sensors_off", False, None, []), ("sensors_on", True, None, []),
-        ("python_hops", False, None, ["-p", "stepped.compiled_hop:=false"])]
+        (key, sensors, None, overrides) for key, (_, sensors, overrides) in RATIO_VARIANTS.items()]
     if BASELINE is not None:
-        graphs["baseline_sensors_off"] = []
         variants.append(("baseline_sensors_off", False, BASELINE, []))
+    graphs: dict[str, list[dict[str, Any]]] = {key: [] for key, _, _, _ in variants}
+    orders: list[list[str]] = []
     worked: list[dict[str, Any]] = []
     for pair in range(settings.ratio_pairs):
         rings.append(run_ring(settings.ring_round_trips))
         worked.append(run_ring(settings.ring_round_trips, work_us=RING_WORK_US))
-        for key, sensors, path, overrides in variants:
+        shift = pair % len(variants)
+        order = variants[shift:] + variants[:shift]
+        orders.append([key for key, _, _, _ in order])
+        for key, sensors, path, overrides in order:
             graphs[key].append(nodes_stepped(1, settings.ratio_samples, sensors, work / f"ratio_{key}_{pair}",
                                              pythonpath=path, extra_overrides=overrides))
         print(f"[bench_graph] ratio pair {pair + 1}: ring {rings[-1].get('mean_round_trip_us', math.nan):.0f} us, "
-              f"graph {1e6 / graphs['sensors_off'][-1]['samples_per_s']:.0f} us (sensors off), "
-              f"{1e6 / graphs['sensors_on'][-1]['samples_per_s']:.0f} us (on), "
-              f"{1e6 / graphs['python_hops'][-1]['samples_per_s']:.0f} us (Python hops)"
-              + (f", baseline {1e6 / graphs['baseline_sensors_off'][-1]['samples_per_s']:.0f} us" if BASELINE else ""),
+              + ", ".join(f"{key} {1e6 / graphs[key][-1]['samples_per_s']:.0f} us" for key in graphs),
               file=sys.stderr, flush=True)
     ring_mean = [float(r.get("mean_round_trip_us", math.nan)) for r in rings]
     ring_p50 = [float(r.get("rtt_us", {}).get("p50", math.nan)) for r in rings]
@@ -524,7 +533,7 @@ def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
     result: dict[str, Any] = {"ring_mean_round_trip_us": ring_mean, "ring_rtt_p50_us": ring_p50,
                               "ring_work_us": RING_WORK_US, "ring_with_work_mean_round_trip_us": worked_mean,
                               "ring_runs": rings, "graph_runs": graphs, "round_trips": settings.ring_round_trips,
-                              "samples": settings.ratio_samples}
+                              "samples": settings.ratio_samples, "variants": list(graphs), "orders": orders}
     for key, runs in graphs.items():
         periods = [1e6 / r["samples_per_s"] if r["samples_per_s"] > 0 else math.nan for r in runs]
         result[f"graph_{key}_period_us"] = periods
@@ -715,8 +724,8 @@ def part_codec(settings: Settings, work: Path) -> dict[str, Any]:
     general = hasattr(codec, "_encode_general")
     offsets = np.zeros(1, np.int64)
     one = np.array([0.25])
-    kinds = {"interface_command (positions, velocities, accelerations)": dict(positions=one, velocities=one,
-                                                                               accelerations=one),
+    kinds = {"interface_command (positions, velocities, accelerations, effort)": dict(
+                 positions=one, velocities=one, accelerations=one, effort=one),
              "interface_force (positions, effort)": dict(positions=one, effort=one)}
     repeats, number = (5, 2000) if settings.quick else (15, 5000)
     rows: dict[str, Any] = {}
@@ -835,34 +844,35 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
     if ratio:
         ring = median(ratio["ring_mean_round_trip_us"])
         ring_p50 = median(ratio["ring_rtt_p50_us"])
-        off = median(ratio["graph_sensors_off_period_us"])
-        on = median(ratio["graph_sensors_on_period_us"])
-        python_hops = median(ratio["graph_python_hops_period_us"])
-        r_off, r_on, r_python = ratio["ratio_sensors_off"], ratio["ratio_sensors_on"], ratio["ratio_python_hops"]
+        keys = [k for k in RATIO_VARIANTS if f"graph_{k}_period_us" in ratio]
+        labels = {k: RATIO_VARIANTS[k][0] for k in keys}
+        periods = {k: ratio[f"graph_{k}_period_us"] for k in keys}
+        off, r_off = median(periods["sensors_off"]), ratio["ratio_sensors_off"]
         lines += [
             "**One-sample delay against a bare ring** (`equation.delay = 0.001`, d = 1: every sample is one full "
             "round trip msd -> transfer -> beam -> msd). The ring (`bench/ring_peer.py`) is three processes with "
-            "the same executor (`LeanLoop`), QoS (`LOOP_QOS`) and message (a one-sample JointTrajectory, raw CDR, "
-            "forwarded unchanged); its figure is its wall time / round trips (like the graph's samples/s), "
-            f"{ratio['round_trips']} round trips after 200 warm-up ones; graph runs of {ratio['samples']} samples. "
-            f"Ring and graph runs alternate, {len(ratio['ring_runs'])} rounds; ratio = median graph period / median "
-            "ring round trip. The graph runs with its compiled hops (`rtds_common.compiled_hop`, the default) and, "
-            "for scale, with `stepped.compiled_hop:=false` (every message through the nodes' Python path).",
+            "the same executor (`LeanLoop`), QoS (`LOOP_QOS`) and message (a one-sample JointTrajectory with the "
+            "interface_command's fields, raw CDR, forwarded unchanged); its figure is its wall time / round trips "
+            f"(like the graph's samples/s), {ratio['round_trips']} round trips after 200 warm-up ones; graph runs of "
+            f"{ratio['samples']} samples. Each of the {len(ratio['ring_runs'])} rounds runs the ring, the ring with "
+            "work (below), then the graph variants in an order rotated by one each round; ratio = median graph "
+            "period / median ring round trip. Variants: the default graph (safety on: the transfer node checks the "
+            "force each MSD command carries) with sensor topics off and on; with "
+            "`safety.independent_force_check:=true` (the transfer node also reads interface_force itself: a second "
+            "reader of the beam's force and a second take per sample); and, for scale, with "
+            "`stepped.compiled_hop:=false` (every message through the nodes' Python path).",
             "",
-            "| round | ring round trip (mean) | ring round trip (p50 of single trips) | graph period, sensors off | "
-            "ratio | graph period, sensors on | ratio | graph period, Python hops | ratio |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| round | ring round trip (mean) | ring round trip (p50 of single trips) | "
+            + " | ".join(f"graph period, {labels[k]} | ratio" for k in keys) + " |",
+            "|---|---|---|" + "---|---|" * len(keys),
         ]
-        for i, (mean, p50, a, b, c) in enumerate(zip(ratio["ring_mean_round_trip_us"], ratio["ring_rtt_p50_us"],
-                                                    ratio["graph_sensors_off_period_us"],
-                                                    ratio["graph_sensors_on_period_us"],
-                                                    ratio["graph_python_hops_period_us"], strict=True)):
-            lines.append(f"| {i + 1} | {_f(mean, '.0f')} us | {_f(p50, '.0f')} us | {_f(a, '.0f')} us | "
-                         f"{_f(a / mean, '.2f')} | {_f(b, '.0f')} us | {_f(b / mean, '.2f')} | {_f(c, '.0f')} us | "
-                         f"{_f(c / mean, '.2f')} |")
-        lines += [f"| median | {_f(ring, '.0f')} us | {_f(ring_p50, '.0f')} us | {_f(off, '.0f')} us | "
-                  f"{_f(r_off, '.2f')} | {_f(on, '.0f')} us | {_f(r_on, '.2f')} | {_f(python_hops, '.0f')} us | "
-                  f"{_f(r_python, '.2f')} |", ""]
+        for i, (mean, p50) in enumerate(zip(ratio["ring_mean_round_trip_us"], ratio["ring_rtt_p50_us"], strict=True)):
+            lines.append(f"| {i + 1} | {_f(mean, '.0f')} us | {_f(p50, '.0f')} us | "
+                         + " | ".join(f"{_f(periods[k][i], '.0f')} us | {_f(periods[k][i] / mean, '.2f')}"
+                                      for k in keys) + " |")
+        lines += [f"| median | {_f(ring, '.0f')} us | {_f(ring_p50, '.0f')} us | "
+                  + " | ".join(f"{_f(median(periods[k]), '.0f')} us | {_f(ratio[f'ratio_{k}'], '.2f')}" for k in keys)
+                  + " |", ""]
         if ratio.get("ring_with_work_mean_round_trip_us"):
             worked = median(ratio["ring_with_work_mean_round_trip_us"])
             added = worked - ring
@@ -876,8 +886,9 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                 "least 1:1: what the compiled hops cut (21-38 us of Python work per hop with cold caches, 8 us "
                 "compiled: bench/hop_timing.py) is what the Python-hops column shows.", ""]
         rows.append((number, "stepped graph, d = 1 sample: sample period / bare-ring round trip (nodes alone, "
-                     "sensor topics off; on; Python hops)",
-                     f"{off:.0f} us / {ring:.0f} us = {r_off:.2f}; sensors on {r_on:.2f}; Python hops {r_python:.2f}",
+                     "sensor topics off; the other variants)",
+                     f"{off:.0f} us / {ring:.0f} us = {r_off:.2f}; "
+                     + "; ".join(f"{labels[k]} {ratio[f'ratio_{k}']:.2f}" for k in keys if k != "sensors_off"),
                      f"<= {RATIO_GOAL}", _status(r_off <= RATIO_GOAL)))
     throughput = result.get("throughput")
     if throughput:

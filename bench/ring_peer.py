@@ -6,10 +6,10 @@
 The ring uses what the loop nodes use and nothing else: an rclpy node, the same executor
 (``rtds_common.runtime.LeanLoop``: one rcl wait set, drain every ready raw subscription), the same QoS
 (``rtds_common.qos.LOOP_QOS``) and the same kind of message: a one-sample ``trajectory_msgs/JointTrajectory``
-as raw CDR bytes (``rtds_common.trajectory_codec``, positions + velocities + accelerations, the size of an
-``interface_command`` sample). A relay re-publishes the bytes it takes, unchanged; the origin publishes one
-message, waits for it to come back around the ring, publishes the next. No decoding, no model: what is left
-is the middleware + executor round trip, the floor of the stepped graph at a one-sample delay.
+as raw CDR bytes (``rtds_common.trajectory_codec``, positions + velocities + accelerations + effort: the layout
+and size of an ``interface_command`` sample). A relay re-publishes the bytes it takes, unchanged; the origin
+publishes one message, waits for it to come back around the ring, publishes the next. No decoding, no model:
+what is left is the middleware + executor round trip, the floor of the stepped graph at a one-sample delay.
 
 ``--codec`` makes every hop decode the message and encode a new one (trajectory_codec), for scale.
 
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         if batch.size == 0:
             return data
         return encode_trajectory(batch.stamp_ns, batch.offsets_ns, JOINT_NAME, positions=batch.positions,
-                                 velocities=batch.velocities, accelerations=batch.accelerations)
+                                 velocities=batch.velocities, accelerations=batch.accelerations, effort=batch.effort)
 
     def on_message(data: bytes) -> None:
         if len(data) == len(end_marker) and data == end_marker:
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.5)  # a message published right before the process exits can be lost: linger
             return status
         message = encode_trajectory(0, np.zeros(1, np.int64), JOINT_NAME, positions=np.array([0.1]),
-                                    velocities=np.array([0.2]), accelerations=np.array([0.3]))
+                                    velocities=np.array([0.2]), accelerations=np.array([0.3]), effort=np.array([0.4]))
         # Prime: a message published before every hop has matched both ways is lost (VOLATILE); resend the
         # first one until it comes back, then drain possible duplicates before counting.
         for _ in range(20):

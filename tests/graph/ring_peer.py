@@ -5,8 +5,9 @@
 Starts the node under test as a child (``--ros-args --params-file FILE -p mode:=stepped ...``) and plays the
 two nodes around it:
 
-* ``transfer``: plays the MSD (publishes ``interface_command`` for samples 0..N-1, x_k = X sin(w k h)) and the
-  beam (takes ``actuator_command``, answers each point with a force k_f x on ``interface_force``);
+* ``transfer``: plays the MSD (publishes ``interface_command`` for samples 0..N-1, x_k = X sin(w k h), each with
+  the force F_k = k_f x_k it would have integrated, which the transfer node checks) and the beam (takes
+  ``actuator_command``);
 * ``beam``: plays the transfer node (``actuator_command`` for samples 1..N, the same x_k shape) and the MSD
   (takes ``interface_force``);
 * ``msd``: plays transfer and beam: answers each command k with the force F_{k+1} = -k_f x_k.
@@ -191,8 +192,7 @@ def main() -> int:
     tested = {"transfer": (INTERFACE_COMMAND, ACTUATOR_COMMAND), "beam": (ACTUATOR_COMMAND, INTERFACE_FORCE),
               "msd": (INTERFACE_FORCE, INTERFACE_COMMAND)}[args.node]
     to_node = node.create_publisher(JointTrajectory, tested[0], LOOP_QOS)
-    forces = node.create_publisher(JointTrajectory, INTERFACE_FORCE, LOOP_QOS) if args.node == "transfer" else None
-    state: dict[str, Any] = {"probe_back": False, "end": False, "forces_sent": 0, "forces_acked": None}
+    state: dict[str, Any] = {"probe_back": False, "end": False}
     out_index: list[int] = []
     out_values: list[float] = []
     out_frames: list[str] = []
@@ -219,10 +219,6 @@ def main() -> int:
         out_index.extend(index.tolist())
         out_values.extend(values.tolist())
         out_frames.extend([batch.frame_id] * batch.size)
-        if forces is not None:  # the beam's answer (for the transfer node's force check)
-            state["forces_sent"] += batch.size
-            forces.publish(encode_trajectory(int(batch.stamp_ns), batch.offsets_ns, JOINT_NAME,
-                                             positions=values, effort=FORCE_PER_M * values, frame_id=batch.frame_id))
         if args.node == "msd":
             msd_commands.extend(zip(index.tolist(), values.tolist(), strict=True))
 
@@ -236,7 +232,7 @@ def main() -> int:
     loop.subscribe_raw(DiagnosticArray, DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
     stamp_of = {"transfer": lambda i: (i * h_ns, 0), "beam": lambda i: (i * h_ns - delay_ns, delay_ns),
                 "msd": lambda i: (i * h_ns, 0)}[args.node]
-    fields = {"transfer": ("positions", "velocities", "accelerations"),
+    fields = {"transfer": ("positions", "velocities", "accelerations", "effort"),
               "beam": ("positions", "velocities", "accelerations"), "msd": ("effort",)}[args.node]
     fuzzer = Fuzzer(args.seed, stamp_of, fields, tuple(args.kinds.split(",")))
     rng = random.Random(args.seed + 1)
@@ -254,10 +250,7 @@ def main() -> int:
             to_node.publish(fuzzer.message(next_index, newest))
 
     try:
-        # (forces: the transfer node's reader of them must be matched by this writer too, or the first forces go
-        # to no one and its force check sees fewer; its own start waits for its reader's side only)
-        while not (to_node.get_subscription_count() >= 1 and node.count_publishers(tested[1]) >= 1
-                   and (forces is None or forces.get_subscription_count() >= 1)):
+        while not (to_node.get_subscription_count() >= 1 and node.count_publishers(tested[1]) >= 1):
             if time.monotonic() > deadline:
                 raise TimeoutError("node under test not matched")
             spin_for(0.01)
@@ -295,8 +288,9 @@ def main() -> int:
             first = 0 if args.node == "transfer" else 1
             for k in range(first, first + n):
                 x, v, a = motion(np.array([k]), h_ns * 1e-9)
+                force = {"effort": FORCE_PER_M * x} if args.node == "transfer" else {}  # the MSD's F_k
                 if k == args.limit_trip:
-                    x = np.array([1.0])  # 1 m: far beyond any derived displacement limit
+                    x = np.array([1.0])  # 1 m: far beyond any derived displacement limit (the force stays within)
                 owed += per_message
                 burst = int(owed)
                 owed -= burst
@@ -304,7 +298,7 @@ def main() -> int:
                 fuzz_burst(before, k, k - 1)
                 stamp, offset = stamp_of(k)
                 to_node.publish(encode_trajectory(stamp, np.array([offset], np.int64), JOINT_NAME,
-                                                  positions=x, velocities=v, accelerations=a))
+                                                  positions=x, velocities=v, accelerations=a, **force))
                 fuzz_burst(burst - before, k + 1, k)
                 if k % 50 == 0:  # paced by the node's output, as the ring paces it: at most ~100 samples (~600
                     # messages) in flight, well inside its 1000-deep input queue (a flood faster than the node
@@ -327,7 +321,8 @@ def main() -> int:
                             x, v, a = motion(np.array([k + 1]), h_ns * 1e-9)
                             stamp, offset = stamp_of(k + 1)
                             to_node.publish(encode_trajectory(stamp, np.array([offset], np.int64), JOINT_NAME,
-                                                              positions=x, velocities=v, accelerations=a))
+                                                              positions=x, velocities=v, accelerations=a,
+                                                              effort=FORCE_PER_M * x))
                             to_node.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
                             spin_for(0.3)
                     late = node.create_subscription(DiagnosticStatus, SAFETY_STATUS, lambda m: safety.append(
@@ -343,8 +338,6 @@ def main() -> int:
                 last = first + n - 1 + (17 if args.node == "transfer" else 0)
                 while (max(out_index) if out_index else 0) < last and time.monotonic() < deadline:
                     loop.spin_once(0.01)
-                if forces is not None:
-                    state["forces_acked"] = forces.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
             to_node.wait_for_all_acked(rclpy.duration.Duration(seconds=10))
             to_node.publish(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
         loop.spin_until(lambda: bool(state["end"]) and any(s["level"] in "02" and s["message"] != "armed"
@@ -353,7 +346,6 @@ def main() -> int:
         output, _ = child.communicate(timeout=max(1.0, deadline - time.monotonic()))
         final = [s for s in statuses if "rejected" in s]
         result = {"index": out_index, "value": out_values, "frames": out_frames, "exit": child.returncode,
-                  "forces_sent": state["forces_sent"], "forces_acked": state["forces_acked"],
                   "status": final[-1] if final else None, "fuzz_sent": fuzzer.sent, "resets": resets,
                   "safety_status": safety, "log": output.decode(errors="replace")[-3000:]}
     except (TimeoutError, RuntimeError, subprocess.TimeoutExpired) as error:

@@ -66,10 +66,8 @@ def test_ten_thousand_malformed_messages_are_rejected_counted_and_change_nothing
         np.testing.assert_array_equal(index, np.arange(1, SAMPLES + 17))
         np.testing.assert_array_equal(value, expected)
         assert int(status["safety.trips"]) == 0 and status["safety.stopped"] == "False"
-        # every force the harness sent was acknowledged by the transfer node's reader before the end marker, so
-        # every one must have been checked
-        assert (report["forces_sent"], report["forces_acked"]) == (SAMPLES + 16, True), report["forces_acked"]
-        assert int(status["safety.forces_checked"]) == SAMPLES + 16, status
+        # the force each valid command carries (the MSD's F_k) is checked, once; a rejected message's never
+        assert int(status["safety.forces_checked"]) == SAMPLES, status
         assert np.abs(value).max() <= float(status["safety.displacement_limit"])
     elif node == "beam":  # the emulated single-mode beam driven by the valid commands 1..N
         beam = build_loop(params, H).beam

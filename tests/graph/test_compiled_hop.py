@@ -64,7 +64,7 @@ def test_msd_hop_equals_the_python_path_bit_for_bit() -> None:
         command = python.advance(force)
         out = hop.step(_force(k, force))
         assert out == encode_one_point(k * H_NS, 0, JOINT_NAME, command.displacement_m, command.velocity_m_per_s,
-                                       command.acceleration_m_per_s2), k
+                                       command.acceleration_m_per_s2, force), k
     assert hop.index == 5000
     hop.store(compiled)
     assert _state(compiled) == _state(python)
@@ -181,9 +181,10 @@ class _PythonTransfer:
         self.lookahead = self.line.whole_samples
         self.delay_ns = round(delay_s * 1e9)
 
-    def command(self, k: int, x: float, v: float, a: float) -> bytes | None:
-        """The actuator command released, or None: a trip."""
-        if self.monitor is not None and self.monitor.check_command(k, x, v) is not None:
+    def command(self, k: int, x: float, v: float, a: float, force: float = 0.0) -> bytes | None:
+        """The actuator command released, or None: a trip (the force F_k the command carries is checked first)."""
+        if self.monitor is not None and (self.monitor.check_force(k, force) is not None
+                                         or self.monitor.check_command(k, x, v) is not None):
             return None
         self.line.push_values(x, v, a)
         first = k + self.lookahead
@@ -199,8 +200,9 @@ def _monitor(window: int = 50, displacement: float = 1.0) -> SafetyMonitor:
     return SafetyMonitor(SafetyLimits(displacement, 50.0, 100.0, 0.5, window))
 
 
-def _msd_command(k: int, x: float, v: float, a: float) -> bytes:
-    return encode_one_point(k * H_NS, 0, JOINT_NAME, x, v, a)
+def _msd_command(k: int, x: float, v: float, a: float, force: float = 0.0) -> bytes:
+    """msd_node's command k, with the force F_k it integrated."""
+    return encode_one_point(k * H_NS, 0, JOINT_NAME, x, v, a, force)
 
 
 def _motion(k: int) -> tuple[float, float, float]:
@@ -224,14 +226,15 @@ def test_transfer_hop_equals_the_python_path_bit_for_bit(delay_s: float, safety:
     declined = 0
     for k in range(1, 3001):
         x, v, a = _motion(k)
-        expected = python.command(k, x, v, a)
+        force = -99.0 * math.cos(0.01 * k)  # within the limit (100)
+        expected = python.command(k, x, v, a, force)
         assert expected is not None
-        out = hop.step(_msd_command(k, x, v, a))
+        out = hop.step(_msd_command(k, x, v, a, force))
         if out is None:  # the node: store, its Python path, load
             declined += 1
             pushed, released, _ = hop.store()
             assert (pushed, released) == (k - 1, k - 1 + lookahead)
-            out = compiled.command(k, x, v, a)
+            out = compiled.command(k, x, v, a, force)
             hop.load(k, k + lookahead)
         assert out == expected, k
     pushed, released, last = hop.store()
@@ -245,8 +248,9 @@ def test_transfer_hop_equals_the_python_path_bit_for_bit(delay_s: float, safety:
         assert compiled.monitor is not None and python.monitor is not None
         assert compiled.monitor.guard.window_state == python.monitor.guard.window_state
         assert compiled.monitor.guard.peaks == python.monitor.guard.peaks
-        assert (compiled.monitor.last_displacement, compiled.monitor.last_velocity) == \
-            (python.monitor.last_displacement, python.monitor.last_velocity)
+        assert (compiled.monitor.last_displacement, compiled.monitor.last_velocity, compiled.monitor.last_force) == \
+            (python.monitor.last_displacement, python.monitor.last_velocity, python.monitor.last_force)
+        assert python.monitor.last_force == -99.0 * math.cos(30.0)
 
 
 def _not_taken_transfer() -> list[tuple[str, bytes]]:
@@ -257,9 +261,11 @@ def _not_taken_transfer() -> list[tuple[str, bytes]]:
         ("nan displacement", _msd_command(k, math.nan, 0.0, 0.0)),
         ("beyond the displacement limit", _msd_command(k, 1.5, 0.0, 0.0)),
         ("beyond the velocity limit", _msd_command(k, 0.0, -60.0, 0.0)),
-        ("with an effort (another layout)", encode_one_point(k * H_NS, 0, JOINT_NAME, 0.0, 0.0, 0.0, 0.0)),
+        ("a force beyond the force limit", _msd_command(k, 0.0, 0.0, 0.0, 100.5)),
+        ("a nan force", _msd_command(k, 0.0, 0.0, 0.0, math.nan)),
+        ("without the force (another layout)", encode_one_point(k * H_NS, 0, JOINT_NAME, 0.0, 0.0, 0.0)),
         ("a batch of two", encode_trajectory(k * H_NS, np.array([0, H_NS]), JOINT_NAME, positions=np.zeros(2),
-                                             velocities=np.zeros(2), accelerations=np.zeros(2))),
+                                             velocities=np.zeros(2), accelerations=np.zeros(2), effort=np.zeros(2))),
         ("the end marker", encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME)),
     ]
 
@@ -297,20 +303,15 @@ def test_transfer_hop_declines_an_actuator_command_beyond_the_limits_and_command
     np.testing.assert_array_equal(tight.ints, ints)
 
 
-def test_transfer_hops_force_check_takes_forces_within_the_limit_only() -> None:
+def test_transfer_hop_checks_the_commands_force_against_the_limit_only_with_the_monitor() -> None:
     line = DelayLine(0.001, 1e-3)
     line.push_values(0.0, 0.0, 0.0)
     monitor = _monitor()  # force limit 100
     hop = TransferHop(line, 1, monitor, 0, 1, H_NS, 1_000_000, JOINT_NAME)
-    assert hop.check_force(_force(1, -99.5))
-    assert hop.store()[2] is None and monitor.last_force == -99.5  # written back (no command released)
-    hop.load(0, 1)
-    floats = hop.floats.copy()
-    for what, data in [("beyond the limit", _force(2, 100.5)), ("nan", _force(2, math.nan)),
-                       ("another layout", encode_one_point(2 * H_NS, 0, JOINT_NAME, effort=1.0)),
-                       ("a batch", encode_trajectory(2 * H_NS, np.array([0, H_NS]), JOINT_NAME, positions=np.zeros(2),
-                                                     effort=np.ones(2)))]:
-        assert not hop.check_force(data), what
-        np.testing.assert_array_equal(hop.floats, floats)
+    assert hop.step(_msd_command(1, 0.0, 0.0, 0.0, -99.5)) is not None
+    hop.store()
+    assert monitor.last_force == -99.5  # written back
+    line = DelayLine(0.001, 1e-3)
+    line.push_values(0.0, 0.0, 0.0)
     without = TransferHop(line, 1, None, 0, 1, H_NS, 1_000_000, JOINT_NAME)
-    assert not without.check_force(_force(1, 0.0))  # no monitor: nothing to check (the node does not subscribe)
+    assert without.step(_msd_command(1, 0.0, 0.0, 0.0, 1e9)) is not None  # no monitor: no limit

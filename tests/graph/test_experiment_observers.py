@@ -1,13 +1,14 @@
 """rtds_experiment's observer overrides: each loop node waits for every process of this run that reads its
 outputs (the recorder; the sensors only with a bag; analysis_node on what it reads: interface_command,
 interface_force, load_cell, encoder, not actuator_command). Too few and an observer misses the first samples
-(tests/graph/test_delay_estimation.py); too many and the node never starts (peers not matched)."""
+(tests/graph/test_delay_estimation.py); too many and the node never starts (peers not matched). And its safety
+parameters with a lab driver."""
 
 from __future__ import annotations
 
 import pytest
 
-from rtds_bringup.experiment import observer_overrides
+from rtds_bringup.experiment import UsageError, observer_overrides, safety_parameters
 
 
 def _values(name: str, online_analysis: bool, bag: bool) -> dict[str, int]:
@@ -24,3 +25,12 @@ def test_each_node_waits_for_the_observers_of_its_outputs(online_analysis: bool,
     assert _values("beam_node", online_analysis, bag) == {"observers": 1 + analysed,
                                                           "sensor.observers": int(bag) + analysed}
     assert _values("analysis_node", online_analysis, bag) == {}
+
+
+def test_a_lab_driver_makes_the_transfer_node_read_the_load_cell_itself_and_refuses_no_safety() -> None:
+    assert safety_parameters(False, []) == {}
+    assert safety_parameters(False, ["driver:=emulated", "beam_model:=fe"]) == {}
+    assert safety_parameters(False, ["driver:=lab_daq:Rig"]) == {"safety.independent_force_check": True}
+    assert safety_parameters(True, ["driver:=emulated"]) == {"safety.enabled": False}
+    with pytest.raises(UsageError, match="not with a lab driver"):
+        safety_parameters(True, ["driver:=lab_daq:Rig"])

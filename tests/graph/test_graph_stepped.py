@@ -355,8 +355,10 @@ def test_stepped_graph_equals_reference_at_a_one_sample_delay(graph_runs: GraphR
         assert samples - samples // 1257 - 1 - 5 <= int(transfer["compiled_hops"]) < samples, transfer
     else:
         assert int(transfer["compiled_hops"]) == 0, transfer
-    # F_1 .. F_N each checked once (and F_N+1, the lookahead's answer past the end, when it comes before the end)
-    assert int(transfer["safety.forces_checked"]) in (samples, samples + 1), transfer
+    # F_0 (the MSD's initial force) .. F_N each checked once, as the MSD's commands 0..N carry them (stepped: the
+    # transfer node does not read interface_force itself unless safety.independent_force_check)
+    assert int(transfer["safety.forces_checked"]) == samples + 1, transfer
+    assert int(transfer["safety.load_cell_forces_checked"]) == 0, transfer
     residuals = compare_with_reference(run, "paper_section5", 0.001, "single_mode")
     assert max(residuals.values()) <= 1e-9, residuals
 

@@ -23,22 +23,25 @@ H = 1e-3
 
 
 def _core_trip(preset: str, delay: float, samples: int, **limits: float) -> tuple[SafetyLimits, int, str]:
-    """(limits, the first sample whose MSD command or actuator motion trips, kind) from rtds_core alone."""
+    """(limits, the first sample whose MSD command or measured force trips, kind) from rtds_core alone: the force
+    F_k first (command k is computed from it and carries it), then command k."""
     params = preset_parameters(preset, delay)
     derived = SafetyLimits.derived(reference_motion(params), H, **limits)  # type: ignore[arg-type]
     monitor = SafetyMonitor(derived)
     ref = reference(preset, delay, samples)
     for k in range(samples + 1):
-        monitor.check_command(k, float(ref.displacement_m[k]), float(ref.velocity_m_per_s[k]))
-        if k >= 1 and monitor.trip is None:
+        if k >= 1:
             monitor.check_force(k, float(ref.force_n[k]))
+        if monitor.trip is None:
+            monitor.check_command(k, float(ref.displacement_m[k]), float(ref.velocity_m_per_s[k]))
         if monitor.trip is not None:
             return derived, monitor.trip.sample, monitor.trip.kind
     raise AssertionError("the reference never trips")
 
 
 def _check_stop(summary: dict[str, Any], preset: str, delay: float, trip_sample: int, kind: str,
-                limits: SafetyLimits) -> None:
+                limits: SafetyLimits, load_cell: bool = False) -> None:
+    """``load_cell``: the transfer node read the forces on interface_force itself (safety.independent_force_check)."""
     transfer, msd, beam = (summary["nodes"][n] for n in ("transfer_node", "msd_node", "beam_node"))
     assert transfer["level"] == "2" and transfer["message"].startswith(f"emergency stop at sample {trip_sample}: "), \
         transfer["message"]
@@ -60,8 +63,10 @@ def _check_stop(summary: dict[str, Any], preset: str, delay: float, trip_sample:
     assert set(frames[first_ramp:]) == {"rtds/safe_stop"} and set(frames[:first_ramp]) == {""}
     forwarded = index[first_ramp - 1]
     assert envelope_residual(x[:first_ramp], ref.delayed_displacement_m[1:first_ramp + 1]) <= 1e-9
-    if kind != "force":  # a command trip: nothing from the tripping command on (a force arrives on another
-        assert forwarded <= trip_sample - 1 + int(delay / H + 1e-9)  # topic: commands may have gone on meanwhile)
+    if not (kind == "force" and load_cell):  # nothing from the tripping command on (a force the node reads on
+        assert forwarded <= trip_sample - 1 + int(delay / H + 1e-9)  # interface_force may come after its command)
+    assert int(transfer["safety.load_cell_forces_checked"]) > 0 if load_cell else \
+        int(transfer["safety.load_cell_forces_checked"]) == 0
     assert np.abs(x).max() <= limits.displacement
     # the ramp: the quintic from the last forwarded motion to rest at 0 in 2 / omega_ref
     start = Command(forwarded * H, float(ref.delayed_displacement_m[forwarded]),
@@ -82,15 +87,19 @@ def test_instability_guard_stops_section5_at_1p2_before_the_stroke_limit(tmp_pat
     assert np.abs(samples["/interface_command"].value).max() < limits.displacement  # before the stroke limit
 
 
-@pytest.mark.parametrize(("parameter", "value", "kind"), [("safety.displacement_limit", 0.0015, "displacement"),
-                                                          ("safety.force_limit", 0.4, "force")])
+@pytest.mark.parametrize(("parameter", "value", "kind", "load_cell"),
+                         [("safety.displacement_limit", 0.0015, "displacement", False),
+                          ("safety.force_limit", 0.4, "force", False), ("safety.force_limit", 0.4, "force", True)],
+                         ids=["displacement", "force", "force_read_on_interface_force"])
 def test_a_limit_crossing_stops_the_rig(tmp_path: Path, ros_domain_id: int, parameter: str, value: float,
-                                        kind: str) -> None:
-    """The 17 ms rig settles at 2.02 mm and 0.68 N: a 1.5 mm displacement or a 0.4 N force limit is crossed."""
+                                        kind: str, load_cell: bool) -> None:
+    """The 17 ms rig settles at 2.02 mm and 0.68 N: a 1.5 mm displacement or a 0.4 N force limit is crossed. The
+    force is the one each MSD command carries, or (``load_cell``) the beam's, read by the transfer node itself."""
     key = parameter.split(".")[1].removesuffix("_limit")
     limits, trip, core_kind = _core_trip("paper_experiment", 0.017, 20_000, **{key: value})
     assert core_kind == kind
+    extra = ["safety.independent_force_check:=true"] if load_cell else []
     run = run_experiment(tmp_path / "run", ros_domain_id, "paper_experiment", 0.017, 20.0,
-                         ros_params=[f"{parameter}:={value!r}"])
+                         ros_params=[f"{parameter}:={value!r}", *extra])
     assert run.process.returncode == 1 and not run.process.leftovers
-    _check_stop(run.summary, "paper_experiment", 0.017, trip, kind, limits)
+    _check_stop(run.summary, "paper_experiment", 0.017, trip, kind, limits, load_cell)

@@ -251,8 +251,8 @@ class BeamNode(LoopNode):
         self.encoder.publish(self.joint_state_bytes.encode(time_ns, position, velocity))
 
     def run(self) -> int:
-        # the force is read by msd_node (and by transfer_node's force check, unless its safety is off: that reader
-        # waits for this writer itself); the sensors by observers only
+        # the force is read by msd_node (and in real time by transfer_node's force check, unless its safety is off:
+        # that reader waits for this writer itself); the sensors by observers only
         sensors = [sensor for sensor in (self.load_cell, self.encoder) if sensor is not None]
         if not self.wait_for_peers([(self.publisher, 1)], [ACTUATOR_COMMAND], sensors,
                                    int(self.options["sensor.observers"])):

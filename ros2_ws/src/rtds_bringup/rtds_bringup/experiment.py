@@ -23,7 +23,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn
@@ -683,6 +683,18 @@ def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, 
     return manifest
 
 
+def safety_parameters(no_safety: bool, ros_params: Sequence[str]) -> dict[str, bool]:
+    """The transfer node's safety parameters of ``--no-safety`` and the ``--ros-param`` assignments: with a lab
+    driver (``driver:=...`` other than ``emulated``: a physical beam) the transfer node also reads the load cell
+    itself, independently of the MSD (``safety.independent_force_check``), and ``--no-safety`` is refused."""
+    lab_driver = any(a.startswith("driver:=") and a != "driver:=emulated" for a in ros_params)
+    if no_safety:
+        if lab_driver:
+            raise UsageError("--no-safety is for an emulated beam only, not with a lab driver")
+        return {"safety.enabled": False}
+    return {"safety.independent_force_check": True} if lab_driver else {}
+
+
 def _transfer_parameters(args: argparse.Namespace) -> dict[str, float | int | bool]:
     """The transfer_node parameters of the --compensation-* and --actuator-lag options (checked here)."""
     chosen: dict[str, float | int | bool] = {}
@@ -766,10 +778,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
         transfer = _transfer_parameters(args)
         extra: list[str] = []
-        if args.no_safety:
-            if any(a.startswith("driver:=") and a != "driver:=emulated" for a in args.ros_param):
-                raise UsageError("--no-safety is for an emulated beam only, not with a lab driver")
-            transfer["safety.enabled"] = False
+        transfer.update(safety_parameters(args.no_safety, args.ros_param))
         for assignment in args.ros_param:
             if ":=" not in assignment or not assignment.split(":=", 1)[0]:
                 raise UsageError(f"--ros-param expects NAME:=VALUE, got {assignment!r}")

@@ -162,7 +162,8 @@ def msd_hop(data: Message, force_template: ByteArray, force_variable: ByteArray,
             command: ByteArray, command_slots: IntArray, scratch: ByteArray, coefficients: FloatArray,
             state: FloatArray) -> bool:
     """Force F_{k+1} (``data``, effort) -> MSD k -> k+1 (``msd_advance``) -> command k+1 in ``command``
-    (stamp (k+1) h, positions, velocities, accelerations); False (nothing changed) for anything else."""
+    (stamp (k+1) h, positions, velocities, accelerations, and effort = F_{k+1}, the force it integrated);
+    False (nothing changed) for anything else."""
     if not _matches(data, force_template, force_variable) or not _finite_values(data, force_slots, scratch):
         return False
     index = int(state[_MSD_INDEX])
@@ -178,6 +179,7 @@ def msd_hop(data: Message, force_template: ByteArray, force_variable: ByteArray,
     _put_f64(command, command_slots[_FIELD_SLOT], x, scratch)
     _put_f64(command, command_slots[_FIELD_SLOT + 1], v, scratch)
     _put_f64(command, command_slots[_FIELD_SLOT + 2], a, scratch)
+    _put_f64(command, command_slots[_FIELD_SLOT + 3], force, scratch)
     return True
 
 
@@ -189,7 +191,7 @@ class MsdHop:
 
     def __init__(self, msd: MsdStepper, sample_period_ns: int, sample_count: int, joint_name: str) -> None:
         self.force = Layout((True, False, False, True), joint_name)  # beam_node's interface_force
-        self.command = Layout((True, True, True, False), joint_name)  # interface_command
+        self.command = Layout((True, True, True, True), joint_name)  # interface_command (with the force used)
         self.out: ByteArray = self.command.template.copy()
         self.scratch: ByteArray = np.zeros(8, np.uint8)
         self.coefficients = msd.coefficients
@@ -303,11 +305,12 @@ class SingleModeBeamHop:
 def transfer_hop(data: Message, command_template: ByteArray, command_variable: ByteArray, command_slots: IntArray,
                  actuator: ByteArray, actuator_slots: IntArray, scratch: ByteArray, ring: FloatArray,
                  weights: FloatArray, ints: IntArray, floats: FloatArray) -> bool:
-    """MSD command k = pushed + 1 (``data``) -> the safety checks of SafetyMonitor.check_command (limits; the
-    instability guard inside its window) -> the delay line (``ring_push``) -> the one sample k + d it releases
-    (``delay_read``) -> SafetyMonitor.check_actuator -> ``actuator`` (stamp first h - tau, time_from_start tau).
-    False, with nothing changed, for anything else, and wherever the Python path has more to do: a limit
-    crossed, the last sample of a guard window, a sample not in the line, more or less than one to release."""
+    """MSD command k = pushed + 1 (``data``, with the force F_k it integrated as effort) -> the safety checks of
+    SafetyMonitor.check_force (F_k) and check_command (limits; the instability guard inside its window) -> the
+    delay line (``ring_push``) -> the one sample k + d it releases (``delay_read``) -> SafetyMonitor.check_actuator
+    -> ``actuator`` (stamp first h - tau, time_from_start tau). False, with nothing changed, for anything else,
+    and wherever the Python path has more to do: a limit crossed, the last sample of a guard window, a sample
+    not in the line, more or less than one to release."""
     if not _matches(data, command_template, command_variable) or not _finite_values(data, command_slots, scratch):
         return False
     period = int(ints[_PERIOD_NS])
@@ -318,9 +321,10 @@ def transfer_hop(data: Message, command_template: ByteArray, command_variable: B
     x = _f64(data, command_slots[_FIELD_SLOT], scratch)
     v = _f64(data, command_slots[_FIELD_SLOT + 1], scratch)
     a = _f64(data, command_slots[_FIELD_SLOT + 2], scratch)
+    force = _f64(data, command_slots[_FIELD_SLOT + 3], scratch)
     safety = ints[_SAFETY] != 0
-    if safety and (abs(x) > floats[_DISPLACEMENT_LIMIT] or abs(v) > floats[_VELOCITY_LIMIT]
-                   or ints[_GUARD_COUNT] + 1 >= ints[_GUARD_WINDOW]):
+    if safety and (abs(force) > floats[_FORCE_LIMIT] or abs(x) > floats[_DISPLACEMENT_LIMIT]
+                   or abs(v) > floats[_VELOCITY_LIMIT] or ints[_GUARD_COUNT] + 1 >= ints[_GUARD_WINDOW]):
         return False
     on_grid = ints[_ON_GRID] != 0
     source = delay_source_index(first, int(ints[_WHOLE]), on_grid)
@@ -337,7 +341,7 @@ def transfer_hop(data: Message, command_template: ByteArray, command_variable: B
     if safety:
         ints[_GUARD_COUNT] += 1
         floats[_GUARD_PEAK] = max(floats[_GUARD_PEAK], abs(x))
-        floats[_LAST_X], floats[_LAST_V] = x, v
+        floats[_LAST_X], floats[_LAST_V], floats[_LAST_FORCE] = x, v, force
     ints[_PUSHED], ints[_RELEASED] = k, first
     floats[_OUT_X], floats[_OUT_V], floats[_OUT_A] = xd, vd, ad
     _put_f64(actuator, actuator_slots[_FIELD_SLOT], xd, scratch)
@@ -362,16 +366,16 @@ def force_check(data: Message, force_template: ByteArray, force_variable: ByteAr
 
 class TransferHop:
     """transfer_node's stepped hop for the bare delay line (no prediction, actuator model, limits, delay profile,
-    loss or reordering: the caller decides), with or without the safety monitor: the MSD command k in, the
-    actuator command k + d out (module doc).
+    loss or reordering: the caller decides), with or without the safety monitor: the MSD command k (and the force
+    F_k it carries) in, the actuator command k + d out (module doc).
 
-    While it runs, the counters, the delay line's count, the guard's window and the monitor's last command are
-    here; ``store`` writes them back (and returns pushed, released and the last actuator command) before anything
-    else reads or changes them, ``load`` takes them again after."""
+    While it runs, the counters, the delay line's count, the guard's window and the monitor's last command and
+    force are here; ``store`` writes them back (and returns pushed, released and the last actuator command) before
+    anything else reads or changes them, ``load`` takes them again after."""
 
     def __init__(self, delay_line: DelayLine, lookahead: int, monitor: SafetyMonitor | None, pushed: int,
                  released: int, sample_period_ns: int, delay_ns: int, joint_name: str) -> None:
-        self.command = Layout((True, True, True, False), joint_name)  # msd_node's interface_command
+        self.command = Layout((True, True, True, True), joint_name)  # msd_node's interface_command (with F_k)
         self.actuator = Layout((True, True, True, False), joint_name)  # actuator_command
         self.force = Layout((True, False, False, True), joint_name)  # beam_node's interface_force
         self.out: ByteArray = self.actuator.template.copy()
@@ -402,7 +406,7 @@ class TransferHop:
             self.ints[_GUARD_COUNT], self.floats[_GUARD_PEAK] = count, peak
             self.floats[_LAST_X], self.floats[_LAST_V] = self.monitor.last_displacement, self.monitor.last_velocity
             self.floats[_LAST_FORCE] = self.monitor.last_force
-        self.steps_since_load = 0  # commands taken and forces checked
+        self.steps_since_load = 0  # commands taken and measured forces checked
         self.released_since_load = 0  # commands taken
 
     def store(self) -> tuple[int, int, tuple[float, float, float] | None]:
@@ -433,7 +437,8 @@ class TransferHop:
         return None
 
     def check_force(self, data: bytes) -> bool:
-        """The measured force checked (``force_check``; with the monitor only); False: not taken."""
+        """A measured force (beam_node's interface_force, read with ``safety.independent_force_check``) checked
+        (``force_check``; with the monitor only); False: not taken."""
         if self.monitor is not None and force_check(data, self.force.template, self.force.variable, self.force.slots,
                                                     self.scratch, self.floats):
             self.steps_since_load += 1

@@ -111,6 +111,10 @@ TRANSFER_MODEL_SPECS: tuple[ParameterSpec, ...] = (
 SAFETY_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("safety.enabled", True, "limits, instability guard and watchdog latch an emergency stop; false only "
                   "for a study of the instability itself with an emulated beam"),
+    ParameterSpec("safety.independent_force_check", False, "stepped: also read interface_force and check the "
+                  "beam's measured force itself, independently of the MSD (use it with a lab driver); false: the force "
+                  "the MSD integrated, carried in each command, is checked (no second reader of interface_force on "
+                  "the loop's critical path). Real time always reads interface_force"),
     ParameterSpec("safety.limit_factor", 10.0, "derived limits = this factor x the preset's steady motion "
                   "(rtds_core.safety.reference_motion)", 1e-3, 1e6),
     ParameterSpec("safety.displacement_limit", 0.0, "|commanded displacement| limit (m, or equation units); "
@@ -204,7 +208,12 @@ def transfer_models(values: dict[str, Any], delay_s: float,
     return profile, loss
 
 
-def sample_reordering(values: dict[str, Any]) -> SampleReordering[tuple[float, float, float]] | None:
+#: what transfer_node holds of an incoming command: displacement, velocity, acceleration and the force it carries
+#: (None: not checked there)
+CommandValues = tuple[float, float, float, float | None]
+
+
+def sample_reordering(values: dict[str, Any]) -> SampleReordering[CommandValues] | None:
     """The injected reordering of the declared ``loss.reorder_probability`` (None: none)."""
     probability = float(values["loss.reorder_probability"])
     return SampleReordering(probability, int(values["loss.seed"]) + 1) if probability > 0.0 else None

@@ -317,6 +317,8 @@ class LoopNode(LifecycleNode):
         one, at = np.zeros(1), np.zeros(1, np.int64)
         for _ in range(2):  # the second decode of a layout is the one that takes the template path
             decode_trajectory(encode_trajectory(0, at, JOINT_NAME, positions=one, velocities=one, accelerations=one))
+            decode_trajectory(encode_trajectory(0, at, JOINT_NAME, positions=one, velocities=one, accelerations=one,
+                                                effort=one))  # interface_command (with the force used)
             decode_trajectory(encode_trajectory(0, at, JOINT_NAME, positions=one, effort=one))
         gc.collect()
         gc.freeze()

@@ -1,7 +1,9 @@
 """msd_node: the numerical substructure (rtds_core.steppers.MsdStepper) behind ROS topics.
 
 Publishes ``interface_command`` (trajectory_msgs/JointTrajectory: displacement, velocity, acceleration of
-the interface per sample), subscribes ``interface_force`` (the load-cell force per sample, in ``effort``).
+the interface per sample, and in ``effort`` the interface force F_k the model integrated for that sample, 0 at
+k = 0: the transfer node's stepped force check reads it there), subscribes ``interface_force`` (the load-cell
+force per sample, in ``effort``).
 
 * stepped: sample k+1 is computed when the force F_{k+1} arrives (it depends on commands up to
   k + 1 - floor(tau/h) only, so the beam answers a batch of up to floor(tau/h) samples at once); the run
@@ -96,7 +98,7 @@ class MsdNode(LoopNode):
                 command = self.msd.advance(point.effort)
                 self.index += 1
                 self.publish_one(self.publisher, self.index * self.sample_period_ns, 0, command.displacement_m,
-                                 command.velocity_m_per_s, command.acceleration_m_per_s2)
+                                 command.velocity_m_per_s, command.acceleration_m_per_s2, point.effort)
             return
         batch = self.take_batch(data, INTERFACE_FORCE, ("effort",))
         if batch is None:
@@ -132,7 +134,7 @@ class MsdNode(LoopNode):
             xs[i], vs[i], accs[i] = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
         start = self.index + 1
         self.index += count
-        self._publish_commands(start, xs, vs, accs)
+        self._publish_commands(start, xs, vs, accs, batch.effort[:count])
 
     def _stepped_force_fits(self, first_index: int) -> bool:
         """Stepped: forces whose first sample is ``first_index`` are the next ones (else: failure) and the run
@@ -175,10 +177,12 @@ class MsdNode(LoopNode):
         """Sample index at which point 0 of a force batch is executed (stamp + time_from_start)."""
         return round((stamp_ns + first_offset_ns) / self.sample_period_ns)
 
-    def _publish_commands(self, start_index: int, xs: np.ndarray, vs: np.ndarray, accs: np.ndarray) -> None:
+    def _publish_commands(self, start_index: int, xs: np.ndarray, vs: np.ndarray, accs: np.ndarray,
+                          forces: np.ndarray) -> None:
+        """Commands start_index, ... with the interface forces F (N) the MSD integrated for them (effort)."""
         offsets = np.arange(xs.size, dtype=np.int64) * self.sample_period_ns
         self.publish_batch(self.publisher, start_index * self.sample_period_ns, offsets,
-                           positions=xs, velocities=vs, accelerations=accs)
+                           positions=xs, velocities=vs, accelerations=accs, effort=forces)
 
     def run(self) -> int:
         if not self.wait_for_peers([(self.publisher, 1)], [INTERFACE_FORCE]):  # read by transfer_node
@@ -196,7 +200,7 @@ class MsdNode(LoopNode):
         if self.options["stepped.compiled_hop"]:
             self.hop = MsdHop(self.msd, self.sample_period_ns, self.sample_count, JOINT_NAME)
         self._publish_commands(0, np.array([command.displacement_m]), np.array([command.velocity_m_per_s]),
-                               np.array([command.acceleration_m_per_s2]))
+                               np.array([command.acceleration_m_per_s2]), np.zeros(1))
         started = time.perf_counter()
         idle = float(self.options["idle_timeout_s"])
         last_index, last_progress = self.index, time.monotonic()
@@ -247,7 +251,7 @@ class MsdNode(LoopNode):
                     self.get_logger().error(self.failure)
                     break
                 if k == 0:
-                    command = self.msd.start(0.0)
+                    command = self.msd.start(self.latest_force)  # F_0 = 0: the beam at rest
                 else:
                     self._take_forces_up_to(k)
                     if self.latest_force_index != k:
@@ -257,7 +261,7 @@ class MsdNode(LoopNode):
                     command = self.msd.advance(self.latest_force)
                 self.index = k
                 self.publish_one(self.publisher, epoch + k * h, 0, command.displacement_m, command.velocity_m_per_s,
-                                 command.acceleration_m_per_s2)
+                                 command.acceleration_m_per_s2, self.latest_force)
         finally:
             gc.enable()
         self.publish_end(self.publisher, aborted=self.failure is not None)

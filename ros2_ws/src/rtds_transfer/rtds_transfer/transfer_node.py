@@ -20,7 +20,7 @@ minus stamp), late samples, and rejected commands: malformed, non-finite, for an
 than the newest (``out_of_order``) or ahead of the next one expected (``missing``: the expected one had not come).
 
 Safety (``safety.*``, rtds_core.safety; on by default): every MSD command, every command about to go to the
-actuator and every measured force (it also reads ``interface_force``) is checked against the limits, the
+actuator and every measured force is checked against the limits, the
 displacement envelope against the instability guard, and in real time each peer against the watchdog and the
 late samples against their budget. The first crossing latches an emergency stop: the transfer node stops
 forwarding commands, ramps the actuator from where it is to ``safety.safe_position`` (rtds_core.safety.SafeRamp,
@@ -29,6 +29,13 @@ the first such force, never integrating it), publishes the reason on ``safety_st
 /diagnostics (ERROR), and stays stopped. ``safety_reset`` (std_srvs/Trigger) clears the latch, refused while
 the condition holds (a command or force still beyond its limit, the ramp still running, a peer still silent);
 the stopped run does not resume: a reset arms the node for the next run.
+The measured force: stepped, the force F_k the MSD integrated for its command k, which the command carries
+(``effort``; a stepped command without it is rejected), checked before that command moves anything: the MSD
+computes command k from the beam's F_k and nothing moves in between, so this is the check of every force the
+beam measured, in the same order, without a second reader of ``interface_force`` on the loop's critical path
+(README, safety). With ``safety.independent_force_check`` (stepped; rtds_experiment sets it with a lab driver) it
+also reads ``interface_force`` and checks the beam's own force, independently of the MSD, when the next command
+wakes it. Real time: it reads ``interface_force`` as it comes (its watchdog watches the beam).
 """
 
 from __future__ import annotations
@@ -51,6 +58,7 @@ from rtds_common.experiment import (
     SAFETY_SPECS,
     TRANSFER_DYNAMICS_SPECS,
     TRANSFER_MODEL_SPECS,
+    CommandValues,
     safety_settings,
     sample_reordering,
     transfer_dynamics,
@@ -110,7 +118,7 @@ class TransferNode(LoopNode):
         #: commands arriving ahead back in order (loss.resequence_depth > 0; 0: each is rejected)
         self.reordering = sample_reordering(self.options)
         depth = int(self.options["loss.resequence_depth"])
-        self.resequencer: Resequencer[tuple[float, float, float]] | None = None
+        self.resequencer: Resequencer[CommandValues] | None = None
         if depth > 0:
             self.resequencer = Resequencer(depth)
         self.clock_jump_ns = round(float(self.options["fault.clock_jump_s"]) * NS)  # test option (real time)
@@ -133,16 +141,27 @@ class TransferNode(LoopNode):
         self.last_output = Command(0.0, 0.0, 0.0, 0.0)  # the last command sent to the actuator
         self.last_command_ns: int | None = None  # monotonic arrival of the newest accepted MSD command
         self.last_force_ns: int | None = None  # ... of the newest measured force
-        self.forces_checked = 0
+        self.forces_checked = 0  # measured forces checked: carried in the commands or read on interface_force
+        self.load_cell_forces_checked = 0  # ... of them read on interface_force
+        #: stepped with the monitor: each command carries the force its MSD integrated (effort), checked (module doc)
+        self.forces_in_commands = self.monitor is not None and self.stepped
+        #: the transfer node's own reading of interface_force: always in real time, stepped on request
+        self.reads_load_cell = self.monitor is not None and (
+            not self.stepped or bool(self.options["safety.independent_force_check"]))
+        self.command_fields = ("positions", "velocities", "accelerations") + (
+            ("effort",) if self.forces_in_commands else ())
+        self.command_point_fields = ("position", "velocity", "acceleration") + (  # OnePoint's names of those
+            ("effort",) if self.forces_in_commands else ())
         #: stepped, bare delay line: the compiled steady-state hop (set when the run starts; dropped at a safe stop)
         self.hop: TransferHop | None = None
         self.compiled_force_checks = 0  # forces it checked
         self.status_publisher = self.create_publisher(DiagnosticStatus, SAFETY_STATUS, LATCHED_QOS)
-        if self.monitor is not None:
-            # stepped: the forces are checked when the node wakes for the next command, before it moves the
-            # actuator again (nothing moves in between), so they need not wake it: one wake-up per sample
-            # instead of two (in real time the watchdog needs them as they come)
+        if self.reads_load_cell:
+            # real time: the forces as they come (the watchdog needs them). Stepped: they are checked when the node
+            # wakes for the next command, before it moves the actuator again (nothing moves in between), so they
+            # need not wake it: one wake-up per sample instead of two
             self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force, wake=not self.stepped)
+        if self.monitor is not None:
             self.loop.serve(Trigger, SAFETY_RESET, self._on_reset)
         self.stop_frame = SAFE_STOP_FRAME_ID  # the frame of the ramp once one runs (DISARM_FRAME_ID after a deactivate)
         if self.latched is not None:
@@ -170,7 +189,9 @@ class TransferNode(LoopNode):
     def _on_command(self, data: bytes) -> None:
         if self.publish_compiled(self.hop, data):  # the steady state: what _take_command does, the same bytes
             if self.monitor is not None:
-                self.last_command_ns = time.monotonic_ns()
+                self.last_command_ns = self.last_force_ns = time.monotonic_ns()
+                self.forces_checked += 1
+                self.compiled_force_checks += 1
             return
         self._through_python(self._take_command, data)  # anything else (or no hop)
 
@@ -184,7 +205,7 @@ class TransferNode(LoopNode):
 
     def _take_command(self, data: bytes) -> None:
         h = self.sample_period_ns
-        point = self.take_one_point(data, ("position", "velocity", "acceleration"))
+        point = self.take_one_point(data, self.command_point_fields)
         if point is not None:  # one command as plain numbers (the same as the batch path below, faster)
             assert point.position is not None and point.velocity is not None and point.acceleration is not None
             if self.epoch_ns is None:
@@ -192,11 +213,12 @@ class TransferNode(LoopNode):
             time_ns = point.stamp_ns + point.offset_ns
             if not self.stepped:
                 self.arrival_delays_ns.append(time.time_ns() - time_ns)
-            if self._push(round((time_ns - self.epoch_ns) / h), point.position, point.velocity, point.acceleration) \
-                    and self.stepped:
+            force = point.effort if self.forces_in_commands else None  # (real time: the load cell's, as it comes)
+            if self._push(round((time_ns - self.epoch_ns) / h), point.position, point.velocity, point.acceleration,
+                          force) and self.stepped:
                 self._release_up_to(self.pushed + self.transfer.lookahead)
             return
-        batch = self.take_batch(data, INTERFACE_COMMAND, ("positions", "velocities", "accelerations"))
+        batch = self.take_batch(data, INTERFACE_COMMAND, self.command_fields)
         if batch is None:
             if self.end_seen:
                 self._flush_reordering()
@@ -207,24 +229,27 @@ class TransferNode(LoopNode):
         if not self.stepped:
             self.arrival_delays_ns.append(time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
         times = batch.sample_times_ns() - self.epoch_ns
+        forces = batch.effort.tolist() if self.forces_in_commands and batch.effort is not None else [None] * batch.size
         for i in range(batch.size):
             if not self._push(round(int(times[i]) / h), float(batch.positions[i]), float(batch.velocities[i]),
-                              float(batch.accelerations[i])):
+                              float(batch.accelerations[i]), forces[i]):
                 return
         if self.stepped:
             self._release_up_to(self.pushed + self.transfer.lookahead)
 
-    def _push(self, index: int, position: float, velocity: float, acceleration: float) -> bool:
-        """Command ``index`` as it arrived: through the injected reordering and the resequencer (when set) into
-        ``_push_in_order`` (False: stop handling this message)."""
+    def _push(self, index: int, position: float, velocity: float, acceleration: float,
+              force: float | None = None) -> bool:
+        """Command ``index`` as it arrived (stepped with the monitor: with the force F_index it carries): through the
+        injected reordering and the resequencer (when set) into ``_push_in_order`` (False: stop handling this
+        message)."""
         if self.reordering is None and self.resequencer is None:
-            return self._push_in_order(index, position, velocity, acceleration)
+            return self._push_in_order(index, position, velocity, acceleration, force)
         if self.reordering is None:
-            return self._resequence(index, (position, velocity, acceleration))
-        arrivals = self.reordering.deliver(index, (position, velocity, acceleration))
+            return self._resequence(index, (position, velocity, acceleration, force))
+        arrivals = self.reordering.deliver(index, (position, velocity, acceleration, force))
         return all(self._resequence(i, values) for i, values in arrivals)
 
-    def _resequence(self, index: int, values: tuple[float, float, float]) -> bool:
+    def _resequence(self, index: int, values: CommandValues) -> bool:
         if self.resequencer is None or self.ramp is not None:
             return self._push_in_order(index, *values)
         ready = self.resequencer.accept(index, values)
@@ -240,12 +265,16 @@ class TransferNode(LoopNode):
             if self.stepped:
                 self._release_up_to(self.pushed + self.transfer.lookahead)
 
-    def _push_in_order(self, index: int, position: float, velocity: float, acceleration: float) -> bool:
+    def _push_in_order(self, index: int, position: float, velocity: float, acceleration: float,
+                       force: float | None = None) -> bool:
         """Command ``index`` into the delay line (False: stop handling this message). Rejected and counted: a
         repeated or older one (out_of_order), one ahead of the next expected (missing); checked against the
-        limits first; after an emergency stop only checked (for the reset's condition), never forwarded."""
+        limits first (the force it carries, then the command); after an emergency stop only checked (for the
+        reset's condition), never forwarded."""
         if self.ramp is not None:  # stopped: the newest command keeps the reset's condition current
             if self.monitor is not None:
+                if force is not None:
+                    self._check_forces(index, [force])
                 self.monitor.check_command(index, position, velocity)
             return False
         if index != self.pushed + 1:
@@ -257,6 +286,8 @@ class TransferNode(LoopNode):
                 self.reject(f"command for sample {index}, expected {self.pushed + 1}", "ahead of the sequence")
             return True
         if self.monitor is not None:
+            if force is not None and not self._check_forces(index, [force]):
+                return False
             trip = self.monitor.check_command(index, position, velocity)
             if trip is not None:
                 self._emergency_stop(trip)
@@ -270,18 +301,19 @@ class TransferNode(LoopNode):
 
     # --- safety -------------------------------------------------------------------------------
     def _on_force(self, data: bytes) -> None:
-        """The measured force (the beam's answer, also read by the MSD): checked against the force limit."""
+        """The measured force on interface_force (the beam's answer, also read by the MSD), checked against the force
+        limit (real time; stepped with safety.independent_force_check)."""
         assert self.monitor is not None
         if self.hop is not None and self.hop.check_force(data):  # within the limit, compiled: what _take_force does
             self.received += 1
             self.forces_checked += 1
+            self.load_cell_forces_checked += 1
             self.compiled_force_checks += 1
             self.last_force_ns = time.monotonic_ns()
             return
         self._through_python(self._take_force, data)  # anything else (a force beyond the limit: it trips)
 
     def _take_force(self, data: bytes) -> None:
-        assert self.monitor is not None
         point = self.take_one_point(data, ("effort",))
         if point is not None:
             assert point.effort is not None
@@ -295,12 +327,23 @@ class TransferNode(LoopNode):
             efforts = batch.effort.tolist()
             first = round((int(batch.stamp_ns) + int(batch.offsets_ns[0]) - (self.epoch_ns or 0))
                           / self.sample_period_ns)
+        self.load_cell_forces_checked += len(efforts)
+        self._check_forces(first, efforts)
+
+    def _check_forces(self, first: int, forces: list[float]) -> bool:
+        """The measured forces F_first, ... (read on interface_force or carried in the commands) against the force
+        limit (every one, also after a stop: the reset's condition); False if one of them latched the emergency
+        stop now."""
+        assert self.monitor is not None
         self.last_force_ns = time.monotonic_ns()
-        for i, force in enumerate(efforts):
+        tripped = False
+        for i, force in enumerate(forces):
             self.forces_checked += 1
             trip = self.monitor.check_force(first + i, force)
             if trip is not None and self.ramp is None:
                 self._emergency_stop(trip)
+                tripped = True
+        return not tripped
 
     def _publish_safety_status(self, level: bytes, message: str, values: dict[str, Any] | None = None) -> None:
         status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
@@ -484,6 +527,7 @@ class TransferNode(LoopNode):
             values.update({"safety.displacement_limit": limits.displacement, "safety.velocity_limit": limits.velocity,
                            "safety.force_limit": limits.force, "safety.envelope_floor": limits.envelope_floor,
                            "safety.trips": self.monitor.trips, "safety.forces_checked": self.forces_checked,
+                           "safety.load_cell_forces_checked": self.load_cell_forces_checked,
                            "safety.stopped": self.ramp is not None})
             if self.monitor.trip is not None or self.ramp is not None:
                 values["safety.trip_sample"] = self.monitor.trip.sample if self.monitor.trip is not None else -1
