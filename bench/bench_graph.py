@@ -10,8 +10,8 @@ Figures:
 * **ratio** (stepped, one-sample delay, paper_section5 with ``equation.delay = 0.001``, h = 1e-3): the graph's
   sample period (1 / msd_node ``samples_per_s``) against the round trip of a bare three-process ring
   (``bench/ring_peer.py``: same executor ``LeanLoop``, same ``LOOP_QOS``, the same one-sample JointTrajectory
-  raw bytes forwarded unchanged). Ring and graph runs alternate; goal: median graph period <= 1.25 x median
-  ring round trip.
+  raw bytes forwarded unchanged). Ring and graph runs alternate, the graph variants (``RATIO_VARIANTS``) in an
+  order rotated each round; goal: median graph period <= 1.25 x median ring round trip.
 * **throughput** (stepped): samples/s (msd_node's own figure) against the delay d in samples, goal
   >= 20000 samples/s for d >= 100. Three set-ups, each labelled: the three nodes alone (min_subscribers 1,
   publish_sensor_topics false / true) and the runner (``rtds_experiment``: a 4th process records the loop and
