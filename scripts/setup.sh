@@ -17,7 +17,7 @@ if [ ! -x "$venv/bin/python" ]; then
   echo "[setup] creating $venv"
   "$python" -m venv "$venv"
 fi
-req_files=(requirements/runtime.txt requirements/dev.txt requirements/constraints.txt)
+req_files=(requirements/runtime.txt requirements/python.txt requirements/dev.txt requirements/constraints.txt)
 [ "$with_bench" = 1 ] && req_files+=(requirements/bench.txt)
 stamp="$venv/.rtds-requirements.sha256"
 want="$(cat "${req_files[@]}" | sha256sum | cut -d' ' -f1)"
@@ -31,9 +31,10 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "$want" > "$stamp"
 fi
 
-# colcon build of the workspace, skipped when nothing under ros2_ws/src changed.
+# colcon build of the workspace, skipped when nothing under ros2_ws/src and no requirement changed (a new
+# colcon extension, such as the bash one that writes install/setup.bash, needs a build to take effect).
 build_stamp="$repo/ros2_ws/install/.rtds-src.sha256"
-src_hash="$(cd ros2_ws/src && find . -type f ! -path '*/__pycache__/*' ! -name '*.pyc' -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)"
+src_hash="$( (cd ros2_ws/src && find . -type f ! -path '*/__pycache__/*' ! -name '*.pyc' -print0 | sort -z | xargs -0 sha256sum; cat "$repo/requirements/runtime.txt" "$repo/requirements/python.txt" "$repo/requirements/constraints.txt") | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$build_stamp" ] || [ "$(cat "$build_stamp")" != "$src_hash" ]; then
   echo "[setup] colcon build of ros2_ws"
   (cd ros2_ws && PATH="$venv/bin:$PATH" "$venv/bin/colcon" build \

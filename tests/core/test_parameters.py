@@ -15,6 +15,7 @@ from rtds_core.parameters import (
     ParameterError,
     load_parameters,
 )
+from rtds_core.validation import run_sample_count
 
 PRESETS = Path(__file__).resolve().parents[2] / "ros2_ws" / "src" / "rtds_bringup" / "config"
 
@@ -116,3 +117,20 @@ def test_bad_files_give_one_clear_error(tmp_path: Path, text: str, message: str)
 def test_missing_file_is_a_parameter_error(tmp_path: Path) -> None:
     with pytest.raises(ParameterError, match="not found"):
         load_parameters(tmp_path / "nope.yaml")
+
+
+@pytest.mark.parametrize(("duration", "message"), [
+    (0.0, "duration_s must be > 0, got 0"), (-1.0, "duration_s must be > 0"), (float("nan"), "must be finite"),
+    ("10", "must be a real number"), (0.0004, "shorter than half a sample period"),
+])
+def test_a_run_without_a_sample_is_refused_naming_the_duration(duration: object, message: str) -> None:
+    """msd_node's duration_s and rtds_experiment's --duration go through this one rule."""
+    with pytest.raises(ParameterError, match=message):
+        run_sample_count(duration, 0.001)
+
+
+def test_run_sample_count_rounds_to_the_sample_grid() -> None:
+    assert run_sample_count(10.0, 0.001) == 10000
+    assert run_sample_count(0.0006, 0.001) == 1
+    assert run_sample_count(2.5, 0.002, name="--duration") == 1250
+    assert run_sample_count(2.5, name="--duration") == 0  # duration checked, no sample period yet

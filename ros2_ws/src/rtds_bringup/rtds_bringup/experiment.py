@@ -38,6 +38,7 @@ from rtds_core.parameters import (
     load_parameters,
     read_ros_parameter_file,
 )
+from rtds_core.validation import run_sample_count
 
 PROGRAM = "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
@@ -805,8 +806,7 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError("--sweep-frequency must start above 0")
         if args.sweep_delay and args.sweep_delay[0] <= 0:
             raise UsageError("--sweep-delay must start above 0")
-        if not (args.duration > 0):
-            raise UsageError("--duration must be > 0")
+        run_sample_count(args.duration, name="--duration")
         if args.delay is not None and not (args.delay > 0):
             raise UsageError("--delay must be > 0")
         if not 0 <= args.rt_priority <= 98:

@@ -23,3 +23,18 @@ def checked_number(name: str, value: object, *, positive: bool = False, non_nega
     if non_negative and number < 0.0:
         raise ParameterError(f"{name} must be >= 0, got {number:g}")
     return number
+
+
+def run_sample_count(duration: object, sample_period: float | None = None, name: str = "duration_s") -> int:
+    """Samples of a run lasting ``duration`` (s, or equation time units) at ``sample_period`` (same unit):
+    round(duration / sample_period), at least 1. ParameterError naming ``name`` for a duration that is not
+    > 0 or gives no sample. Without ``sample_period`` only the duration is checked (returns 0): the CLI
+    checks its ``--duration`` before it has read the preset, the node with its sample period, by the same rule."""
+    seconds = checked_number(name, duration, positive=True)
+    if sample_period is None:
+        return 0
+    count = round(seconds / sample_period)
+    if count < 1:
+        raise ParameterError(f"{name} = {seconds:g} is shorter than half a sample period ({sample_period:g}): "
+                             "the run would have no sample")
+    return count

@@ -38,6 +38,7 @@ from rtds_common.loop_node import (
 )
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME
+from rtds_core.validation import run_sample_count
 
 SPECS = (
     ParameterSpec("duration_s", 10.0, "length of the run (s, or equation time units)", 0.0, 1e7),
@@ -54,7 +55,8 @@ class MsdNode(LoopNode):
     def build(self) -> None:
         components = self.setup.loop()
         self.msd = components.msd
-        self.sample_count = round(float(self.options["duration_s"]) / self.setup.sample_period)
+        self.sample_count = run_sample_count(self.options["duration_s"], self.setup.sample_period,
+                                             "parameter duration_s")
         self.publisher = self.raw_publisher(INTERFACE_COMMAND)
         self.loop.subscribe_raw(JointTrajectory, INTERFACE_FORCE, self._on_force)
         self.index = 0
