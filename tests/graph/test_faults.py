@@ -40,6 +40,11 @@ def _run_and_kill(victim: str, tmp_path: Path, domain: int) -> tuple[dict[str, A
     assert summary["injected_kill"]["node"] == victim, summary.get("injected_kill")
     assert summary["exit_codes"][victim] == -signal.SIGKILL, (summary["exit_codes"], result.stderr[-2000:])
     assert all(code is not None for code in summary["exit_codes"].values()), summary["exit_codes"]
+    # the terminal's last line says what happened: the kill first, then what the transfer node did
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"rtds_experiment: FAILED after {summary['samples_done']} of 12000 samples: {victim} "
+                           "killed 2.5 s into the loop (--inject-kill)"), last
+    assert summary["stop_reason"] in last and summary["samples_planned"] == 12000 and not summary["ok"]
     return summary, recorded_samples(summary["bag"], H_NS)
 
 

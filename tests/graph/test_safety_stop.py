@@ -83,6 +83,13 @@ def test_instability_guard_stops_section5_at_1p2_before_the_stroke_limit(tmp_pat
     run = run_experiment(tmp_path / "run", ros_domain_id, "paper_section5", 1.2, 40.0)
     assert run.process.returncode == 1 and not run.process.leftovers
     _check_stop(run.summary, "paper_section5", 1.2, trip, "instability: the displacement envelope grew", limits)
+    # the terminal's last line: the outcome, the reason and the next step; --json has the same
+    last = run.process.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"rtds_experiment: FAILED after {trip} of 40000 samples: transfer_node's emergency stop "
+                           f"at sample {trip}: instability: "), last
+    assert "run again with --no-safety" in last
+    assert (run.summary["samples_done"], run.summary["samples_planned"]) == (trip, 40000)
+    assert run.summary["stop_reason"] in last and run.summary["next_step"] in last
     samples = recorded_samples(run.summary["bag"], 1_000_000)
     assert np.abs(samples["/interface_command"].value).max() < limits.displacement  # before the stroke limit
 

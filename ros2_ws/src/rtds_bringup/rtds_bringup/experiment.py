@@ -30,6 +30,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from rtds_bringup.outcome import outcome_line, run_outcome
 from rtds_core.cli import parse_range
 from rtds_core.parameters import (
     EquationParameters,
@@ -52,6 +53,7 @@ END_WAIT_S = 5.0  # after the last final status: wait at most this long for the 
 FAULT_WAIT_S = 15.0  # after a node died without reporting: how long the others get to stop and exit by themselves
 END_GRACE_S = 0.3  # then record until nothing arrived for this long
 ANALYSIS_READY_TIMEOUT_S = 30.0  # --online-analysis: how long the loop waits for analysis_node's "ready"
+ATTACH_FIND_TIMEOUT_S = 60.0  # --attach: how long to wait for a loop node to appear (unless --timeout)
 
 
 class UsageError(Exception):
@@ -372,6 +374,17 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
     recording_scheduling = "other"  # the recorder's own scheduling policy while it records
     limit = timeout_s if timeout_s is not None else 60.0 + (3.0 * duration if mode == "realtime" else 600.0)
+    find_within_s = None
+    if attach:
+        find_within_s = timeout_s if timeout_s is not None else ATTACH_FIND_TIMEOUT_S
+        print(f"{PROGRAM}: attach: waiting up to {find_within_s:g} s for msd_node, transfer_node and beam_node on "
+              f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} "
+              f"(discovery range {os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')}), then recording "
+              "until each has reported its final status", file=sys.stderr, flush=True)
+
+    def graph_seen() -> bool:
+        return any(node.count_publishers(topic) for topic in (INTERFACE_COMMAND, ACTUATOR_COMMAND, INTERFACE_FORCE))
+
     try:
         first_run = new_run(out if runs == 1 else out / "run_01", 1)  # recording from the first process on
         current[:] = [first_run]
@@ -433,10 +446,13 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                     loop.spin_until(lambda: False, 0.5)  # the refusal's /diagnostics status
                     break
             interrupted = _record_run(loop, run, processes, expected, limit, inject_kill, deactivate, restart_after,
-                                      manager)
+                                      manager, graph_seen if find_within_s is not None else None, find_within_s)
             if manager is not None and not interrupted:  # after the run: nothing left to stop
                 run.recording.notes["lifecycle_deactivate_refused"] = manager.change_all(
                     [name for name in names if manager.state(name) == "active"], "deactivate")
+            seen_mode = run.recording.statuses.get("msd_node", {}).get("mode")
+            if run.writer is not None and seen_mode is not None:  # attached: the mode the nodes ran in
+                run.writer.set_custom_data("rtds.mode", seen_mode)
             if interrupted:
                 break
         if manager is not None and not interrupted:
@@ -486,6 +502,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         if run.writer is not None:
             summary["bag"] = str(run.writer.path)
             summary["bag_counts"] = dict(run.writer.counts)
+        summary["domain_id"] = int(os.environ.get("ROS_DOMAIN_ID", "0")) if attach else domain
+        outcome = run_outcome(summary, None if attach else run_sample_count(duration, flat["sample_period_s"]))
+        summary.update(outcome.as_dict())  # ok, stop_reason, next_step, samples_done, samples_planned
         (run.out / "summary.json").write_text(json.dumps(summary, indent=1))
         summaries.append(summary)
     if runs == 1:
@@ -512,11 +531,15 @@ class _Run:
 
 def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, limit: float,
                 inject_kill: tuple[str, float] | None, deactivate: tuple[str, float] | None,
-                restart_after: float | None, manager: Any) -> bool:
+                restart_after: float | None, manager: Any, graph_seen: Callable[[], bool] | None = None,
+                find_within_s: float | None = None) -> bool:
     """Record until every node's final status of this run (and the loop topics' end markers); a fault test kills
-    a node, a managed one may deactivate a node (and activate it again). True when interrupted (SIGINT/SIGTERM)."""
+    a node, a managed one may deactivate a node (and activate it again). ``graph_seen`` (attach): gives up when
+    no loop node has appeared within ``find_within_s`` (the note ``attach_found_nothing_s``). True when
+    interrupted (SIGINT/SIGTERM)."""
     recording = run.recording
     started = time.monotonic()
+    found = graph_seen is None
     loop_started: float | None = None
     timed = inject_kill is not None or deactivate is not None
 
@@ -531,6 +554,11 @@ def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, 
     while (len(recording.statuses) < expected or restart_pending()) and time.monotonic() - started < limit:
         if not loop.spin_once(0.02 if timed else 0.05):
             return True
+        if not found:
+            found = bool(recording.statuses) or run.received > 0 or bool(graph_seen and graph_seen())
+            if not found and find_within_s is not None and time.monotonic() - started >= find_within_s:
+                recording.notes["attach_found_nothing_s"] = find_within_s
+                return False
         if loop_started is None and timed and _has_sample(recording.commands):  # not the start probes
             loop_started = time.monotonic()
         if inject_kill is not None and inject_kill[0] in processes and "injected_kill" not in recording.notes \
@@ -586,6 +614,7 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
     commands = _decode_all(recording.commands)
     csv = out / "trajectory.csv"
     msd = recording.statuses.get("msd_node", {})
+    mode = msd.get("mode", mode)  # the MSD's own word (an attached graph was started elsewhere)
     grid = _sample_grid(commands["time_ns"], msd)
     n = grid[2] if grid is not None else 0
     completeness: dict[str, int] = {}
@@ -671,11 +700,13 @@ def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, 
         summary = run_graph(preset, point_delay, out=out / f"point_{index:02d}", parameters=parameters,
                             **{k: v for k, v in graph.items() if k != "parameters"})
         point = {"index": index, "frequency": frequency, "delay": point_delay, "out": summary["out"],
-                 "bag": summary.get("bag"), "samples": summary["samples"], "ok": summary["ok"]}
+                 "bag": summary.get("bag"), "samples": summary["samples"], "ok": summary["ok"],
+                 "stop_reason": summary["stop_reason"]}
         manifest["points"].append(point)
         if echo is not None:
             echo(f"[{index + 1}/{len(values)}] frequency {frequency:.6g}, delay {point_delay:.6g}: "
-                 f"{summary['samples']} samples, {'ok' if summary['ok'] else 'FAILED'}")
+                 f"{summary['samples_done']} of {summary['samples_planned']} samples, "
+                 + ("ok" if summary["ok"] else f"FAILED: {summary['stop_reason']}"))
     manifest["ok"] = all(p["ok"] for p in manifest["points"])
     from rtds_analysis.sweep import MANIFEST  # the file rtds_analyze looks for
 
@@ -822,8 +853,17 @@ def main(argv: list[str] | None = None) -> int:
                 duration=args.duration, beam=args.beam, domain_id=args.domain_id, sample_period=args.sample_period,
                 timeout_s=args.timeout, rt_priority=args.rt_priority, bag=not args.no_bag,
                 online_analysis=args.online_analysis, parameters=transfer, extra=extra)
-            print(json.dumps(manifest) if args.json else f"sweep of {len(manifest['points'])} runs; manifest "
-                  f"{manifest['manifest']} (analyse with: rtds_analyze {args.out})")
+            failed_points = [point for point in manifest["points"] if not point["ok"]]
+            if args.json:
+                print(json.dumps(manifest))
+            if failed_points:  # the last line: the outcome and the first failure's reason
+                first = failed_points[0]
+                print(f"{PROGRAM}: FAILED: {len(failed_points)} of {len(manifest['points'])} runs failed, the first "
+                      f"(point {first['index']}): {first['stop_reason']}; manifest {manifest['manifest']}",
+                      file=sys.stderr, flush=True)
+            elif not args.json:  # stdout stays one JSON document with --json
+                print(f"{PROGRAM}: ok: sweep of {len(manifest['points'])} runs; manifest {manifest['manifest']} "
+                      f"(analyse with: rtds_analyze {args.out})", flush=True)
             return 0 if manifest["ok"] else 1
         summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
                             domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
@@ -837,13 +877,22 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.json:
         print(json.dumps(summary))
-    for run in summary.get("runs", [summary]):
+    runs = summary.get("runs", [summary])
+    for run in runs:
         if not args.json:
+            unit = "s" if run.get("delay_unit") == "s" else "equation time units"
             print(("" if "run" not in run else f"run {run['run']}: ")
-                  + f"{run['samples']} samples, mode {run['mode']}, delay {run['delay']}, "
-                  f"measured loop delay {run['measured_loop_delay']}; wrote {run['csv']}"
-                  + (f" and the bag {run['bag']}" if "bag" in run else ""))
-        _report_problems(run)
+                  + f"{run['samples_done']} of {run['samples_planned'] or '?'} samples, mode {run['mode']}, delay "
+                  f"{run['delay']} {unit}, measured loop delay {run['measured_loop_delay']:.6g} {unit}"
+                  + "".join(f"; wrote {path}" for path in (run["csv"], run.get("bag")) if path and Path(path).exists()),
+                  flush=True)
+    failed = [run for run in runs if not run["ok"]]
+    if failed:  # the last line on the terminal: the outcome, the reason, the next step
+        print(("" if len(runs) == 1 else f"run {failed[0].get('run', 1)} of {len(runs)}: ")
+              + outcome_line(PROGRAM, run_outcome(failed[0])), file=sys.stderr, flush=True)
+    elif not args.json:
+        print(outcome_line(PROGRAM, run_outcome(runs[-1])) + ("" if len(runs) == 1 else f" (each of {len(runs)} runs)"),
+              flush=True)
     return 0 if summary["ok"] else 1
 
 
@@ -858,26 +907,6 @@ def _node_and_seconds(option: str, value: str) -> tuple[str, float]:
         raise UsageError(f"{option}: NODE is one of {', '.join(n for _, n in NODES)}, SECONDS >= 0")
     return parsed
 
-
-def _report_problems(summary: dict[str, Any]) -> None:
-    """What went wrong in a run, on stderr (missing final statuses, an incomplete recording, a refusal)."""
-    if summary.get("lifecycle_refused"):
-        refused = summary["lifecycle_refused"]
-        print(f"{PROGRAM}: lifecycle {refused['transition']} refused by {', '.join(refused['nodes'])} (reason on "
-              "/diagnostics and in the logs)", file=sys.stderr)
-    if summary.get("refused_to_start"):
-        print(f"{PROGRAM}: {', '.join(summary['refused_to_start'])} refused to start (the reason is in its log: "
-              f"{', '.join(summary['logs'].get(n, '-') for n in summary['refused_to_start'])}); the others were "
-              "stopped", file=sys.stderr)
-        return
-    if summary["missing_statuses"]:
-        print(f"{PROGRAM}: no final status from {', '.join(summary['missing_statuses'])} (its log: "
-              f"{', '.join(summary['logs'].get(n, '-') for n in summary['missing_statuses'])})", file=sys.stderr)
-    recording = summary["recording"]
-    if not recording["complete"]:
-        lost = {k: v for k, v in recording.items() if k.startswith("missing") and v}
-        print(f"{PROGRAM}: recording incomplete: {lost} of {recording.get('expected_samples', '?')} samples "
-              "(a recorder that could not keep up, or a node that did not send them)", file=sys.stderr)
 
 if __name__ == "__main__":
     sys.exit(main())

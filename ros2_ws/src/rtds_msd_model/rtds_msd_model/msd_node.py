@@ -220,7 +220,8 @@ class MsdNode(LoopNode):
             self.hop = None
         self.publish_end(self.publisher, aborted=self.failure is not None)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
-        self.report({"samples": self.index, "mode": "stepped", "epoch_ns": 0, "sample_period_ns": self.sample_period_ns,
+        self.report({"samples": self.index, "samples_planned": self.sample_count, "mode": "stepped", "epoch_ns": 0,
+                     "sample_period_ns": self.sample_period_ns,
                      "wall_time_s": elapsed,
                      "samples_per_s": self.index / elapsed if elapsed > 0 else math.nan, "rejected": self.rejected,
                      "out_of_sequence": self.out_of_sequence, "compiled_hops": self.compiled_hops,
@@ -268,7 +269,8 @@ class MsdNode(LoopNode):
             gc.enable()
         self.publish_end(self.publisher, aborted=self.failure is not None)
         self.loop.spin_until(lambda: self.end_seen, 2.0)
-        values: dict[str, Any] = {"samples": self.index, "mode": "realtime", "epoch_ns": epoch,
+        values: dict[str, Any] = {"samples": self.index, "samples_planned": self.sample_count, "mode": "realtime",
+                                  "epoch_ns": epoch,
                                   "sample_period_ns": h,
                                   "stale_forces": self.stale, "rejected": self.rejected,
                                   "out_of_sequence": self.out_of_sequence, **timer.summary(),
