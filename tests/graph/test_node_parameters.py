@@ -129,3 +129,18 @@ def test_node_refuses_bad_configuration_with_one_line(refusals: Refusals, ros_do
     assert lines[0].startswith(f"{node}: error: "), lines[0]
     assert expected in lines[0], f"{node} {case}: {expected!r} not named in {lines[0]!r}"
     assert result.stdout.strip() == ""
+
+
+HELP_EXECUTABLES = {**EXECUTABLES,
+                    "recorder_node": INSTALL / "rtds_analysis" / "lib" / "rtds_analysis" / "recorder_node",
+                    "analysis_node": INSTALL / "rtds_analysis" / "lib" / "rtds_analysis" / "analysis_node"}
+
+
+@pytest.mark.parametrize("node", sorted(HELP_EXECUTABLES))
+def test_node_help_prints_the_usage_and_starts_nothing(node: str, ros_domain_id: int) -> None:
+    """``<node> --help`` answers (no ROS context, no waiting for peers: before, msd_node started a node and
+    failed 30 s later) and exits 0."""
+    result = run_isolated([str(HELP_EXECUTABLES[node]), "--help"], 60.0)
+    assert result.returncode == 0 and not result.leftovers, result.stderr[-2000:]
+    assert result.stdout.startswith(f"usage: {node} [-h] [--ros-args --params-file"), result.stdout[:200]
+    assert f"{node}: " in result.stdout and "-p NAME:=VALUE" in result.stdout  # its docstring, the parameters

@@ -283,9 +283,33 @@ def _parameter_file_problem(arguments: Sequence[str]) -> str | None:
     return None
 
 
+def node_help(program: str, doc: str | None) -> str:
+    """What ``<node> --help`` prints: the usage, the node's module docstring (what it does, its topics), and
+    where its parameters are set and described."""
+    usage = (f"usage: {program} [-h] [--ros-args --params-file PRESET.yaml [-p NAME:=VALUE ...] "
+             "[-r __ns:=/NAMESPACE]]")
+    return "\n\n".join([usage, (doc or "").strip(),
+                         "Parameters are ROS parameters: a preset (rtds_bringup/config/*.yaml) with --params-file, "
+                         "single values with -p NAME:=VALUE. Each is declared with its description and range "
+                         "(ros2 param describe on a running node; docs/ in the repository). A bad value is refused "
+                         "with one line naming it (exit 2)."]) + "\n"
+
+
+def _asks_for_help(arguments: Sequence[str]) -> bool:
+    """-h/--help among the program's own arguments (before --ros-args; what follows it is ROS's)."""
+    own = list(arguments[1:])
+    if "--ros-args" in own:
+        own = own[:own.index("--ros-args")]
+    return "-h" in own or "--help" in own
+
+
 def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | None = None) -> int:
-    """main() of an rtds node: refuse bad parameters in one line (exit 2), run, shut down cleanly."""
+    """main() of an rtds node: ``--help`` (the usage and the node's module docstring, nothing started), refuse
+    bad parameters in one line (exit 2), run, shut down cleanly."""
     arguments = list(argv) if argv is not None else sys.argv
+    if _asks_for_help(arguments):
+        print(node_help(program, sys.modules[factory.__module__].__doc__), end="", flush=True)
+        return 0
     problem = _parameter_file_problem(arguments)
     if problem is not None:  # before rclpy.init, which would print rcl's own multi-line error
         print(f"{program}: error: {problem}", file=sys.stderr, flush=True)
