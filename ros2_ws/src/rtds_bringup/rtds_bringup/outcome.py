@@ -50,7 +50,16 @@ def _planned(summary: dict[str, Any], nodes: dict[str, dict[str, str]]) -> int |
         return int(planned) if planned is not None else None
 
 
+INTRUDER_STEP = ("another process published on a loop topic: stop it, or run on a ROS_DOMAIN_ID of your own, "
+                 "and start again")
+
+
 def _next_step_for_trip(reason: str) -> str:
+    if "intruder" in reason:
+        return INTRUDER_STEP
+    if "late samples" in reason:
+        return ("the host did not keep the loop on time (see the nodes' on_time_fraction): give the nodes "
+                "realtime.sched_priority (--rt-priority), a quieter host, or a longer sample period")
     if "instability" in reason:
         return ("the loop went unstable at this delay; for an instability study run again with --no-safety "
                 "(emulated beam only), or lower the delay / add compensation")
@@ -109,13 +118,18 @@ def run_outcome(summary: dict[str, Any], samples_planned: int | None = None) -> 
                       "this recorder)", "; ".join(log_of(name) for name in silent))
     if tripped:
         reason = transfer.get("message", "emergency stop")
-        return result(f"transfer_node's {reason}", _next_step_for_trip(reason))
+        named = f" (named at the end of the run: {transfer['intruders']})" if "intruders" in transfer else ""
+        return result(f"transfer_node's {reason}{named}", _next_step_for_trip(reason))
     failed = [name for name, status in nodes.items() if status.get("level") == ERROR_LEVEL]
     if failed:
         name = failed[0]
         message = nodes[name].get("message", "")
-        hint = ("the peers were not found: same ROS_DOMAIN_ID and discovery settings on every host"
-                if "not matched" in message or "did not come back" in message else log_of(name))
+        if "intruder" in message or "more than one writer" in message:
+            hint = INTRUDER_STEP
+        elif "not matched" in message or "did not come back" in message:
+            hint = "the peers were not found: same ROS_DOMAIN_ID and discovery settings on every host"
+        else:
+            hint = log_of(name)
         return result(f"{name}: {message}", hint)
     crashed = [name for name, code in exit_codes.items() if code not in (0, None)]
     if crashed:

@@ -549,6 +549,12 @@ class LoopNode(LifecycleNode):
             self.get_logger().error(self.failure)
         else:
             self.get_logger().info("peers matched")
+            crowded = self.loop.pin_writers(self.on_new_writer)  # from now on each input obeys these writers only
+            if crowded:
+                topic, who = next(iter(crowded.items()))
+                self.failure = f"more than one writer on {topic} before the run: {who}"
+                self.get_logger().error(self.failure)
+                return False
             if observed:  # the observer's reader must have matched ours too, or a stop's reason would be lost
                 self.diagnostics.publish(DiagnosticStatus.OK, "starting", {})
                 if not self.diagnostics.wait_for_all_acked(float(self.options["startup_timeout_s"])):
@@ -557,6 +563,12 @@ class LoopNode(LifecycleNode):
                     self.get_logger().error(self.failure)
         # The other ends may still be matching: the start handshake (probes, see module doc) settles it.
         return ok
+
+    def on_new_writer(self, topic: str, who: str) -> None:
+        """Another writer matched a loop input during the run (LeanLoop.pin_writers): the input's messages are
+        refused from now on and the run fails, naming it (the transfer node stops the test safely)."""
+        self.failure = self.failure or f"intruder: another writer on {topic} during the run: {who}"
+        self.get_logger().error(f"{self.failure}; its messages are refused")
 
     # --- reporting ------------------------------------------------------------------------------
     def report(self, values: dict[str, Any]) -> None:
@@ -567,6 +579,9 @@ class LoopNode(LifecycleNode):
             level, message = DiagnosticStatus.ERROR, self.failure
         elif self.stop_requested is not None:
             level, message = DiagnosticStatus.WARN, self.stop_requested
+        intruders = self.loop.refused_writers() if hasattr(self, "loop") else []
+        if intruders:  # named now: a writer's node name may have come after the writer was refused
+            values = {**values, "intruders": "; ".join(intruders)}
         values = {**values, "run": self.runs,
                   **{f"rejected.{reason}": count for reason, count in sorted(self.rejected_reasons.items())}}
         self.diagnostics.publish(level, message, values)

@@ -117,6 +117,13 @@ class LeanLoop:
         self._wait_set: Any = None
         self._services: list[tuple[Any, Callable[[Any, Any], Any]]] = []  # (rclpy Service, handler)
         self._closed = False
+        # pin_writers: subscription -> (writers matched then, their GIDs); inputs refused since a writer was added
+        self._pinned: dict[Any, tuple[int, set[str]]] | None = None
+        self._on_new_writer: Callable[[str, str], None] | None = None
+        self._refused: set[Any] = set()
+        self._intruders: dict[tuple[str, str], str] = {}  # (topic, GID) -> who, of the writers added since
+        self._named_at = 0.0  # when the graph was last asked for the intruders' node names
+        self.discarded = 0  # messages taken on a refused input and not handled
 
     def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS,
                       wake: bool = True) -> None:
@@ -149,6 +156,67 @@ class LeanLoop:
         callbacks."""
         self._services.extend((service, service.callback) for service in services)
         self._wait_set = None
+
+    def _writers(self, subscription: Any) -> dict[str, str]:
+        """{GID: "node NAMESPACE/NAME (DDS gid GID)"} of the writers the graph knows on the subscription's topic."""
+        writers = {}
+        for info in self._node.get_publishers_info_by_topic(subscription.topic_name):
+            gid = ".".join(f"{byte:02x}" for byte in info.endpoint_gid)
+            if info.node_name.startswith("_NODE_NAME_UNKNOWN"):  # its node's announcement has not arrived yet
+                writers[gid] = f"a writer of an unnamed node (DDS gid {gid})"
+            else:
+                writers[gid] = f"node {info.node_namespace.rstrip('/')}/{info.node_name} (DDS gid {gid})"
+        return writers
+
+    def _name_intruders(self, subscription: Any) -> None:
+        """Note the writers added since pin_writers on a refused input, with their node names once the graph has
+        them (a writer's node announcement can come after the writer): asked at most every 0.1 s, until named."""
+        now, topic = time.monotonic(), subscription.topic_name
+        known = [who for (on, _), who in self._intruders.items() if on == topic]
+        if now - self._named_at < 0.1 or (known and not any("unnamed" in who for who in known)):
+            return
+        self._named_at = now
+        assert self._pinned is not None
+        for gid, who in self._writers(subscription).items():
+            if gid not in self._pinned[subscription][1]:
+                self._intruders[(topic, gid)] = who
+
+    def refused_writers(self) -> list[str]:
+        """The writers added since pin_writers on the refused inputs, as last named: for the final report."""
+        return [f"{topic}: {who}" for (topic, _), who in sorted(self._intruders.items())]
+
+    def pin_writers(self, on_new_writer: Callable[[str, str], None]) -> dict[str, str]:
+        """Keep every input to the writers it has now (called once the peers are matched, before the run).
+
+        Rclpy's message info does not say which writer sent a message, but a reader only receives from the
+        writers it has matched, and it counts them: a count above the pinned one at a take means another writer
+        (an intruder on a shared network, or a restarted peer) may have sent what is queued.
+        ``on_new_writer(topic, who)`` is then called once, before any of that input's messages is handled, and
+        from then on the input's messages are taken and discarded (``discarded``). Returns {topic: the writers}
+        of the inputs that already have more than one writer (the caller refuses the run)."""
+        self._pinned, self._on_new_writer, self._refused = {}, on_new_writer, set()
+        crowded = {}
+        for subscription, _, _ in self._subscriptions + self._polled:
+            writers, matched = self._writers(subscription), int(subscription.get_publisher_count())
+            self._pinned[subscription] = (matched, set(writers))
+            if max(len(writers), matched) > 1:
+                crowded[subscription.topic_name] = "; ".join(sorted(writers.values())) or f"{matched} writers"
+        return crowded
+
+    def _admit(self, subscription: Any) -> bool:
+        """False when ``subscription`` is refused (another writer matched since pin_writers)."""
+        if subscription in self._refused:
+            return False
+        assert self._pinned is not None and self._on_new_writer is not None
+        pinned = self._pinned.get(subscription)
+        if pinned is None or int(subscription.get_publisher_count()) <= pinned[0]:
+            return True
+        self._refused.add(subscription)
+        self._named_at = 0.0
+        self._name_intruders(subscription)
+        added = [who for (topic, _), who in self._intruders.items() if topic == subscription.topic_name]
+        self._on_new_writer(subscription.topic_name, "; ".join(added) or "a writer not yet in the graph")
+        return False
 
     def inputs_matched(self) -> bool:
         """Every subscription has matched at least one writer (DDS reader-side match, not the graph cache)."""
@@ -184,13 +252,21 @@ class LeanLoop:
                 self._take_all(subscription, handler, with_info)
         return True  # a shutdown meanwhile: the guard condition woke this wait, or the next call's check sees it
 
-    @staticmethod
-    def _take_all(subscription: Any, handler: Callable[..., None], with_info: bool) -> None:
+    def _take_all(self, subscription: Any, handler: Callable[..., None], with_info: bool) -> None:
         handle, msg_type = subscription.handle, subscription.msg_type
+        checked = self._pinned is None
         while True:
             taken = handle.take_message(msg_type, True)
             if taken is None:
                 return
+            if not checked:  # once per take with something to take: the writers it may come from
+                checked = True
+                if not self._admit(subscription):
+                    self._name_intruders(subscription)
+                    self.discarded += 1
+                    while handle.take_message(msg_type, True) is not None:
+                        self.discarded += 1
+                    return
             if with_info:
                 handler(taken[0], taken[1])
             else:

@@ -638,6 +638,12 @@ class TransferNode(LoopNode):
         gc.enable()
         return timer, scheduling
 
+    def on_new_writer(self, topic: str, who: str) -> None:
+        """Another writer on an input during the run: the emergency stop (the actuator to safety), naming it."""
+        detail = f"intruder: another writer on {topic} during the run: {who}"
+        self.get_logger().error(f"{detail}; its messages are refused")
+        self._stop_or_fail(FAULT, self.released + 1, detail)
+
     def _stop_or_fail(self, kind: str, k: int, detail: str) -> None:
         """An emergency stop (safety on) or a plain failure (safety off: nothing is ramped)."""
         trip = self.monitor.stop(kind, k, detail) if self.monitor is not None else None
