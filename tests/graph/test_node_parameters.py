@@ -144,3 +144,33 @@ def test_node_help_prints_the_usage_and_starts_nothing(node: str, ros_domain_id:
     assert result.returncode == 0 and not result.leftovers, result.stderr[-2000:]
     assert result.stdout.startswith(f"usage: {node} [-h] [--ros-args --params-file"), result.stdout[:200]
     assert f"{node}: " in result.stdout and "-p NAME:=VALUE" in result.stdout  # its docstring, the parameters
+
+
+PARAMETER_CLIENT = Path(__file__).resolve().parent / "parameter_client.py"
+
+
+def test_parameter_services_answer_during_a_realtime_run(tmp_path: Path, ros_domain_id: int) -> None:
+    """``ros2 param get`` on a running node: GetParameters on each loop node, 1 s into a real-time run, is
+    answered within 4 s with the value the node runs with, and the run still completes (before, the lean loop
+    did not serve the parameter services: no answer)."""
+    import json
+    import shlex
+
+    from conftest import TEST_WATCHDOG_TIMEOUT_S
+    from test_graph_stepped import PYTHON
+
+    experiment = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
+    out = tmp_path / "run"
+    run = [str(experiment), "--preset", SI, "--mode", "realtime", "--duration", "5", "--domain-id", str(ros_domain_id),
+           "--out", str(out), "--json", "--no-bag", "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
+    client = [str(PYTHON), str(PARAMETER_CLIENT), "--name", "transfer.delay_s", "--after-messages", "1000",
+              "/msd_node", "/transfer_node", "/beam_node"]
+    script = (f"export ROS_DOMAIN_ID={ros_domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; "
+              f"{shlex.join(client)} > {shlex.quote(str(tmp_path / 'answers.json'))} & "
+              f"{shlex.join(run)}; code=$?; wait; exit $code")
+    result = run_isolated(["bash", "-c", script], 150.0)
+    answers = json.loads((tmp_path / "answers.json").read_text().strip().splitlines()[-1])["answers"]
+    assert answers == {name: {"value": 0.017, "seconds": answers[name]["seconds"]}
+                       for name in ("/msd_node", "/transfer_node", "/beam_node")}, answers
+    summary = json.loads((out / "summary.json").read_text())
+    assert result.returncode == 0 and summary["ok"], summary.get("stop_reason")

@@ -135,6 +135,9 @@ class LoopNode(LifecycleNode):
         #: the lifecycle services: answered in the run's loop too (a deactivate during a run is a safe stop)
         self.lifecycle_services = [s for s in self.services if "/" + name + "/" in s.srv_name
                                    and s.srv_type.__module__.startswith("lifecycle_msgs")]
+        #: the parameter services (ros2 param get/list/describe on a running node): answered by every loop of
+        #: the node, the run's too; a value set during a run takes effect at the next configure
+        self.parameter_services = [s for s in self.services if s.srv_type.__module__.startswith("rcl_interfaces")]
         self.configure_error: str | None = None  # the last configure's one-line refusal
         self.configure_exception: Exception | None = None  # ... or the unexpected error (autostart re-raises it)
         self.stop_requested: str | None = None  # a deactivate (or shutdown) during the run: why it stopped
@@ -147,7 +150,7 @@ class LoopNode(LifecycleNode):
         self.entities_version = 0  # changes whenever the run's entities are built or destroyed
         #: managed: answers the lifecycle services while the node waits for its peers (without taking messages)
         self.service_loop = LeanLoop(self)
-        self.service_loop.adopt(self.lifecycle_services)
+        self.service_loop.adopt(self.parameter_services + ([] if self.autostart else self.lifecycle_services))
 
     def build_run(self) -> None:
         """Read and validate the parameters and build everything one run needs (``build()``)."""
@@ -160,6 +163,7 @@ class LoopNode(LifecycleNode):
         self.stepped = self.options["mode"] == "stepped"
         self.sample_period_ns = round(self.setup.sample_period * NS)
         self.loop = LeanLoop(self)
+        self.loop.adopt(self.parameter_services)
         if not self.autostart:
             self.loop.adopt(self.lifecycle_services)
         self.failure: str | None = None
@@ -537,10 +541,7 @@ class LoopNode(LifecycleNode):
         # outputs are matched, or what we publish in answer would be lost (volatile topics).
         deadline = time.monotonic() + float(self.options["startup_timeout_s"])
         while not matched() and time.monotonic() < deadline and self.context.ok() and self.stop_requested is None:
-            if self.autostart:
-                time.sleep(0.01)
-            else:
-                self.service_loop.spin_once(0.01)  # a deactivate now ends the run before it started
+            self.service_loop.spin_once(0.01)  # parameter services; managed: a deactivate ends the run before it starts
         if self.stop_requested is not None:
             return False
         ok = matched()
