@@ -30,6 +30,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from rtds_bringup.node_parameters import running_parameters
 from rtds_bringup.outcome import outcome_line, run_outcome
 from rtds_core.cli import parse_range
 from rtds_core.parameters import (
@@ -385,6 +386,18 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     def graph_seen() -> bool:
         return any(node.count_publishers(topic) for topic in (INTERFACE_COMMAND, ACTUATOR_COMMAND, INTERFACE_FORCE))
 
+    parameters_from = ["the preset"]
+
+    def learn_parameters() -> None:
+        """Attach: the preset's keys as the running nodes hold them (the bag records what ran)."""
+        learned = running_parameters([name for _, name in NODES], list(flat))
+        if learned:
+            flat.update(learned)
+            parameters_from[0] = "the running nodes"
+            for run in current:
+                if run.writer is not None:
+                    run.writer.set_custom_data("rtds.parameters", json.dumps(flat))
+
     try:
         first_run = new_run(out if runs == 1 else out / "run_01", 1)  # recording from the first process on
         current[:] = [first_run]
@@ -446,7 +459,8 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                     loop.spin_until(lambda: False, 0.5)  # the refusal's /diagnostics status
                     break
             interrupted = _record_run(loop, run, processes, expected, limit, inject_kill, deactivate, restart_after,
-                                      manager, graph_seen if find_within_s is not None else None, find_within_s)
+                                      manager, graph_seen if find_within_s is not None else None, find_within_s,
+                                      learn_parameters if attach else None)
             if manager is not None and not interrupted:  # after the run: nothing left to stop
                 run.recording.notes["lifecycle_deactivate_refused"] = manager.change_all(
                     [name for name in names if manager.state(name) == "active"], "deactivate")
@@ -488,8 +502,8 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             if ("fastrtps" in name or "fastdds" in name) and name not in in_use:
                 with contextlib.suppress(OSError):
                     os.unlink(os.path.join("/dev/shm", name))
-    nominal_delay = delay if delay is not None else (
-        params.delay if equation_units else params.delay_s)  # type: ignore[union-attr]
+    nominal_delay = delay if delay is not None else float(flat.get(delay_key, (
+        params.delay if equation_units else params.delay_s)))  # type: ignore[union-attr]
     summaries = []
     for run in done:
         summary = _summarise(run.recording, processes, logs, run.out, mode, nominal_delay, equation_units)
@@ -503,6 +517,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             summary["bag"] = str(run.writer.path)
             summary["bag_counts"] = dict(run.writer.counts)
         summary["domain_id"] = int(os.environ.get("ROS_DOMAIN_ID", "0")) if attach else domain
+        summary["parameters_from"] = parameters_from[0]
         outcome = run_outcome(summary, None if attach else run_sample_count(duration, flat["sample_period_s"]))
         summary.update(outcome.as_dict())  # ok, stop_reason, next_step, samples_done, samples_planned
         (run.out / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -532,11 +547,11 @@ class _Run:
 def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, limit: float,
                 inject_kill: tuple[str, float] | None, deactivate: tuple[str, float] | None,
                 restart_after: float | None, manager: Any, graph_seen: Callable[[], bool] | None = None,
-                find_within_s: float | None = None) -> bool:
+                find_within_s: float | None = None, on_found: Callable[[], None] | None = None) -> bool:
     """Record until every node's final status of this run (and the loop topics' end markers); a fault test kills
     a node, a managed one may deactivate a node (and activate it again). ``graph_seen`` (attach): gives up when
-    no loop node has appeared within ``find_within_s`` (the note ``attach_found_nothing_s``). True when
-    interrupted (SIGINT/SIGTERM)."""
+    no loop node has appeared within ``find_within_s`` (the note ``attach_found_nothing_s``), and calls
+    ``on_found`` once one has. True when interrupted (SIGINT/SIGTERM)."""
     recording = run.recording
     started = time.monotonic()
     found = graph_seen is None
@@ -559,6 +574,8 @@ def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, 
             if not found and find_within_s is not None and time.monotonic() - started >= find_within_s:
                 recording.notes["attach_found_nothing_s"] = find_within_s
                 return False
+            if found and on_found is not None:
+                on_found()
         if loop_started is None and timed and _has_sample(recording.commands):  # not the start probes
             loop_started = time.monotonic()
         if inject_kill is not None and inject_kill[0] in processes and "injected_kill" not in recording.notes \
