@@ -1,16 +1,18 @@
 """The raw CDR codecs of rtds_common against rclpy's own (de)serialisation of the standard messages.
 
 * ``encode_trajectory`` must write what any ROS subscriber reads as the intended
-  ``trajectory_msgs/JointTrajectory`` (``rclpy.serialization.deserialize_message``), with the length
-  ``serialize_message`` gives for it; and ``decode_trajectory`` must read what a standard publisher
-  writes (``serialize_message``). Random batch sizes 0..300, every combination of present fields
+  ``trajectory_msgs/JointTrajectory`` (``rclpy.serialization.deserialize_message``), and byte for byte
+  what rosbags' ``serialize_cdr`` writes for it (so that rosbags' strict reader takes it); and
+  ``decode_trajectory`` must read what a standard publisher writes (``serialize_message``: Fast CDR's
+  buffer, up to 8 bytes per point longer). Random batch sizes 0..300, every combination of present fields
   (positions / velocities / accelerations / effort, 0 or 1 value per point), several joint names and
   frame ids (all string lengths mod 4, so every alignment of the point records occurs), random stamps.
-  Byte-for-byte equality is not testable: ``serialize_message`` leaves padding bytes uninitialised.
+  Byte-for-byte equality with ``serialize_message`` is not testable: it leaves padding bytes uninitialised.
 * ``decode_trajectory`` refuses malformed input with TrajectoryFormatError and nothing else: truncation
   at every length, wrong point counts, two joints, two values per point, points that disagree, other
   message types, non-CDR bytes, and a seeded random fuzz of 4000 byte mutations.
-* the sensor encoders deserialize to the intended geometry_msgs/WrenchStamped and sensor_msgs/JointState.
+* the sensor encoders deserialize to the intended geometry_msgs/WrenchStamped and sensor_msgs/JointState
+  (rclpy) and are byte for byte what rosbags serializes for them.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -43,6 +46,8 @@ NS = 1_000_000_000
 PRESENCE = list(itertools.product((False, True), repeat=4))
 JOINT_NAMES = ("interface", "a", "ab", "abc", "abcd", "joint_7")
 FRAME_IDS = ("", "x", "tip", "base", "load_cell")
+ROSBAGS = get_typestore(Stores.ROS2_JAZZY)
+TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
 
 
 def presence_id(present: tuple[bool, ...]) -> str:
@@ -73,6 +78,22 @@ def to_message(case: dict[str, Any]) -> JointTrajectory:
     return msg
 
 
+def to_rosbags_message(case: dict[str, Any]) -> Any:
+    """The same batch built through rosbags' message classes (rosbags' own serializer is the reference)."""
+    t = ROSBAGS.types
+    empty = np.zeros(0, np.float64)
+    points = []
+    for i, offset in enumerate(case["offsets_ns"].tolist()):
+        values = [empty if value is None else np.array([value[i]], np.float64) for value in case["values"]]
+        sec, nanosec = divmod(offset, NS)
+        points.append(t["trajectory_msgs/msg/JointTrajectoryPoint"](
+            *values, time_from_start=t["builtin_interfaces/msg/Duration"](sec=sec, nanosec=nanosec)))
+    sec, nanosec = divmod(case["stamp_ns"], NS)
+    header = t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                                      frame_id=case["frame_id"])
+    return t[TRAJECTORY](header=header, joint_names=[case["joint_name"]], points=points)
+
+
 def encode(case: dict[str, Any]) -> bytes:
     return encode_trajectory(case["stamp_ns"], case["offsets_ns"], case["joint_name"], *case["values"],
                              frame_id=case["frame_id"])
@@ -91,10 +112,9 @@ def cases(present: tuple[bool, ...], seed: int, random_count: int = 6) -> list[d
 @pytest.mark.parametrize("present", PRESENCE, ids=presence_id)
 def test_encoded_batch_deserializes_to_the_identical_joint_trajectory(present: tuple[bool, ...]) -> None:
     failures = []
-    for index, case in enumerate(cases(present, seed=sum(1 << i for i, p in enumerate(present) if p))):
+    for case in cases(present, seed=sum(1 << i for i, p in enumerate(present) if p)):
         data = encode(case)
         expected = to_message(case)
-        assert len(data) == len(serialize_message(expected)), (index, len(case["offsets_ns"]))
         try:
             same = deserialize_message(data, JointTrajectory) == expected
         except Exception as error:  # what a standard subscriber would hit
@@ -103,6 +123,26 @@ def test_encoded_batch_deserializes_to_the_identical_joint_trajectory(present: t
         if not same:
             failures.append((len(case["offsets_ns"]), case["joint_name"], case["frame_id"], "different message"))
     assert not failures, f"rclpy does not read the intended JointTrajectory (points, joint, frame, what): {failures}"
+
+
+@pytest.mark.parametrize("present", PRESENCE, ids=presence_id)
+def test_encoded_batch_is_what_rosbags_serializes_and_its_strict_reader_takes(present: tuple[bool, ...]) -> None:
+    """No byte after the last field (rosbags' deserialize_cdr refuses more than 3), the same bytes as rosbags'
+    serializer, and rosbags reads the values back; one-point batches through both encoders."""
+    for index, case in enumerate(cases(present, seed=3000 + sum(1 << i for i, p in enumerate(present) if p))):
+        data = encode(case)
+        assert data == bytes(ROSBAGS.serialize_cdr(to_rosbags_message(case), TRAJECTORY)), (
+            index, len(case["offsets_ns"]), len(data))
+        if len(case["offsets_ns"]) == 1:
+            assert encode_one_point(case["stamp_ns"], int(case["offsets_ns"][0]), case["joint_name"],
+                                    *[None if v is None else float(v[0]) for v in case["values"]],
+                                    frame_id=case["frame_id"]) == data
+        message = ROSBAGS.deserialize_cdr(data, TRAJECTORY)
+        assert [p.time_from_start.sec * NS + p.time_from_start.nanosec for p in message.points] == \
+            case["offsets_ns"].tolist()
+        for field, value in zip(FIELDS, case["values"], strict=True):
+            got = [getattr(p, field).tolist() for p in message.points]
+            assert got == ([[] for _ in got] if value is None else [[v] for v in value.tolist()]), field
 
 
 def test_encoder_accepts_python_sequences_like_arrays() -> None:
@@ -349,6 +389,10 @@ def test_random_byte_mutations_never_raise_anything_but_trajectory_format_error(
 # --- sensor messages ------------------------------------------------------------------------------
 
 
+WRENCH = "geometry_msgs/msg/WrenchStamped"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+
+
 @pytest.mark.parametrize("frame_id", ["load_cell", "", "abc", "abcd", "frame_5"])
 def test_wrench_stamped_encoder_deserializes_to_the_intended_message(frame_id: str) -> None:
     encoder = WrenchStampedEncoder(frame_id)
@@ -363,6 +407,7 @@ def test_wrench_stamped_encoder_deserializes_to_the_intended_message(frame_id: s
         expected.wrench.force.x, expected.wrench.force.y, expected.wrench.force.z = fx, fy, fz
         assert deserialize_message(data, WrenchStamped) == expected
         assert len(data) == len(serialize_message(expected))
+        assert data == bytes(ROSBAGS.serialize_cdr(ROSBAGS.deserialize_cdr(data, WRENCH), WRENCH))
 
 
 @pytest.mark.parametrize(("joint_name", "frame_id"), [("interface", ""), ("a", "x"), ("ab", "frame1"),
@@ -383,7 +428,19 @@ def test_joint_state_encoder_deserializes_to_the_intended_message(joint_name: st
         got = deserialize_message(data, JointState)
         assert got == expected
         assert list(got.effort) == []
-        assert len(data) == len(serialize_message(expected))
+        assert data == rosbags_joint_state(stamp, joint_name, frame_id, position, velocity)
+        assert ROSBAGS.deserialize_cdr(data, JOINT_STATE).velocity.tolist() == [velocity]
+
+
+def rosbags_joint_state(stamp_ns: int, joint_name: str, frame_id: str, position: float, velocity: float) -> bytes:
+    """rosbags' serialisation of the one-joint JointState (the reference bytes)."""
+    t = ROSBAGS.types
+    sec, nanosec = divmod(stamp_ns, NS)
+    message = t[JOINT_STATE](
+        header=t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                                        frame_id=frame_id),
+        name=[joint_name], position=np.array([position]), velocity=np.array([velocity]), effort=np.zeros(0))
+    return bytes(ROSBAGS.serialize_cdr(message, JOINT_STATE))
 
 
 @pytest.mark.parametrize(("names", "frame_id", "velocities", "efforts"), [

@@ -2,7 +2,8 @@
 
 beam_node publishes one of each per sample; building them through rosidl's Python classes would cost
 more than the loop itself, so each encoder fills a byte template with struct.pack_into (about a
-microsecond). A test checks the bytes deserialize to the intended message with rclpy.
+microsecond). Tests check that the bytes deserialize to the intended message with rclpy and are byte for
+byte what rosbags serializes for it (so rosbags' strict reader takes them too).
 """
 
 from __future__ import annotations
@@ -41,65 +42,57 @@ class WrenchStampedEncoder:
         return bytes(self._template)
 
 
+def _joint_state_template(names: list[str], frame_id: str, counts: tuple[int, int, int]) -> tuple[bytearray, list[int]]:
+    """CDR bytes of a sensor_msgs/JointState with zero stamp and values, and the message offset of its
+    position, velocity and effort values (``counts`` values each).
+
+    Nothing follows an empty sequence, not even the alignment to 8 that Fast CDR's buffer (rclpy's
+    ``serialize_message``) has after an empty ``effort``: rosbags' reader refuses that ("CDR message size
+    mismatch"); these are the bytes rosbags' ``serialize_cdr`` writes, and rclpy, mcap_ros2 and rosbags read
+    them to the intended message (tested)."""
+    body, _ = _header(frame_id)
+    body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(names))
+    for name in names:
+        encoded = name.encode() + b"\x00"
+        body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(encoded)) + encoded
+    offsets: list[int] = []
+    for count in counts:  # position, velocity, effort
+        body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", count)
+        if count:
+            body += b"\x00" * (_align(len(body), 8) - len(body))
+        offsets.append(len(ENCAPSULATION_CDR_LE) + len(body))
+        body += b"\x00" * (8 * count)
+    return bytearray(ENCAPSULATION_CDR_LE) + body, offsets
+
+
 class JointStateEncoder:
     """JointState of one joint with position and velocity (no effort); ``encode(stamp_ns, x, v)``."""
 
     def __init__(self, joint_name: str, frame_id: str = "") -> None:
-        body, offset = _header(frame_id)
-        name = joint_name.encode() + b"\x00"
-        pad = _align(offset, 4) - offset
-        body += b"\x00" * pad + struct.pack("<II", 1, len(name)) + name
-        offset = len(body)
-        self._value_offsets: list[int] = []
-        for count in (1, 1, 0):  # position, velocity, effort
-            pad = _align(offset, 4) - offset
-            body += b"\x00" * pad + struct.pack("<I", count)
-            offset = len(body)
-            aligned = _align(offset, 8)  # Fast CDR aligns to the element size even for an empty sequence
-            body += b"\x00" * (aligned - offset)
-            offset = aligned
-            if count:
-                self._value_offsets.append(offset)
-                body += b"\x00" * 8
-                offset += 8
-        self._template = bytearray(ENCAPSULATION_CDR_LE) + body
+        self._template, offsets = _joint_state_template([joint_name], frame_id, (1, 1, 0))
+        self._value_offsets = offsets[:2]
 
     def encode(self, stamp_ns: int, position: float, velocity: float) -> bytes:
         sec, nanosec = divmod(int(stamp_ns), NANOSECONDS_PER_SECOND)
         struct.pack_into("<iI", self._template, 4, sec, nanosec)
-        struct.pack_into("<d", self._template, 4 + self._value_offsets[0], position)
-        struct.pack_into("<d", self._template, 4 + self._value_offsets[1], velocity)
+        struct.pack_into("<d", self._template, self._value_offsets[0], position)
+        struct.pack_into("<d", self._template, self._value_offsets[1], velocity)
         return bytes(self._template)
 
 
 class JointStateArrayEncoder:
     """sensor_msgs/JointState of fixed joints with position (and velocity) arrays as raw CDR bytes.
 
-    ``encode(stamp_ns, positions, velocities)`` fills a byte template through numpy views (no per-joint
-    Python work); ``velocities`` is ignored (empty sequence) when built with ``with_velocity=False``.
-    Little-endian CDR as rclpy serializes it, except that an empty sequence (effort) is not followed by
-    alignment padding, which Fast CDR adds and rosbags' reader refuses ("size mismatch"); rclpy and rosbags
-    both deserialize these bytes to the intended message (tested)."""
+    ``encode(stamp_ns, positions, velocities)`` fills a byte template (``_joint_state_template``) through
+    numpy views (no per-joint Python work); ``velocities`` is ignored (empty sequence) when built with
+    ``with_velocity=False``."""
 
     def __init__(self, names: list[str], frame_id: str = "", with_velocity: bool = True) -> None:
-        body, _ = _header(frame_id)
-        body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(names))
-        for name in names:
-            encoded = name.encode() + b"\x00"
-            body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(encoded)) + encoded
         n = len(names)
-        offsets: list[int] = []
-        for count in (n, n if with_velocity else 0, 0):  # position, velocity, effort
-            body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", count)
-            if count:  # no padding after an empty sequence: rclpy reads both, rosbags only this form
-                body += b"\x00" * (_align(len(body), 8) - len(body))
-            offsets.append(len(body))
-            body += b"\x00" * (8 * count)
         self.size = n
-        self._template = bytearray(ENCAPSULATION_CDR_LE) + body
-        head = len(ENCAPSULATION_CDR_LE)
-        self._positions = np.frombuffer(self._template, dtype="<f8", count=n, offset=head + offsets[0])
-        self._velocities = (np.frombuffer(self._template, dtype="<f8", count=n, offset=head + offsets[1])
+        self._template, offsets = _joint_state_template(names, frame_id, (n, n if with_velocity else 0, 0))
+        self._positions = np.frombuffer(self._template, dtype="<f8", count=n, offset=offsets[0])
+        self._velocities = (np.frombuffer(self._template, dtype="<f8", count=n, offset=offsets[1])
                             if with_velocity else None)
 
     def encode(self, stamp_ns: int, positions: np.ndarray, velocities: np.ndarray | None) -> bytes:

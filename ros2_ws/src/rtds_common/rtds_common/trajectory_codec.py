@@ -4,13 +4,19 @@ The loop topics carry batches of samples of one joint as a standard ``trajectory
 ``header.stamp`` is the sample time of the first point, ``points[i].time_from_start`` the offset of point i,
 and each point has 0 or 1 value in ``positions``, ``velocities``, ``accelerations`` and ``effort``.
 Building and (de)serialising such a message through rosidl's Python classes costs ~2 ms per 100 points;
-this codec writes and reads the identical CDR bytes with numpy in microseconds, and the nodes publish and
-take them with rclpy's serialized-message path (``publish(bytes)``, ``raw=True`` subscriptions).
-A test compares every byte with ``rclpy.serialization.serialize_message`` of the same message.
+this codec writes and reads the CDR bytes with numpy in microseconds, and the nodes publish and take them
+with rclpy's serialized-message path (``publish(bytes)``, ``raw=True`` subscriptions).
 
 Layout (XCDR1, little endian): 4-byte encapsulation header, then the body; a primitive of size n is aligned
 to n relative to the body start. After the first point the alignment of a point's start is periodic, so
 all points but the first share one fixed numpy record layout.
+
+The encoder writes the message and nothing after its last field: byte for byte what rosbags'
+``serialize_cdr`` writes, which rclpy's ``deserialize_message`` (Fast CDR), mcap_ros2 and rosbags all read
+back to the same message (tested). ``rclpy.serialization.serialize_message`` writes the same fields but
+sends Fast CDR's whole buffer, whose size is computed as if every double sequence were aligned to 8: up to
+8 bytes per point after the last field, which rosbags' ``deserialize_cdr`` refuses ("CDR message size
+mismatch": it accepts at most 3). The decoder reads both.
 
 One-point batches (every message of the real-time loop, and of the stepped loop at a one-sample delay) take
 a fast path: one precompiled ``struct.Struct`` per layout (joint name, frame id, fields present) packs or
@@ -404,9 +410,7 @@ def _encode_general(
             if value is not None:
                 records[f"{field}_count"] = 1
                 records[field] = np.asarray(value, dtype=np.float64)[sl]
-    body = bytes(head) + first.tobytes() + rest.tobytes()
-    padding = _size_bound(present, offset, count) - len(body)  # type: ignore[arg-type]
-    return ENCAPSULATION_CDR_LE + body + b"\x00" * max(padding, 0)
+    return ENCAPSULATION_CDR_LE + bytes(head) + first.tobytes() + rest.tobytes()
 
 
 def _read_string(body: memoryview, offset: int) -> tuple[str, int]:
