@@ -299,8 +299,8 @@ def test_fast_path_truncated_and_corrupt_bags(tmp_path: Path) -> None:
     mcap = next((tmp_path / "cut").glob("*.mcap"))
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
     errors = []
-    for fast in (True, False):  # a cut file has no summary: rosbags refuses it before either path reads
-        with pytest.raises(BagError, match="cannot read") as error:
+    for fast in (True, False):  # a cut file has no end: refused as truncated before either path reads
+        with pytest.raises(BagError, match=r"truncated bag .*: run rtds_bag_recover ") as error:
             read_run(tmp_path / "cut", progress=False, fast=fast)
         errors.append(str(error.value))
     assert errors[0] == errors[1]

@@ -3,16 +3,19 @@
 * rosbags' Reader (the library the writer uses) and the ``mcap`` library with ``mcap-ros2-support``'s
   decoder (independent of rosbags: its own MCAP parser and its own CDR decoder working from the
   message definitions stored in the bag) must both give back every message, bytes and values.
-  (rosbags' own CDR *decoder* rejects rclpy's serialisation of JointTrajectory, whose end Fast CDR pads
-  to 8 bytes; the recorder stores the bytes as received, so values are decoded with mcap_ros2.)
+  rosbags' CDR decoder reads the values too (the codec's bytes end with the last field).
 * metadata.yaml has what ``ros2 bag info`` reads (version 9, storage, counts per topic, QoS).
 * A killed writer (SIGKILL of a child process) loses at most ``flush_period_s`` of messages, and
   ``recover_bag`` turns what is left into a complete bag whose messages are an exact prefix of those written.
+* ``rtds_analyze`` on a truncated bag (a complete bag's MCAP file cut in the middle) says so in its last line,
+  with the exact ``rtds_bag_recover`` command, and that command recovers the bag.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -74,10 +77,8 @@ def test_rosbags_reads_back_every_message_byte_for_byte(tmp_path: Path, storage:
         assert {c.topic: c.msgtype for c in reader.connections} == {"/interface_command": TRAJECTORY,
                                                                    "/load_cell": WRENCH}
     assert read == written
-    # values: rosbags' CDR decoder for the WrenchStamped; the JointTrajectory bytes are rclpy's own
-    # serialisation (Fast CDR pads the end to 8 bytes), which rosbags' decoder rejects ("CDR message size
-    # mismatch", checked here against rclpy.serialization): the next test decodes them with mcap_ros2.
     assert TYPES.deserialize_cdr(read["/load_cell"][5], WRENCH).wrench.force.z == 2.5
+    assert TYPES.deserialize_cdr(read["/interface_command"][5], TRAJECTORY).points[0].accelerations[0] == -5.0
 
 
 def test_the_mcap_fast_path_writes_the_file_rosbags_writes(tmp_path: Path) -> None:
@@ -163,6 +164,38 @@ def test_bad_bags_are_refused_in_one_line(tmp_path: Path) -> None:
     (tmp_path / "file.txt").write_text("not a bag")
     with pytest.raises(BagError):
         open_reader(tmp_path / "file.txt")
+
+
+def test_rtds_analyze_on_a_truncated_bag_names_the_recover_command_in_its_last_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from rtds_analysis.analyze import main as analyze_main
+    from rtds_analysis.bag import recover_main
+
+    written = write_bag(tmp_path / "run", 12000)  # about 2 MiB: two full chunks, then the rest
+    source = next((tmp_path / "run").glob("*.mcap"))
+    cut = tmp_path / "cut bag"  # a space: the command must be one a shell runs as printed
+    cut.mkdir()
+    (cut / "metadata.yaml").write_bytes((tmp_path / "run" / "metadata.yaml").read_bytes())
+    data = source.read_bytes()
+    (cut / source.name).write_bytes(data[:len(data) // 2])
+    assert analyze_main([str(cut), "--out", str(tmp_path / "analysis")]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "truncated bag" in last, last
+    found = re.search(r"run (rtds_bag_recover .+?) and analyse", last)
+    assert found is not None, last
+    command = shlex.split(found.group(1))
+    assert command == ["rtds_bag_recover", str(cut)]
+    assert recover_main(command[1:]) == 0
+    recovered = tmp_path / "cut bag_recovered"
+    assert str(recovered) in last
+    reader = open_reader(recovered)
+    read: dict[str, list[bytes]] = {t: [] for t in written}
+    for connection, _, raw in reader.messages():
+        read[connection.topic].append(bytes(raw))
+    reader.close()
+    assert 0 < len(read["/interface_command"]) < len(written["/interface_command"])
+    for topic, messages in read.items():
+        assert messages == written[topic][:len(messages)]
 
 
 CHILD = textwrap.dedent("""

@@ -21,6 +21,7 @@ one rosbags writes (tested). Chunks, summary and metadata.yaml stay rosbags' own
 from __future__ import annotations
 
 import argparse
+import shlex
 import struct
 import sys
 import time
@@ -245,7 +246,7 @@ def recover_bag(path: Path | str, out: Path | str | None = None) -> tuple[Path, 
 
     Returns (new bag path, messages per topic). The original is left untouched."""
     path = Path(path)
-    target = Path(out) if out is not None else path.with_name(path.name + "_recovered")
+    target = Path(out) if out is not None else recovered_path(path)
     source = _mcap_file(path)
     writer = BagWriter(target)
     try:
@@ -258,14 +259,57 @@ def recover_bag(path: Path | str, out: Path | str | None = None) -> tuple[Path, 
     return target, dict(writer.counts)
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # an MCAP file starts and ends with it
+
+
+def recovered_path(path: Path | str) -> Path:
+    """Where ``recover_bag`` writes the complete bag of ``path`` by default: BAG_recovered next to it."""
+    path = Path(path)
+    if not path.name:  # ".", "/"
+        path = path.resolve()
+    return path.with_name(path.name + "_recovered")
+
+
+def recover_command(path: Path | str) -> str:
+    """The shell command that turns the truncated bag folder ``path`` into a complete bag."""
+    return f"rtds_bag_recover {shlex.quote(str(path))}"
+
+
+def truncation(path: Path) -> str | None:
+    """Why the bag folder ``path`` is a truncated one (a killed recorder's, or a copy cut short), or None.
+
+    Truncated: an MCAP file that does not end with the MCAP magic (its summary and footer never written,
+    or cut off), or MCAP files without metadata.yaml. ``recover_bag`` reads what such a bag holds."""
+    if not path.is_dir():
+        return None
+    for mcap_path in sorted(path.glob("*.mcap")):
+        try:
+            with mcap_path.open("rb") as stream:
+                size = stream.seek(0, 2)
+                stream.seek(max(size - len(MCAP_MAGIC), 0))
+                end = stream.read()
+        except OSError:
+            continue
+        if end != MCAP_MAGIC:
+            return f"{mcap_path.name} ends after {size} bytes without the MCAP end magic"
+    if any(path.glob("*.mcap")) and not (path / "metadata.yaml").exists():
+        return "metadata.yaml missing"
+    return None
+
+
 def open_reader(path: Path | str) -> Reader:
-    """A rosbags Reader of a complete bag (folder with metadata.yaml), or BagError with the reason."""
+    """A rosbags Reader of a complete bag (folder with metadata.yaml), or BagError with the reason (a truncated
+    bag: the exact ``rtds_bag_recover`` command)."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
+    reason = truncation(path)
+    if reason is not None:
+        raise BagError(f"{path}: truncated bag ({reason}; a killed recorder leaves it so): run "
+                       f"{recover_command(path)} and analyse the complete bag it writes "
+                       f"({recovered_path(path)})")
     if path.is_dir() and not (path / "metadata.yaml").exists():
-        hint = " (an unclosed bag of a killed recorder? run rtds_bag_recover on it)" if any(path.glob("*.mcap")) else ""
-        raise BagError(f"{path}: not a rosbag2 bag, metadata.yaml missing{hint}")
+        raise BagError(f"{path}: not a rosbag2 bag, metadata.yaml missing")
     try:
         reader = Reader(path)
         reader.open()
