@@ -31,7 +31,12 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rtds_common import trajectory_codec
-from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder, decode_joint_state_position
+from rtds_common.sensor_codec import (
+    JointStateEncoder,
+    WrenchStampedEncoder,
+    decode_joint_state_position,
+    joint_state_length,
+)
 from rtds_common.trajectory_codec import (
     FIELDS,
     TrajectoryBatch,
@@ -40,6 +45,7 @@ from rtds_common.trajectory_codec import (
     decode_trajectory,
     encode_one_point,
     encode_trajectory,
+    message_length,
 )
 
 NS = 1_000_000_000
@@ -189,6 +195,18 @@ def test_decode_reads_what_rclpy_serializes(present: tuple[bool, ...]) -> None:
             failures.append((len(case["offsets_ns"]), case["joint_name"], case["frame_id"],
                              lines[0][:80] if lines else type(error).__name__))
     assert not failures, f"serialize_message output not decoded (points, joint, frame, error): {failures}"
+
+
+@pytest.mark.parametrize("present", PRESENCE, ids=presence_id)
+def test_message_length_is_the_encoders_length_also_of_what_rclpy_serializes(present: tuple[bool, ...]) -> None:
+    """rclpy's bytes cut at message_length are the encoder's length (Fast CDR's extra buffer bytes dropped);
+    the encoder's own bytes are complete; not a JointTrajectory of this layout: None."""
+    for case in cases(present, seed=4000 + sum(1 << i for i, p in enumerate(present) if p)):
+        data = encode(case)
+        assert message_length(data) == len(data)
+        assert message_length(bytes(serialize_message(to_message(case)))) == len(data)
+    assert message_length(b"\x00\x01\x00\x00" + b"\x00" * 4) is None
+    assert message_length(encode(cases(present, seed=1)[3])[:-1]) is None
 
 
 @pytest.mark.parametrize("present", PRESENCE, ids=presence_id)
@@ -457,6 +475,12 @@ def test_joint_state_position_decoder_reads_what_rclpy_serializes(names: list[st
     state.effort = [float(v) for v in rng.normal(size=efforts)]
     stamp, position = decode_joint_state_position(serialize_message(state))
     assert stamp == 12345 * NS + 678901234 and position == state.position[0]
+    # the message up to its last field: rosbags' length (rclpy's buffer may be longer)
+    reference = ROSBAGS.serialize_cdr(ROSBAGS.deserialize_cdr(
+        bytes(serialize_message(state))[:joint_state_length(serialize_message(state))], JOINT_STATE), JOINT_STATE)
+    assert joint_state_length(serialize_message(state)) == len(reference)
+    assert joint_state_length(bytes(reference)) == len(reference)
+    assert joint_state_length(bytes(reference)[:-1]) is None
     assert decode_joint_state_position(JointStateEncoder("interface", "e").encode(7 * NS + 3, 0.25, -1.0)) == (
         7 * NS + 3, 0.25)
     empty = JointState()

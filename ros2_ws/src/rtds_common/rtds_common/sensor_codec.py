@@ -108,29 +108,64 @@ class JointStateArrayEncoder:
         return bytes(self._template)
 
 
-def decode_joint_state_position(data: bytes) -> tuple[int, float]:
-    """(header stamp in ns, position[0]) of a little-endian CDR sensor_msgs/JointState.
+_U32 = struct.Struct("<I").unpack_from
 
-    Tolerates both layouts of an empty sequence (Fast CDR pads it to the element size, rosbags does not),
-    which stop rosbags' own decoder on messages published by rclpy. ValueError if malformed or no position.
-    """
+
+def _joint_state_walk(data: bytes, sequences: int) -> tuple[int, list[tuple[int, int]], int]:
+    """(header stamp in ns, (count, message offset of the values) of the first ``sequences`` of position,
+    velocity and effort, message offset after the last of them) of a little-endian CDR sensor_msgs/JointState.
+
+    Reads what rclpy serializes too (Fast CDR's buffer may end with bytes after the last field).
+    ValueError if malformed or truncated before the end of those sequences."""
     try:
         if bytes(data[:2]) != ENCAPSULATION_CDR_LE[:2]:
             raise ValueError("not little-endian CDR")
         sec, nanosec, frame_length = struct.unpack_from("<iII", data, 4)
-        offset = 12 + frame_length  # offsets are relative to the CDR body (after the 4-byte encapsulation)
-        offset = _align(offset, 4)
-        (name_count,) = struct.unpack_from("<I", data, 4 + offset)
+        # offsets are relative to the CDR body (after the 4-byte encapsulation); x + 3 & ~3 aligns x to 4
+        offset = 12 + frame_length + 3 & ~3
+        (name_count,) = _U32(data, 4 + offset)
         offset += 4
         for _ in range(name_count):
-            offset = _align(offset, 4)
-            (length,) = struct.unpack_from("<I", data, 4 + offset)
+            offset = offset + 3 & ~3
+            (length,) = _U32(data, 4 + offset)
             offset += 4 + length
-        offset = _align(offset, 4)
-        (position_count,) = struct.unpack_from("<I", data, 4 + offset)
-        if position_count < 1:
-            raise ValueError("JointState without a position")
-        (position,) = struct.unpack_from("<d", data, 4 + _align(offset + 4, 8))
+        found: list[tuple[int, int]] = []
+        for _ in range(sequences):
+            offset = offset + 3 & ~3
+            (count,) = _U32(data, 4 + offset)
+            offset += 4
+            if count:
+                offset = offset + 7 & ~7
+            found.append((count, 4 + offset))
+            offset += 8 * count
     except struct.error as error:
         raise ValueError(f"truncated JointState ({error})") from None
-    return sec * NANOSECONDS_PER_SECOND + nanosec, float(position)
+    if 4 + offset > len(data):
+        raise ValueError(f"truncated JointState ({len(data)} bytes, {4 + offset} needed)")
+    return sec * NANOSECONDS_PER_SECOND + nanosec, found, 4 + offset
+
+
+def joint_state_length(data: bytes) -> int | None:
+    """Length of the sensor_msgs/JointState message in ``data`` from its encapsulation header to its last
+    field: less than ``len(data)`` when ``data`` carries Fast CDR's trailing buffer bytes (rclpy's
+    ``serialize_message``: 4 after an empty effort), which rosbags' reader refuses beyond 3. None if
+    malformed."""
+    try:
+        return _joint_state_walk(data, 3)[2]
+    except ValueError:
+        return None
+
+
+def decode_joint_state_position(data: bytes) -> tuple[int, float]:
+    """(header stamp in ns, position[0]) of a little-endian CDR sensor_msgs/JointState.
+
+    Reads both layouts of an empty sequence, so also what rclpy publishes. ValueError if malformed or no
+    position."""
+    stamp_ns, ((count, offset),), _ = _joint_state_walk(data, 1)
+    if count < 1:
+        raise ValueError("JointState without a position")
+    try:
+        (position,) = struct.unpack_from("<d", data, offset)
+    except struct.error as error:
+        raise ValueError(f"truncated JointState ({error})") from None
+    return stamp_ns, float(position)

@@ -476,47 +476,82 @@ def _remember_decode_template(data: bytes, point_offset: int, present: tuple[boo
     _DECODE_TEMPLATES.setdefault(len(data), []).append(template)
 
 
-def _decode_general(data: bytes, remember: bool = False) -> TrajectoryBatch:
-    """General path of ``decode_trajectory``; ``remember``: make a one-point layout a fast-path template."""
-    if len(data) < 12 or data[:4] != ENCAPSULATION_CDR_LE:
+_U32 = struct.Struct("<I").unpack_from
+
+
+def _layout(data: bytes) -> tuple[int, int, int, int, int, int, int, tuple[bool, bool, bool, bool]]:
+    """Where the parts of ``data`` are, as message offsets: (frame_id start, its end, joint name start, its
+    end, points, first point, end of the last field, fields present (FIELDS order; all False without
+    points)). The checks of decode_trajectory short of the values (one
+    joint, 0 or 1 value per field, a length the points need, up to what Fast CDR's buffer adds:
+    ``_size_bound``); TrajectoryFormatError (or struct.error) otherwise. Straight-line offset arithmetic:
+    the recorder runs it on every message (``message_length``)."""
+    size = len(data)
+    if size < 16 or data[:4] != ENCAPSULATION_CDR_LE:
         raise TrajectoryFormatError("not a little-endian CDR message")
-    body = memoryview(data)[4:]
-    sec, nanosec = struct.unpack_from("<iI", body, 0)
-    frame_id, offset = _read_string(body, 8)
-    offset = _align(offset, 4)
-    (name_count,) = struct.unpack_from("<I", body, offset)
-    offset += 4
+    (length,) = _U32(data, 12)  # frame_id: length with NUL, at body offset 8
+    frame_start, frame_end = 16, 16 + length - 1
+    offset = (frame_end + 1 - 4 + 3 & ~3) + 4  # body offsets aligned, message offsets = body + 4
+    if length < 1 or offset + 8 > size:
+        raise TrajectoryFormatError("bad string length")
+    (name_count,) = _U32(data, offset)
     if name_count != 1:
         raise TrajectoryFormatError(f"expected exactly one joint name, got {name_count}")
-    joint_name, offset = _read_string(body, offset)
-    offset = _align(offset, 4)
-    if offset + 4 > len(body):
+    (length,) = _U32(data, offset + 4)
+    joint_start, joint_end = offset + 8, offset + 8 + length - 1
+    offset = (joint_end + 1 - 4 + 3 & ~3) + 4
+    if length < 1 or offset + 4 > size:
         raise TrajectoryFormatError("truncated point count")
-    (count,) = struct.unpack_from("<I", body, offset)
+    (count,) = _U32(data, offset)
     offset += 4
-    stamp_ns = int(sec) * NANOSECONDS_PER_SECOND + int(nanosec)
     if count == 0:
-        return TrajectoryBatch(stamp_ns, np.zeros(0, np.int64), None, None, None, None, joint_name, frame_id)
-    # Presence of each field from the first point's counts (each 0 or 1).
-    present: list[bool] = []
-    probe = offset
-    for _ in FIELDS:
-        probe = _align(probe, 4)
-        if probe + 4 > len(body):
+        return frame_start, frame_end, joint_start, joint_end, 0, offset, offset, (False, False, False, False)
+    probe = offset - 4  # body offset
+    flags = []
+    for _ in range(4):
+        probe = probe + 3 & ~3
+        if probe + 8 > size:
             raise TrajectoryFormatError("truncated point")
-        (n,) = struct.unpack_from("<I", body, probe)
+        (n,) = _U32(data, probe + 4)
         if n > 1:
             raise TrajectoryFormatError(f"expected 0 or 1 value per field and point, got {n}")
         probe += 4
         if n:
-            probe = _align(probe, 8) + 8
-        present.append(bool(n))
-    key = (present[0], present[1], present[2], present[3])
+            probe = (probe + 7 & ~7) + 8
+        flags.append(n == 1)
+    present = (flags[0], flags[1], flags[2], flags[3])
+    body_offset = offset - 4
+    first_dtype, next_mod = _point_layout(present, body_offset % 8)
+    rest_dtype, _ = _point_layout(present, next_mod)
+    end = offset + first_dtype.itemsize + (count - 1) * rest_dtype.itemsize
+    if end > size or (end < size and size - 4 > max(end - 4, _size_bound(present, body_offset, count)) + 8):
+        raise TrajectoryFormatError(f"length {size - 4} does not match {count} points of the expected layout")
+    return frame_start, frame_end, joint_start, joint_end, count, offset, end, present
+
+
+def message_length(data: bytes) -> int | None:
+    """Length of the JointTrajectory message in ``data`` from its encapsulation header to its last field: less
+    than ``len(data)`` when ``data`` carries Fast CDR's trailing buffer bytes (rclpy's ``serialize_message``),
+    which rosbags' reader refuses beyond 3. None if ``data`` is not a message ``decode_trajectory`` reads."""
+    try:
+        return _layout(data)[6]
+    except (TrajectoryFormatError, struct.error):
+        return None
+
+
+def _decode_general(data: bytes, remember: bool = False) -> TrajectoryBatch:
+    """General path of ``decode_trajectory``; ``remember``: make a one-point layout a fast-path template."""
+    frame_start, frame_end, joint_start, joint_end, count, start, _, key = _layout(data)
+    frame_id = bytes(data[frame_start:frame_end]).decode("utf-8", errors="replace")
+    joint_name = bytes(data[joint_start:joint_end]).decode("utf-8", errors="replace")
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    stamp_ns = int(sec) * NANOSECONDS_PER_SECOND + int(nanosec)
+    if count == 0:
+        return TrajectoryBatch(stamp_ns, np.zeros(0, np.int64), None, None, None, None, joint_name, frame_id)
+    body = memoryview(data)[4:]
+    offset = start - 4
     first_dtype, next_mod = _point_layout(key, offset % 8)
     rest_dtype, _ = _point_layout(key, next_mod)
-    needed = offset + first_dtype.itemsize + (count - 1) * rest_dtype.itemsize
-    if not needed <= len(body) <= max(needed, _size_bound(key, offset, count)) + 8:
-        raise TrajectoryFormatError(f"length {len(body)} does not match {count} points of the expected layout")
     first = np.frombuffer(body, dtype=first_dtype, count=1, offset=offset)
     rest = np.frombuffer(body, dtype=rest_dtype, count=count - 1, offset=offset + first_dtype.itemsize)
     arrays: dict[str, FloatArray | None] = {}
