@@ -138,7 +138,9 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
     synthetic_bag(tmp_path / "cut", seconds=5.0)
     mcap = next((tmp_path / "cut").glob("*.mcap"))
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
-    one_line_error(run_cli(str(tmp_path / "cut")), "cannot read")
+    cut = tmp_path / "cut"
+    one_line_error(run_cli(str(cut)), f"{cut}: truncated bag (cut.mcap ends after {mcap.stat().st_size} bytes "
+                   f"without the MCAP end magic; a killed recorder leaves it so): run rtds_bag_recover {cut} and")
 
 
 def test_measured_displacement_falls_back_to_the_encoder(tmp_path: Path) -> None:
