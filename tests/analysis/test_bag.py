@@ -21,6 +21,7 @@ import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -35,6 +36,7 @@ from rtds_common.trajectory_codec import decode_trajectory, encode_trajectory
 TYPES = get_typestore(Stores.ROS2_JAZZY)
 TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
+JOINT_STATE = "sensor_msgs/msg/JointState"
 
 
 def wrench_bytes(i: int) -> bytes:
@@ -107,6 +109,68 @@ def test_the_mcap_fast_path_writes_the_file_rosbags_writes(tmp_path: Path) -> No
     assert (fast_bag / "bag.mcap").read_bytes() == (reference / "bag.mcap").read_bytes()
     assert (fast_bag / "metadata.yaml").read_text() == (reference / "metadata.yaml").read_text()
     assert sum(len(data) for _, _, data in calls) > 3 * 2**20  # several chunks closed at the limit
+
+
+def test_what_a_fast_cdr_publisher_sends_is_written_so_that_rosbags_reads_it(tmp_path: Path) -> None:
+    """rclpy's serialize_message (Fast CDR's whole buffer, what any ROS 2 Jazzy publisher sends) of a
+    multi-point JointTrajectory and of JointStates with an empty last sequence: rosbags, mcap_ros2 and rclpy
+    read every message of the bag to the message published; rtds's own bytes are written unchanged."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    messages: list[tuple[str, str, Any]] = []
+    for n in (1, 2, 17):
+        trajectory = JointTrajectory(joint_names=[JOINT_NAME])
+        trajectory.header.frame_id = "rtds"
+        for i in range(n):
+            point = JointTrajectoryPoint(positions=[0.5 * i], velocities=[-1.0 * i], accelerations=[2.0 + i])
+            point.time_from_start.nanosec = 1_000_000 * i
+            trajectory.points.append(point)
+        messages.append(("/actuator_command", TRAJECTORY, trajectory))
+    for names, efforts in ((["tip"], 0), (["a", "bc"], 0), (["x=0.1000m"], 1)):
+        state = JointState(name=names, position=[0.25] * len(names), velocity=[-0.5] * len(names),
+                           effort=[1.5] * efforts)
+        state.header.stamp.sec = 3
+        messages.append(("/encoder", JOINT_STATE, state))
+    sent = [bytes(serialize_message(message)) for _, _, message in messages]
+    own = command_bytes(7)
+    refused = 0
+    for data, (_, msgtype, _) in zip(sent, messages, strict=True):
+        try:
+            TYPES.deserialize_cdr(data, msgtype)
+        except Exception:
+            refused += 1
+    assert refused >= 4  # what the bag would hold if written as received
+    bag = BagWriter(tmp_path / "bag")
+    bag.add_topic("/actuator_command", TRAJECTORY)
+    bag.add_topic("/encoder", JOINT_STATE)
+    bag.add_topic("/interface_command", TRAJECTORY)
+    for i, (data, (topic, _, _)) in enumerate(zip(sent, messages, strict=True)):
+        bag.write(topic, 1000 + i, data)
+    bag.write("/interface_command", 2000, own)
+    bag.close()
+    reader = open_reader(tmp_path / "bag")
+    stored = [(connection.topic, bytes(raw)) for connection, _, raw in reader.messages()]
+    reader.close()
+    assert stored[-1] == ("/interface_command", own)
+    classes = {TRAJECTORY: JointTrajectory, JOINT_STATE: JointState}
+    for (topic, data), (sent_topic, msgtype, message), original in zip(stored, messages, sent, strict=False):
+        assert topic == sent_topic and original.startswith(data)  # the message, without what follows it
+        assert deserialize_message(data, classes[msgtype]) == message
+        decoded = TYPES.deserialize_cdr(data, msgtype)
+        if msgtype == TRAJECTORY:
+            assert [p.accelerations.tolist() for p in decoded.points] == [list(p.accelerations) for p in message.points]
+        else:
+            assert decoded.name == list(message.name) and decoded.effort.tolist() == list(message.effort)
+    factory = DecoderFactory()
+    with next((tmp_path / "bag").glob("*.mcap")).open("rb") as stream:
+        for schema, channel, record in make_reader(stream).iter_messages():
+            decoder = factory.decoder_for(channel.message_encoding, schema)
+            assert decoder is not None
+            decoder(bytes(record.data))
 
 
 def test_mcap_library_and_its_ros2_decoder_read_the_bag(tmp_path: Path) -> None:

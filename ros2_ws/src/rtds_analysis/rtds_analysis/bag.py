@@ -5,6 +5,12 @@ default (sqlite3 optional), with the message definitions of ROS 2 Jazzy's standa
 typestore) so that ``ros2 bag info/play`` and the ``mcap`` tools can read it. The bag folder must not
 exist: nothing is ever overwritten.
 
+One change to the bytes: a JointTrajectory or JointState message is written up to its last field
+(``trajectory_codec.message_length``, ``sensor_codec.joint_state_length``). A Fast CDR publisher (rclpy's
+``serialize_message``, any ROS 2 Jazzy node) sends its whole buffer, sized as if every double sequence were
+aligned to 8, and rosbags' reader refuses a message with more than 3 bytes after its last field ("CDR
+message size mismatch"); rtds's own codecs write no such bytes, so their messages are written unchanged.
+
 Crash bound (MCAP): rosbags buffers messages in a chunk in memory; ``BagWriter`` closes the chunk and
 flushes the file at least every ``flush_period_s`` (and at 1 MiB), so a killed process (SIGKILL) loses at
 most the messages of the last ``flush_period_s``. A killed bag has no ``metadata.yaml`` and no MCAP summary:
@@ -25,7 +31,7 @@ import shlex
 import struct
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,12 +41,18 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from rtds_common.sensor_codec import joint_state_length
+from rtds_common.trajectory_codec import message_length
+
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 MCAP_FILE = "{name}_0.mcap"
 # MCAP message record: opcode 0x05, record length, channel id, sequence, log time, publish time (then data)
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS = _MESSAGE_RECORD.size - 9  # the record length counts what follows opcode and length
 _CHUNK_LIMIT = 2**20  # rosbags (pinned 0.11.9) closes the open chunk once it is larger than this
+#: message type -> length of a message up to its last field (None: not of that type's layout, kept as it is)
+MESSAGE_LENGTH: dict[str, Callable[[bytes], int | None]] = {
+    "trajectory_msgs/msg/JointTrajectory": message_length, "sensor_msgs/msg/JointState": joint_state_length}
 
 
 class BagError(Exception):
@@ -86,6 +98,7 @@ class BagWriter:
         except (WriterError, OSError) as error:
             raise BagError(f"cannot create bag {self.path}: {error}") from None
         self._connections: dict[str, Any] = {}
+        self._lengths: dict[str, Callable[[bytes], int | None] | None] = {}
         opened = self._writer.storage
         # the MCAP fast path needs rosbags' McapWriter as pinned (its open chunk and statistics)
         self._mcap: Any = opened if opened is not None and all(
@@ -100,6 +113,7 @@ class BagWriter:
             raise BagError(f"unknown message type {msgtype!r} for {topic} (not a ROS 2 Jazzy standard message)")
         self._connections[topic] = self._writer.add_connection(
             topic, msgtype, typestore=self._types, offered_qos_profiles=[qos] if qos is not None else [])
+        self._lengths[topic] = MESSAGE_LENGTH.get(msgtype)
         self.counts[topic] = 0
 
     def set_custom_data(self, key: str, value: str) -> None:
@@ -107,8 +121,14 @@ class BagWriter:
         self._writer.set_custom_data(key, value)
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        """Write one message (bytes after its last field dropped, see the module docstring)."""
         connection = self._connections[topic]
         stamp = int(timestamp_ns)
+        length = self._lengths[topic]
+        if length is not None:
+            end = length(data)
+            if end is not None and end < len(data):
+                data = data[:end]
         mcap = self._mcap
         if mcap is None:
             self._writer.write(connection, stamp, data)

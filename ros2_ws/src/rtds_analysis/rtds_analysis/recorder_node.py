@@ -3,9 +3,10 @@
     ros2 run rtds_analysis recorder_node --ros-args -p bag_path:=run1 \
         -p topics:="['interface_command', 'actuator_command', 'interface_force', 'load_cell', 'encoder']"
 
-* Raw subscriptions (``raw=True``): the bytes received are written as they are, no decode/encode; the
-  message type of each topic is taken from the graph (like ``ros2 bag record``), waiting up to
-  ``startup_timeout_s`` for every topic to have a publisher.
+* Raw subscriptions (``raw=True``): the bytes received are written as they are, no decode/encode (only
+  the bytes a Fast CDR publisher sends after a JointTrajectory's or JointState's last field are dropped, so
+  that rosbags reads them: rtds_analysis.bag); the message type of each topic is taken from the graph
+  (like ``ros2 bag record``), waiting up to ``startup_timeout_s`` for every topic to have a publisher.
 * QoS: the loop profile (RELIABLE, KEEP_LAST 1000, VOLATILE), so a reliable writer's samples are not lost
   when the recorder falls behind by less than the depth.
 * Stops on SIGINT/SIGTERM (bag closed and complete), after ``duration_s`` (0 = until a signal), or when
