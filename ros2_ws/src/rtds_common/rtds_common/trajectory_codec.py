@@ -482,10 +482,10 @@ _U32 = struct.Struct("<I").unpack_from
 def _layout(data: bytes) -> tuple[int, int, int, int, int, int, int, tuple[bool, bool, bool, bool]]:
     """Where the parts of ``data`` are, as message offsets: (frame_id start, its end, joint name start, its
     end, points, first point, end of the last field, fields present (FIELDS order; all False without
-    points)). The checks of decode_trajectory short of the values (one
-    joint, 0 or 1 value per field, a length the points need, up to what Fast CDR's buffer adds:
-    ``_size_bound``); TrajectoryFormatError (or struct.error) otherwise. Straight-line offset arithmetic:
-    the recorder runs it on every message (``message_length``)."""
+    points)). Checks what decode_trajectory checks short of the values (one joint, 0 or 1 value per field,
+    a length the points need, up to what Fast CDR's buffer adds: ``_size_bound``); TrajectoryFormatError
+    (or struct.error) otherwise. Straight-line offset arithmetic: the recorder runs it on every message
+    (``message_length``)."""
     size = len(data)
     if size < 16 or data[:4] != ENCAPSULATION_CDR_LE:
         raise TrajectoryFormatError("not a little-endian CDR message")
