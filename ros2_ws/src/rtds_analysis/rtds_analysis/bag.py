@@ -46,6 +46,7 @@ from rtds_common.trajectory_codec import message_length
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 MCAP_FILE = "{name}_0.mcap"
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # an MCAP file starts and ends with it
 # MCAP message record: opcode 0x05, record length, channel id, sequence, log time, publish time (then data)
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS = _MESSAGE_RECORD.size - 9  # the record length counts what follows opcode and length
@@ -277,9 +278,6 @@ def recover_bag(path: Path | str, out: Path | str | None = None) -> tuple[Path, 
     finally:
         writer.close()
     return target, dict(writer.counts)
-
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"  # an MCAP file starts and ends with it
 
 
 def recovered_path(path: Path | str) -> Path:
