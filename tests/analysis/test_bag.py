@@ -3,21 +3,25 @@
 * rosbags' Reader (the library the writer uses) and the ``mcap`` library with ``mcap-ros2-support``'s
   decoder (independent of rosbags: its own MCAP parser and its own CDR decoder working from the
   message definitions stored in the bag) must both give back every message, bytes and values.
-  (rosbags' own CDR *decoder* rejects rclpy's serialisation of JointTrajectory, whose end Fast CDR pads
-  to 8 bytes; the recorder stores the bytes as received, so values are decoded with mcap_ros2.)
+  rosbags' CDR decoder reads the values too (the codec's bytes end with the last field).
 * metadata.yaml has what ``ros2 bag info`` reads (version 9, storage, counts per topic, QoS).
 * A killed writer (SIGKILL of a child process) loses at most ``flush_period_s`` of messages, and
   ``recover_bag`` turns what is left into a complete bag whose messages are an exact prefix of those written.
+* ``rtds_analyze`` on a truncated bag (a complete bag's MCAP file cut in the middle) says so in its last line,
+  with the exact ``rtds_bag_recover`` command, and that command recovers the bag.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import shlex
 import signal
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,6 +36,7 @@ from rtds_common.trajectory_codec import decode_trajectory, encode_trajectory
 TYPES = get_typestore(Stores.ROS2_JAZZY)
 TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
 WRENCH = "geometry_msgs/msg/WrenchStamped"
+JOINT_STATE = "sensor_msgs/msg/JointState"
 
 
 def wrench_bytes(i: int) -> bytes:
@@ -74,10 +79,8 @@ def test_rosbags_reads_back_every_message_byte_for_byte(tmp_path: Path, storage:
         assert {c.topic: c.msgtype for c in reader.connections} == {"/interface_command": TRAJECTORY,
                                                                    "/load_cell": WRENCH}
     assert read == written
-    # values: rosbags' CDR decoder for the WrenchStamped; the JointTrajectory bytes are rclpy's own
-    # serialisation (Fast CDR pads the end to 8 bytes), which rosbags' decoder rejects ("CDR message size
-    # mismatch", checked here against rclpy.serialization): the next test decodes them with mcap_ros2.
     assert TYPES.deserialize_cdr(read["/load_cell"][5], WRENCH).wrench.force.z == 2.5
+    assert TYPES.deserialize_cdr(read["/interface_command"][5], TRAJECTORY).points[0].accelerations[0] == -5.0
 
 
 def test_the_mcap_fast_path_writes_the_file_rosbags_writes(tmp_path: Path) -> None:
@@ -106,6 +109,68 @@ def test_the_mcap_fast_path_writes_the_file_rosbags_writes(tmp_path: Path) -> No
     assert (fast_bag / "bag.mcap").read_bytes() == (reference / "bag.mcap").read_bytes()
     assert (fast_bag / "metadata.yaml").read_text() == (reference / "metadata.yaml").read_text()
     assert sum(len(data) for _, _, data in calls) > 3 * 2**20  # several chunks closed at the limit
+
+
+def test_what_a_fast_cdr_publisher_sends_is_written_so_that_rosbags_reads_it(tmp_path: Path) -> None:
+    """rclpy's serialize_message (Fast CDR's whole buffer, what any ROS 2 Jazzy publisher sends) of a
+    multi-point JointTrajectory and of JointStates with an empty last sequence: rosbags, mcap_ros2 and rclpy
+    read every message of the bag to the message published; rtds's own bytes are written unchanged."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    messages: list[tuple[str, str, Any]] = []
+    for n in (1, 2, 17):
+        trajectory = JointTrajectory(joint_names=[JOINT_NAME])
+        trajectory.header.frame_id = "rtds"
+        for i in range(n):
+            point = JointTrajectoryPoint(positions=[0.5 * i], velocities=[-1.0 * i], accelerations=[2.0 + i])
+            point.time_from_start.nanosec = 1_000_000 * i
+            trajectory.points.append(point)
+        messages.append(("/actuator_command", TRAJECTORY, trajectory))
+    for names, efforts in ((["tip"], 0), (["a", "bc"], 0), (["x=0.1000m"], 1)):
+        state = JointState(name=names, position=[0.25] * len(names), velocity=[-0.5] * len(names),
+                           effort=[1.5] * efforts)
+        state.header.stamp.sec = 3
+        messages.append(("/encoder", JOINT_STATE, state))
+    sent = [bytes(serialize_message(message)) for _, _, message in messages]
+    own = command_bytes(7)
+    refused = 0
+    for data, (_, msgtype, _) in zip(sent, messages, strict=True):
+        try:
+            TYPES.deserialize_cdr(data, msgtype)
+        except Exception:
+            refused += 1
+    assert refused >= 4  # what the bag would hold if written as received
+    bag = BagWriter(tmp_path / "bag")
+    bag.add_topic("/actuator_command", TRAJECTORY)
+    bag.add_topic("/encoder", JOINT_STATE)
+    bag.add_topic("/interface_command", TRAJECTORY)
+    for i, (data, (topic, _, _)) in enumerate(zip(sent, messages, strict=True)):
+        bag.write(topic, 1000 + i, data)
+    bag.write("/interface_command", 2000, own)
+    bag.close()
+    reader = open_reader(tmp_path / "bag")
+    stored = [(connection.topic, bytes(raw)) for connection, _, raw in reader.messages()]
+    reader.close()
+    assert stored[-1] == ("/interface_command", own)
+    classes = {TRAJECTORY: JointTrajectory, JOINT_STATE: JointState}
+    for (topic, data), (sent_topic, msgtype, message), original in zip(stored, messages, sent, strict=False):
+        assert topic == sent_topic and original.startswith(data)  # the message, without what follows it
+        assert deserialize_message(data, classes[msgtype]) == message
+        decoded = TYPES.deserialize_cdr(data, msgtype)
+        if msgtype == TRAJECTORY:
+            assert [p.accelerations.tolist() for p in decoded.points] == [list(p.accelerations) for p in message.points]
+        else:
+            assert decoded.name == list(message.name) and decoded.effort.tolist() == list(message.effort)
+    factory = DecoderFactory()
+    with next((tmp_path / "bag").glob("*.mcap")).open("rb") as stream:
+        for schema, channel, record in make_reader(stream).iter_messages():
+            decoder = factory.decoder_for(channel.message_encoding, schema)
+            assert decoder is not None
+            decoder(bytes(record.data))
 
 
 def test_mcap_library_and_its_ros2_decoder_read_the_bag(tmp_path: Path) -> None:
@@ -163,6 +228,38 @@ def test_bad_bags_are_refused_in_one_line(tmp_path: Path) -> None:
     (tmp_path / "file.txt").write_text("not a bag")
     with pytest.raises(BagError):
         open_reader(tmp_path / "file.txt")
+
+
+def test_rtds_analyze_on_a_truncated_bag_names_the_recover_command_in_its_last_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from rtds_analysis.analyze import main as analyze_main
+    from rtds_analysis.bag import recover_main
+
+    written = write_bag(tmp_path / "run", 12000)  # about 2 MiB: two full chunks, then the rest
+    source = next((tmp_path / "run").glob("*.mcap"))
+    cut = tmp_path / "cut bag"  # a space: the command must be one a shell runs as printed
+    cut.mkdir()
+    (cut / "metadata.yaml").write_bytes((tmp_path / "run" / "metadata.yaml").read_bytes())
+    data = source.read_bytes()
+    (cut / source.name).write_bytes(data[:len(data) // 2])
+    assert analyze_main([str(cut), "--out", str(tmp_path / "analysis")]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "truncated bag" in last, last
+    found = re.search(r"run (rtds_bag_recover .+?) and analyse", last)
+    assert found is not None, last
+    command = shlex.split(found.group(1))
+    assert command == ["rtds_bag_recover", str(cut)]
+    assert recover_main(command[1:]) == 0
+    recovered = tmp_path / "cut bag_recovered"
+    assert str(recovered) in last
+    reader = open_reader(recovered)
+    read: dict[str, list[bytes]] = {t: [] for t in written}
+    for connection, _, raw in reader.messages():
+        read[connection.topic].append(bytes(raw))
+    reader.close()
+    assert 0 < len(read["/interface_command"]) < len(written["/interface_command"])
+    for topic, messages in read.items():
+        assert messages == written[topic][:len(messages)]
 
 
 CHILD = textwrap.dedent("""

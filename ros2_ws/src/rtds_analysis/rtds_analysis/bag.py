@@ -5,6 +5,12 @@ default (sqlite3 optional), with the message definitions of ROS 2 Jazzy's standa
 typestore) so that ``ros2 bag info/play`` and the ``mcap`` tools can read it. The bag folder must not
 exist: nothing is ever overwritten.
 
+One change to the bytes: a JointTrajectory or JointState message is written up to its last field
+(``trajectory_codec.message_length``, ``sensor_codec.joint_state_length``). A Fast CDR publisher (rclpy's
+``serialize_message``, any ROS 2 Jazzy node) sends its whole buffer, sized as if every double sequence were
+aligned to 8, and rosbags' reader refuses a message with more than 3 bytes after its last field ("CDR
+message size mismatch"); rtds's own codecs write no such bytes, so their messages are written unchanged.
+
 Crash bound (MCAP): rosbags buffers messages in a chunk in memory; ``BagWriter`` closes the chunk and
 flushes the file at least every ``flush_period_s`` (and at 1 MiB), so a killed process (SIGKILL) loses at
 most the messages of the last ``flush_period_s``. A killed bag has no ``metadata.yaml`` and no MCAP summary:
@@ -21,10 +27,11 @@ one rosbags writes (tested). Chunks, summary and metadata.yaml stay rosbags' own
 from __future__ import annotations
 
 import argparse
+import shlex
 import struct
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,12 +41,19 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError, WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from rtds_common.sensor_codec import joint_state_length
+from rtds_common.trajectory_codec import message_length
+
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 MCAP_FILE = "{name}_0.mcap"
+MCAP_MAGIC = b"\x89MCAP0\r\n"  # an MCAP file starts and ends with it
 # MCAP message record: opcode 0x05, record length, channel id, sequence, log time, publish time (then data)
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS = _MESSAGE_RECORD.size - 9  # the record length counts what follows opcode and length
 _CHUNK_LIMIT = 2**20  # rosbags (pinned 0.11.9) closes the open chunk once it is larger than this
+#: message type -> length of a message up to its last field (None: not of that type's layout, kept as it is)
+MESSAGE_LENGTH: dict[str, Callable[[bytes], int | None]] = {
+    "trajectory_msgs/msg/JointTrajectory": message_length, "sensor_msgs/msg/JointState": joint_state_length}
 
 
 class BagError(Exception):
@@ -85,6 +99,7 @@ class BagWriter:
         except (WriterError, OSError) as error:
             raise BagError(f"cannot create bag {self.path}: {error}") from None
         self._connections: dict[str, Any] = {}
+        self._lengths: dict[str, Callable[[bytes], int | None] | None] = {}
         opened = self._writer.storage
         # the MCAP fast path needs rosbags' McapWriter as pinned (its open chunk and statistics)
         self._mcap: Any = opened if opened is not None and all(
@@ -99,6 +114,7 @@ class BagWriter:
             raise BagError(f"unknown message type {msgtype!r} for {topic} (not a ROS 2 Jazzy standard message)")
         self._connections[topic] = self._writer.add_connection(
             topic, msgtype, typestore=self._types, offered_qos_profiles=[qos] if qos is not None else [])
+        self._lengths[topic] = MESSAGE_LENGTH.get(msgtype)
         self.counts[topic] = 0
 
     def set_custom_data(self, key: str, value: str) -> None:
@@ -106,8 +122,14 @@ class BagWriter:
         self._writer.set_custom_data(key, value)
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        """Write one message (bytes after its last field dropped, see the module docstring)."""
         connection = self._connections[topic]
         stamp = int(timestamp_ns)
+        length = self._lengths[topic]
+        if length is not None:
+            end = length(data)
+            if end is not None and end < len(data):
+                data = data[:end]
         mcap = self._mcap
         if mcap is None:
             self._writer.write(connection, stamp, data)
@@ -245,7 +267,7 @@ def recover_bag(path: Path | str, out: Path | str | None = None) -> tuple[Path, 
 
     Returns (new bag path, messages per topic). The original is left untouched."""
     path = Path(path)
-    target = Path(out) if out is not None else path.with_name(path.name + "_recovered")
+    target = Path(out) if out is not None else recovered_path(path)
     source = _mcap_file(path)
     writer = BagWriter(target)
     try:
@@ -258,14 +280,54 @@ def recover_bag(path: Path | str, out: Path | str | None = None) -> tuple[Path, 
     return target, dict(writer.counts)
 
 
+def recovered_path(path: Path | str) -> Path:
+    """Where ``recover_bag`` writes the complete bag of ``path`` by default: BAG_recovered next to it."""
+    path = Path(path)
+    if not path.name:  # ".", "/"
+        path = path.resolve()
+    return path.with_name(path.name + "_recovered")
+
+
+def recover_command(path: Path | str) -> str:
+    """The shell command that turns the truncated bag folder ``path`` into a complete bag."""
+    return f"rtds_bag_recover {shlex.quote(str(path))}"
+
+
+def truncation(path: Path) -> str | None:
+    """Why the bag folder ``path`` is a truncated one (a killed recorder's, or a copy cut short), or None.
+
+    Truncated: an MCAP file that does not end with the MCAP magic (its summary and footer never written,
+    or cut off), or MCAP files without metadata.yaml. ``recover_bag`` reads what such a bag holds."""
+    if not path.is_dir():
+        return None
+    for mcap_path in sorted(path.glob("*.mcap")):
+        try:
+            with mcap_path.open("rb") as stream:
+                size = stream.seek(0, 2)
+                stream.seek(max(size - len(MCAP_MAGIC), 0))
+                end = stream.read()
+        except OSError:
+            continue
+        if end != MCAP_MAGIC:
+            return f"{mcap_path.name} ends after {size} bytes without the MCAP end magic"
+    if any(path.glob("*.mcap")) and not (path / "metadata.yaml").exists():
+        return "metadata.yaml missing"
+    return None
+
+
 def open_reader(path: Path | str) -> Reader:
-    """A rosbags Reader of a complete bag (folder with metadata.yaml), or BagError with the reason."""
+    """A rosbags Reader of a complete bag (folder with metadata.yaml), or BagError with the reason (a truncated
+    bag: the exact ``rtds_bag_recover`` command)."""
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
+    reason = truncation(path)
+    if reason is not None:
+        raise BagError(f"{path}: truncated bag ({reason}; a killed recorder leaves it so): run "
+                       f"{recover_command(path)} and analyse the complete bag it writes "
+                       f"({recovered_path(path)})")
     if path.is_dir() and not (path / "metadata.yaml").exists():
-        hint = " (an unclosed bag of a killed recorder? run rtds_bag_recover on it)" if any(path.glob("*.mcap")) else ""
-        raise BagError(f"{path}: not a rosbag2 bag, metadata.yaml missing{hint}")
+        raise BagError(f"{path}: not a rosbag2 bag, metadata.yaml missing")
     try:
         reader = Reader(path)
         reader.open()

@@ -2,7 +2,8 @@
 
 beam_node publishes one of each per sample; building them through rosidl's Python classes would cost
 more than the loop itself, so each encoder fills a byte template with struct.pack_into (about a
-microsecond). A test checks the bytes deserialize to the intended message with rclpy.
+microsecond). Tests check that the bytes deserialize to the intended message with rclpy and are byte for
+byte what rosbags serializes for it (so rosbags' strict reader takes them too).
 """
 
 from __future__ import annotations
@@ -41,65 +42,57 @@ class WrenchStampedEncoder:
         return bytes(self._template)
 
 
+def _joint_state_template(names: list[str], frame_id: str, counts: tuple[int, int, int]) -> tuple[bytearray, list[int]]:
+    """CDR bytes of a sensor_msgs/JointState with zero stamp and values, and the message offset of its
+    position, velocity and effort values (``counts`` values each).
+
+    Nothing follows an empty sequence, not even the alignment to 8 that Fast CDR's buffer (rclpy's
+    ``serialize_message``) has after an empty ``effort``: rosbags' reader refuses that ("CDR message size
+    mismatch"); these are the bytes rosbags' ``serialize_cdr`` writes, and rclpy, mcap_ros2 and rosbags read
+    them to the intended message (tested)."""
+    body, _ = _header(frame_id)
+    body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(names))
+    for name in names:
+        encoded = name.encode() + b"\x00"
+        body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(encoded)) + encoded
+    offsets: list[int] = []
+    for count in counts:  # position, velocity, effort
+        body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", count)
+        if count:
+            body += b"\x00" * (_align(len(body), 8) - len(body))
+        offsets.append(len(ENCAPSULATION_CDR_LE) + len(body))
+        body += b"\x00" * (8 * count)
+    return bytearray(ENCAPSULATION_CDR_LE) + body, offsets
+
+
 class JointStateEncoder:
     """JointState of one joint with position and velocity (no effort); ``encode(stamp_ns, x, v)``."""
 
     def __init__(self, joint_name: str, frame_id: str = "") -> None:
-        body, offset = _header(frame_id)
-        name = joint_name.encode() + b"\x00"
-        pad = _align(offset, 4) - offset
-        body += b"\x00" * pad + struct.pack("<II", 1, len(name)) + name
-        offset = len(body)
-        self._value_offsets: list[int] = []
-        for count in (1, 1, 0):  # position, velocity, effort
-            pad = _align(offset, 4) - offset
-            body += b"\x00" * pad + struct.pack("<I", count)
-            offset = len(body)
-            aligned = _align(offset, 8)  # Fast CDR aligns to the element size even for an empty sequence
-            body += b"\x00" * (aligned - offset)
-            offset = aligned
-            if count:
-                self._value_offsets.append(offset)
-                body += b"\x00" * 8
-                offset += 8
-        self._template = bytearray(ENCAPSULATION_CDR_LE) + body
+        self._template, offsets = _joint_state_template([joint_name], frame_id, (1, 1, 0))
+        self._value_offsets = offsets[:2]
 
     def encode(self, stamp_ns: int, position: float, velocity: float) -> bytes:
         sec, nanosec = divmod(int(stamp_ns), NANOSECONDS_PER_SECOND)
         struct.pack_into("<iI", self._template, 4, sec, nanosec)
-        struct.pack_into("<d", self._template, 4 + self._value_offsets[0], position)
-        struct.pack_into("<d", self._template, 4 + self._value_offsets[1], velocity)
+        struct.pack_into("<d", self._template, self._value_offsets[0], position)
+        struct.pack_into("<d", self._template, self._value_offsets[1], velocity)
         return bytes(self._template)
 
 
 class JointStateArrayEncoder:
     """sensor_msgs/JointState of fixed joints with position (and velocity) arrays as raw CDR bytes.
 
-    ``encode(stamp_ns, positions, velocities)`` fills a byte template through numpy views (no per-joint
-    Python work); ``velocities`` is ignored (empty sequence) when built with ``with_velocity=False``.
-    Little-endian CDR as rclpy serializes it, except that an empty sequence (effort) is not followed by
-    alignment padding, which Fast CDR adds and rosbags' reader refuses ("size mismatch"); rclpy and rosbags
-    both deserialize these bytes to the intended message (tested)."""
+    ``encode(stamp_ns, positions, velocities)`` fills a byte template (``_joint_state_template``) through
+    numpy views (no per-joint Python work); ``velocities`` is ignored (empty sequence) when built with
+    ``with_velocity=False``."""
 
     def __init__(self, names: list[str], frame_id: str = "", with_velocity: bool = True) -> None:
-        body, _ = _header(frame_id)
-        body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(names))
-        for name in names:
-            encoded = name.encode() + b"\x00"
-            body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(encoded)) + encoded
         n = len(names)
-        offsets: list[int] = []
-        for count in (n, n if with_velocity else 0, 0):  # position, velocity, effort
-            body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", count)
-            if count:  # no padding after an empty sequence: rclpy reads both, rosbags only this form
-                body += b"\x00" * (_align(len(body), 8) - len(body))
-            offsets.append(len(body))
-            body += b"\x00" * (8 * count)
         self.size = n
-        self._template = bytearray(ENCAPSULATION_CDR_LE) + body
-        head = len(ENCAPSULATION_CDR_LE)
-        self._positions = np.frombuffer(self._template, dtype="<f8", count=n, offset=head + offsets[0])
-        self._velocities = (np.frombuffer(self._template, dtype="<f8", count=n, offset=head + offsets[1])
+        self._template, offsets = _joint_state_template(names, frame_id, (n, n if with_velocity else 0, 0))
+        self._positions = np.frombuffer(self._template, dtype="<f8", count=n, offset=offsets[0])
+        self._velocities = (np.frombuffer(self._template, dtype="<f8", count=n, offset=offsets[1])
                             if with_velocity else None)
 
     def encode(self, stamp_ns: int, positions: np.ndarray, velocities: np.ndarray | None) -> bytes:
@@ -115,29 +108,64 @@ class JointStateArrayEncoder:
         return bytes(self._template)
 
 
-def decode_joint_state_position(data: bytes) -> tuple[int, float]:
-    """(header stamp in ns, position[0]) of a little-endian CDR sensor_msgs/JointState.
+_U32 = struct.Struct("<I").unpack_from
 
-    Tolerates both layouts of an empty sequence (Fast CDR pads it to the element size, rosbags does not),
-    which stop rosbags' own decoder on messages published by rclpy. ValueError if malformed or no position.
-    """
+
+def _joint_state_walk(data: bytes, sequences: int) -> tuple[int, list[tuple[int, int]], int]:
+    """(header stamp in ns, (count, message offset of the values) of the first ``sequences`` of position,
+    velocity and effort, message offset after the last of them) of a little-endian CDR sensor_msgs/JointState.
+
+    Reads what rclpy serializes too (Fast CDR's buffer may end with bytes after the last field).
+    ValueError if malformed or truncated before the end of those sequences."""
     try:
         if bytes(data[:2]) != ENCAPSULATION_CDR_LE[:2]:
             raise ValueError("not little-endian CDR")
         sec, nanosec, frame_length = struct.unpack_from("<iII", data, 4)
-        offset = 12 + frame_length  # offsets are relative to the CDR body (after the 4-byte encapsulation)
-        offset = _align(offset, 4)
-        (name_count,) = struct.unpack_from("<I", data, 4 + offset)
+        # offsets are relative to the CDR body (after the 4-byte encapsulation); x + 3 & ~3 aligns x to 4
+        offset = 12 + frame_length + 3 & ~3
+        (name_count,) = _U32(data, 4 + offset)
         offset += 4
         for _ in range(name_count):
-            offset = _align(offset, 4)
-            (length,) = struct.unpack_from("<I", data, 4 + offset)
+            offset = offset + 3 & ~3
+            (length,) = _U32(data, 4 + offset)
             offset += 4 + length
-        offset = _align(offset, 4)
-        (position_count,) = struct.unpack_from("<I", data, 4 + offset)
-        if position_count < 1:
-            raise ValueError("JointState without a position")
-        (position,) = struct.unpack_from("<d", data, 4 + _align(offset + 4, 8))
+        found: list[tuple[int, int]] = []
+        for _ in range(sequences):
+            offset = offset + 3 & ~3
+            (count,) = _U32(data, 4 + offset)
+            offset += 4
+            if count:
+                offset = offset + 7 & ~7
+            found.append((count, 4 + offset))
+            offset += 8 * count
     except struct.error as error:
         raise ValueError(f"truncated JointState ({error})") from None
-    return sec * NANOSECONDS_PER_SECOND + nanosec, float(position)
+    if 4 + offset > len(data):
+        raise ValueError(f"truncated JointState ({len(data)} bytes, {4 + offset} needed)")
+    return sec * NANOSECONDS_PER_SECOND + nanosec, found, 4 + offset
+
+
+def joint_state_length(data: bytes) -> int | None:
+    """Length of the sensor_msgs/JointState message in ``data`` from its encapsulation header to its last
+    field: less than ``len(data)`` when ``data`` carries Fast CDR's trailing buffer bytes (rclpy's
+    ``serialize_message``: 4 after an empty effort), which rosbags' reader refuses beyond 3. None if
+    malformed."""
+    try:
+        return _joint_state_walk(data, 3)[2]
+    except ValueError:
+        return None
+
+
+def decode_joint_state_position(data: bytes) -> tuple[int, float]:
+    """(header stamp in ns, position[0]) of a little-endian CDR sensor_msgs/JointState.
+
+    Reads both layouts of an empty sequence, so also what rclpy publishes. ValueError if malformed or no
+    position."""
+    stamp_ns, ((count, offset),), _ = _joint_state_walk(data, 1)
+    if count < 1:
+        raise ValueError("JointState without a position")
+    try:
+        (position,) = struct.unpack_from("<d", data, offset)
+    except struct.error as error:
+        raise ValueError(f"truncated JointState ({error})") from None
+    return stamp_ns, float(position)
