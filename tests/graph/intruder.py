@@ -1,9 +1,9 @@
 """Another process on the test's domain that publishes well-formed commands on a loop topic mid-run, as any
 process on a shared lab network can (no DDS security in these wheels).
 
-    intruder.py --topic interface_command --after-messages 1000 --position-m 0.0015 --duration-s 3
+    intruder.py --topic interface_command --after-samples 1000 --position-m 0.0015 --duration-s 3
 
-Waits until it has seen ``--after-messages`` messages on the topic (the run is under way), then publishes a
+Waits until it has seen ``--after-samples`` samples on the topic (the run is under way), then publishes a
 one-point JointTrajectory (joint ``interface``, the loop QoS, stamped now) every millisecond for
 ``--duration-s`` with a typed rclpy publisher, and prints one JSON line: ``{"published": N}``.
 """
@@ -15,31 +15,26 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Duration as DurationMsg
-from peer_exit import close_peer, report
+from peer_exit import close_peer, report, wait_for_samples
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rtds_common.qos import LOOP_QOS
-from rtds_common.runtime import LeanLoop
 from rtds_common.topics import JOINT_NAME
 
 
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--topic", required=True)
-    parser.add_argument("--after-messages", type=int, default=1000)
+    parser.add_argument("--after-samples", type=int, default=1000)
     parser.add_argument("--position-m", type=float, default=0.0015)
     parser.add_argument("--duration-s", type=float, default=3.0)
     parser.add_argument("--timeout-s", type=float, default=90.0)
     args = parser.parse_args()
     rclpy.init(args=[])
     node = rclpy.create_node("intruder")
-    seen = [0]
-    loop = LeanLoop(node)
-    loop.subscribe_raw(JointTrajectory, args.topic, lambda _data: seen.__setitem__(0, seen[0] + 1), LOOP_QOS)
     published = 0
     try:
-        if not loop.spin_until(lambda: seen[0] >= args.after_messages, args.timeout_s):
-            raise TimeoutError(f"saw {seen[0]} messages on {args.topic}")
+        seen = wait_for_samples(node, args.topic, args.after_samples, args.timeout_s)
         publisher = node.create_publisher(JointTrajectory, args.topic, LOOP_QOS)
         end = time.monotonic() + args.duration_s
         while time.monotonic() < end:
@@ -50,10 +45,9 @@ def main() -> int:
                                                    time_from_start=DurationMsg())]
             publisher.publish(message)
             published += 1
-            loop.spin_once(0.001)
-        report({"published": published, "seen": seen[0]})
+            time.sleep(0.001)
+        report({"published": published, "seen": seen})
     finally:
-        loop.close()
         close_peer(node)
     return 0
 

@@ -1,8 +1,8 @@
 """Asks running nodes for a parameter over the standard service, as ``ros2 param get`` does.
 
-    parameter_client.py --after-messages 1000 --name transfer.delay_s /msd_node /transfer_node /beam_node
+    parameter_client.py --after-samples 1000 --name transfer.delay_s /msd_node /transfer_node /beam_node
 
-Waits until it has seen ``--after-messages`` messages on ``interface_command`` (the run is under way), then
+Waits until it has seen ``--after-samples`` samples on ``interface_command`` (the run is under way), then
 calls ``rcl_interfaces/srv/GetParameters`` on each node in turn and prints one JSON line: ``{"answers":
 {node: {"value": double value or null, "seconds": time to the answer or null}}}``.
 """
@@ -13,12 +13,9 @@ import argparse
 import time
 
 import rclpy
-from peer_exit import close_peer, report
+from peer_exit import close_peer, report, wait_for_samples
 from rcl_interfaces.srv import GetParameters
-from trajectory_msgs.msg import JointTrajectory
 
-from rtds_common.qos import LOOP_QOS
-from rtds_common.runtime import LeanLoop
 from rtds_common.topics import INTERFACE_COMMAND
 
 
@@ -26,20 +23,15 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("nodes", nargs="+")
     parser.add_argument("--name", required=True)
-    parser.add_argument("--after-messages", type=int, default=1000)
+    parser.add_argument("--after-samples", type=int, default=1000)
     parser.add_argument("--answer-timeout-s", type=float, default=4.0)
     parser.add_argument("--timeout-s", type=float, default=90.0)
     args = parser.parse_args()
     rclpy.init(args=[])
     node = rclpy.create_node("parameter_client")
-    seen = [0]
-    loop = LeanLoop(node)
-    loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, lambda _data: seen.__setitem__(0, seen[0] + 1), LOOP_QOS)
     answers: dict[str, dict[str, float | None]] = {}
     try:
-        if not loop.spin_until(lambda: seen[0] >= args.after_messages, args.timeout_s):
-            raise TimeoutError(f"saw {seen[0]} messages on {INTERFACE_COMMAND}")
-        loop.close()
+        seen = wait_for_samples(node, INTERFACE_COMMAND, args.after_samples, args.timeout_s)
         for name in args.nodes:
             client = node.create_client(GetParameters, f"{name}/get_parameters")
             started = time.monotonic()
@@ -52,7 +44,7 @@ def main() -> int:
                     value, seconds = future.result().values[0].double_value, time.monotonic() - started
             answers[name] = {"value": value, "seconds": seconds}
             node.destroy_client(client)
-        report({"answers": answers, "seen": seen[0]})
+        report({"answers": answers, "seen": seen})
     finally:
         close_peer(node)
     return 0

@@ -1,5 +1,6 @@
-"""The end of a test peer script (ring_peer.py, transfer_ends_peer.py, sample_publisher.py): stop what it
-started, print its one JSON line, and give its exit status."""
+"""The start and end of a test peer script (ring_peer.py, transfer_ends_peer.py, sample_publisher.py, intruder.py,
+parameter_client.py): wait until a run is under way; stop what it started, print its one JSON line, and give its
+exit status."""
 
 from __future__ import annotations
 
@@ -8,6 +9,31 @@ import subprocess
 from typing import Any
 
 import rclpy
+
+
+def wait_for_samples(node: Any, topic: str, count: int, timeout_s: float) -> int:
+    """Take ``topic`` (the loop QoS) until ``count`` messages carrying samples came (start probes and markers,
+    which carry none, do not count): the run is under way. Returns how many came; TimeoutError otherwise."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from rtds_common.qos import LOOP_QOS
+    from rtds_common.runtime import LeanLoop
+    from rtds_common.trajectory_codec import decode_trajectory
+
+    seen = [0]
+
+    def on_message(data: bytes) -> None:
+        if decode_trajectory(data).size:
+            seen[0] += 1
+
+    loop = LeanLoop(node)
+    loop.subscribe_raw(JointTrajectory, topic, on_message, LOOP_QOS)
+    try:
+        if not loop.spin_until(lambda: seen[0] >= count, timeout_s):
+            raise TimeoutError(f"saw {seen[0]} samples on {topic} within {timeout_s} s")
+    finally:
+        loop.close()
+    return seen[0]
 
 
 def close_peer(node: Any, loop: Any = None, child: subprocess.Popen[bytes] | None = None) -> None:

@@ -31,7 +31,7 @@ def test_a_second_writer_on_interface_command_moves_nothing_and_is_named(tmp_pat
     experiment = [str(EXPERIMENT), "--preset", str(CONFIG / "paper_experiment.yaml"), "--mode", "realtime",
                   "--duration", "8", "--domain-id", str(ros_domain_id), "--out", str(out), "--json",
                   "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
-    intruder = [str(PYTHON), str(INTRUDER), "--topic", "interface_command", "--after-messages", "1000",
+    intruder = [str(PYTHON), str(INTRUDER), "--topic", "interface_command", "--after-samples", "1000",
                 "--position-m", repr(INTRUDER_POSITION_M), "--duration-s", "3"]
     script = (f"export ROS_DOMAIN_ID={ros_domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; "
               f"{shlex.join(intruder)} > {shlex.quote(str(tmp_path / 'intruder.json'))} & "
@@ -58,7 +58,7 @@ def test_a_second_writer_on_interface_command_moves_nothing_and_is_named(tmp_pat
     actuator = samples["/actuator_command"]
     first_ramp = actuator.frame.index("rtds/safe_stop")
     moved = np.asarray(actuator.value[:first_ramp])
-    assert moved.size > 1000, moved.size  # the loop ran a while before the intruder appeared
+    assert moved.size >= 1000 - 17, moved.size  # the intruder appeared after 1000 commands (17 ms delay)
     assert not np.any(moved == INTRUDER_POSITION_M)
     msd_values = np.asarray(samples["/interface_command"].value)
     assert np.all(np.isin(moved, msd_values[msd_values != INTRUDER_POSITION_M]))

@@ -163,7 +163,7 @@ def test_parameter_services_answer_during_a_realtime_run(tmp_path: Path, ros_dom
     out = tmp_path / "run"
     run = [str(experiment), "--preset", SI, "--mode", "realtime", "--duration", "5", "--domain-id", str(ros_domain_id),
            "--out", str(out), "--json", "--no-bag", "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
-    client = [str(PYTHON), str(PARAMETER_CLIENT), "--name", "transfer.delay_s", "--after-messages", "1000",
+    client = [str(PYTHON), str(PARAMETER_CLIENT), "--name", "transfer.delay_s", "--after-samples", "1000",
               "/msd_node", "/transfer_node", "/beam_node"]
     script = (f"export ROS_DOMAIN_ID={ros_domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; "
               f"{shlex.join(client)} > {shlex.quote(str(tmp_path / 'answers.json'))} & "

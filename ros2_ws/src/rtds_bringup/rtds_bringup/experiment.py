@@ -304,7 +304,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
 
     def new_run(run_out: Path, index: int) -> _Run:
         """The recording of one run; its bag (rtds_analysis.bag, MCAP): every loop and sensor message and
-        /diagnostics, raw, as received."""
+        /diagnostics, raw (cut at the last field where a Fast CDR writer padded it: rtds_analysis.bag.BagWriter)."""
         run_out.mkdir(parents=True, exist_ok=True)
         writer = BagWriter(_new_bag_path(run_out)) if bag else None
         if writer is not None:
