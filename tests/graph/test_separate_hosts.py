@@ -18,6 +18,8 @@ import contextlib
 import csv
 import json
 import os
+import re
+import shlex
 import signal
 import subprocess
 import time
@@ -116,44 +118,52 @@ class GraphRun:
         assert {s.get("message") for s in statuses.values()} == {"finished"}, self.explain()
 
 
-def run_on_separate_hosts(
-    vh: VirtualHosts,
-    preset: Path,
-    node_overrides: Sequence[str],
-    recorder_args: Sequence[str],
-    out: Path,
-    timeout_s: float,
-) -> GraphRun:
-    """Recorder on h3, then msd/transfer/beam on h0/h1/h2, exactly ``<exe> --ros-args --params-file <preset>
-    <overrides>`` with the harness' environment only. Everything is SIGKILLed after ``timeout_s``."""
+WALKTHROUGH = REPO / "docs" / "separate_hosts.md"
+WALKTHROUGH_MARK = "<!-- separate-hosts-walkthrough"
+#: the walkthrough's host sections, by the virtual host they run on (recorder last: RECORDER_HOST)
+WALKTHROUGH_HOSTS = {"msd host": 0, "transfer host": 1, "beam host": 2, "recorder host": RECORDER_HOST}
+
+
+def walkthrough_commands(path: Path = WALKTHROUGH) -> dict[int, str]:
+    """The bash command line of each virtual host, from the fenced block after WALKTHROUGH_MARK in ``path``:
+    the ``# every host`` lines, then that host's own lines (a ``# NAME host`` comment opens a section)."""
+    block = path.read_text().split(WALKTHROUGH_MARK, 1)[1].split("```bash\n", 1)[1].split("```", 1)[0]
+    sections: dict[str, list[str]] = {}
+    current: list[str] | None = None
+    for line in block.splitlines():
+        if line.startswith("# "):
+            current = sections.setdefault(line[2:].split(" (", 1)[0].strip(), [])
+        elif line.strip():
+            assert current is not None, f"{path}: a command before the first '# ... host' line: {line}"
+            current.append(line)
+    common = sections.pop("every host")
+    assert set(sections) == set(WALKTHROUGH_HOSTS), sorted(sections)
+    return {WALKTHROUGH_HOSTS[name]: "\n".join([*common, *lines]) for name, lines in sections.items()}
+
+
+def graph_commands(preset: Path, node_overrides: Sequence[str], recorder_args: Sequence[str], out: Path,
+                   timeout_s: float) -> dict[int, str]:
+    """Recorder on h3, msd/transfer/beam on h0/h1/h2: ``<exe> --ros-args --params-file <preset> <overrides>``."""
+    commands = {host: shlex.join([str(executable(package, name)), "--ros-args", "--params-file", str(preset),
+                                  *node_overrides]) for host, (package, name) in enumerate(NODES)}
+    commands[RECORDER_HOST] = shlex.join([str(RECORDER), "--attach", "--preset", str(preset), "--out", str(out),
+                                          "--json", "--timeout", f"{timeout_s - 5.0:g}", *recorder_args])
+    return commands
+
+
+def run_on_separate_hosts(vh: VirtualHosts, commands: dict[int, str], timeout_s: float,
+                          cwd: Path | None = None) -> GraphRun:
+    """The recorder's command on h3, then the nodes' on h0/h1/h2 (each ``bash -c`` of its lines, in ``cwd``),
+    with the harness' environment only. Everything is SIGKILLed after ``timeout_s``."""
     assert vh.n == 4
     shm_before = shm_files()
     stats_before = [vh.link_stats(i) for i in range(vh.n)]
     started = time.monotonic()
     deadline = started + timeout_s
-    out.mkdir(parents=True, exist_ok=True)
-    recorder = vh.popen(
-        RECORDER_HOST,
-        [
-            str(RECORDER),
-            "--attach",
-            "--preset",
-            str(preset),
-            "--out",
-            str(out),
-            "--json",
-            "--timeout",
-            f"{timeout_s - 5.0:g}",
-            *recorder_args,
-        ],
-    )
+    recorder = vh.popen(RECORDER_HOST, ["bash", "-c", commands[RECORDER_HOST]], cwd=cwd)
     nodes: dict[str, subprocess.Popen[str]] = {}
-    for host, (package, name) in enumerate(NODES):
-        nodes[name] = vh.popen(
-            host,
-            [str(executable(package, name)), "--ros-args", "--params-file", str(preset), *node_overrides],
-            stdout=subprocess.DEVNULL,
-        )
+    for host, (_, name) in enumerate(NODES):
+        nodes[name] = vh.popen(host, ["bash", "-c", commands[host]], stdout=subprocess.DEVNULL, cwd=cwd)
     recorder_out = ""
     try:
         recorder_out, _ = recorder.communicate(timeout=max(1.0, deadline - time.monotonic()))
@@ -227,14 +237,10 @@ def test_nodes_on_separate_hosts_stepped_equals_reference(
     sample_period = float(read_ros_parameter_file(preset)["sample_period_s"])
     duration = samples * sample_period
     vh = virtual_hosts(4)
-    run = run_on_separate_hosts(
-        vh,
-        preset,
-        ["-p", "observers:=1", "-p", "sensor.observers:=1", "-p", f"duration_s:={duration!r}"],
-        ["--duration", f"{duration!r}"],
-        tmp_path / "stepped",
-        timeout_s=STEPPED_TIMEOUT_S,
-    )
+    commands = graph_commands(preset, ["-p", "observers:=1", "-p", "sensor.observers:=1",
+                                       "-p", f"duration_s:={duration!r}"], ["--duration", f"{duration!r}"],
+                              tmp_path / "stepped", STEPPED_TIMEOUT_S)
+    run = run_on_separate_hosts(vh, commands, STEPPED_TIMEOUT_S)
     record_property("wall_s", round(run.wall_s, 2))
     print(
         f"\nstepped, separate hosts: {samples} samples in {run.wall_s:.1f} s wall (incl. start-up); "
@@ -285,29 +291,23 @@ def test_nodes_on_separate_hosts_stepped_equals_reference(
 def test_nodes_on_separate_hosts_realtime_completes(
     virtual_hosts: VHFactory, ros_domain_id: int, tmp_path: Path, record_property: Any
 ) -> None:
-    """paper_experiment (SI, delay 17 ms from the file) in real time (``-p mode:=realtime``) for 5 s at 500 Hz.
+    """The walkthrough of docs/separate_hosts.md, its exact lines on each virtual host: paper_experiment (SI, delay
+    17 ms from the file) in real time for 5 s at 500 Hz, the nodes at SCHED_FIFO 20, the recorder started first.
 
-    ``-p observers:=1 -p sensor.observers:=1`` as in the stepped test, so that the recorder is matched before
-    sample 0.
-    The virtual hosts share this machine's clock, which real-time mode needs (CLOCK_REALTIME stamps).
+    500 Hz, as in test_graph_realtime.py: at the preset's 1 kHz, with normal scheduling and UDP over the bridge, a
+    slow day's CI run had the beam 1 s behind (input queue overflowed: 289 commands never applied); that the
+    recording is complete is asserted, so the rate must leave this machine a margin. The virtual hosts share this
+    machine's clock, which real-time mode needs (CLOCK_REALTIME stamps).
     """
-    preset = CONFIG / "paper_experiment.yaml"
-    # 500 Hz, as in test_graph_realtime.py: at the preset's 1 kHz, with normal scheduling and UDP over the
-    # bridge, a slow day's CI run had the beam 1 s behind (input queue overflowed: 289 commands never
-    # applied); that the recording is complete is asserted, so the rate must leave this machine a margin
-    sample_period = 2.0 * float(read_ros_parameter_file(preset)["sample_period_s"])
-    samples = 2500
-    duration = samples * sample_period
+    commands = walkthrough_commands()
+    assert "-p watchdog_timeout_s:=0.25" in commands[0] and TEST_WATCHDOG_TIMEOUT_S == 0.25
+    sample_period, samples = 0.002, 2500  # the walkthrough's sample_period_s and duration_s
+    assert f"-p sample_period_s:={sample_period} " in commands[0] and "-p duration_s:=5.0 " in commands[0]
+    workdir = tmp_path / "hosts"  # the walkthrough's relative paths (ros2_ws/..., out/...) from here
+    workdir.mkdir()
+    (workdir / "ros2_ws").symlink_to(REPO / "ros2_ws")
     vh = virtual_hosts(4)
-    run = run_on_separate_hosts(
-        vh,
-        preset,
-        ["-p", "observers:=1", "-p", "sensor.observers:=1", "-p", f"duration_s:={duration!r}", "-p", "mode:=realtime",
-         "-p", f"sample_period_s:={sample_period!r}", "-p", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"],
-        ["--duration", f"{duration!r}", "--mode", "realtime", "--sample-period", repr(sample_period)],
-        tmp_path / "realtime",
-        timeout_s=REALTIME_TIMEOUT_S,
-    )
+    run = run_on_separate_hosts(vh, commands, REALTIME_TIMEOUT_S, cwd=workdir)
     record_property("wall_s", round(run.wall_s, 2))
     summary = run.summary
     assert summary, "the recorder wrote no summary\n" + run.explain()
@@ -321,7 +321,7 @@ def test_nodes_on_separate_hosts_realtime_completes(
     )
     assert summary["mode"] == "realtime"
     assert summary["samples"] == samples, run.explain()
-    check_traffic_crossed_the_bridge(run, samples, ros_domain_id)
+    check_traffic_crossed_the_bridge(run, samples, int(re.search(r"ROS_DOMAIN_ID=(\d+)", commands[0]).group(1)))
     run.check_completed()
     assert summary["delay"] == pytest.approx(0.017)
     measured = summary["measured_loop_delay"]
