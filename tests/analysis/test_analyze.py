@@ -48,11 +48,13 @@ def diagnostics_bytes(statuses: dict[str, dict[str, str]]) -> bytes:
     return bytes(TYPES.serialize_cdr(array, "diagnostic_msgs/msg/DiagnosticArray"))
 
 
-def synthetic_bag(path: Path, seconds: float = 30.0, with_diagnostics: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def synthetic_bag(path: Path, seconds: float = 30.0, with_diagnostics: bool = True,
+                  noise: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     n = round(seconds * 1000)
     t = np.arange(n + DELAY_SAMPLES) * 1e-3 - DELAY_SAMPLES * 1e-3
     u_all = 1e-3 * np.sin(2 * np.pi * FORCING_HZ * t + 0.3) + np.where(
         t >= 0, 4e-4 * np.exp(ROOT.real * t) * np.cos(ROOT.imag * t + 0.7), 0.0)
+    u_all += noise * np.random.default_rng(2).standard_normal(t.size)
     u, y = u_all[DELAY_SAMPLES:], u_all[:n]  # y_k = u_{k - d}
     bag = BagWriter(path)
     bag.add_topic("/interface_command", "trajectory_msgs/msg/JointTrajectory")
@@ -90,6 +92,46 @@ def test_analysis_of_a_known_run(tmp_path: Path) -> None:
     assert result["tracking"]["J1_ms"] == pytest.approx(17.0, abs=0.05)
     # the section-6 rig is stable at 17 ms (rtds_core); the theory is reported next to the data
     assert result["theory_stable"] is True and result["theory_root"]["real"] < 0
+
+
+def test_identified_roots_matched_to_the_theory_and_the_decaying_transient(tmp_path: Path) -> None:
+    synthetic_bag(tmp_path / "bag")
+    data = read_run(tmp_path / "bag", progress=False)
+    result = analyse(data, run_parameters(data, None))
+    quality = result["fit_quality"]
+    assert quality["trustworthy"] is True and quality["reason"] is None
+    assert quality["residual_ratio"] <= quality["residual_ratio_max"] == 0.2
+    assert quality["pole_shift"] <= quality["pole_shift_max"] == 0.02
+    roots = result["identified_roots"]
+    assert len(roots) == 1  # one free root in the data: nothing else stays put when the order grows
+    first = roots[0]
+    assert result["identified_root"] == {"real": first["real"], "imag": first["imag"]}
+    assert complex(first["real"], first["imag"]) == pytest.approx(ROOT, abs=1e-6)
+    # its amplitude: the sinusoid with the same mean square over the 30 s fit, 4e-4 sqrt((1 - e^(-24)) / 24)
+    decay = -2 * ROOT.real * 30
+    assert first["amplitude"] == pytest.approx(4e-4 * math.sqrt(-math.expm1(-decay) / decay), rel=1e-3)
+    theory = [complex(r["real"], r["imag"]) for r in result["theory_roots"]]
+    nearest = min(theory, key=lambda r: abs(ROOT - r))
+    assert first["theory_match"] == {"real": nearest.real, "imag": nearest.imag}
+    assert first["relative_error"] == pytest.approx(abs(ROOT - nearest) / abs(nearest), rel=1e-6)
+    # the transient decays: reported as a free oscillation, not as a Hopf frequency
+    free = result["free_oscillation"]
+    assert free["state"] == "decaying" and free["frequency"] == pytest.approx(ROOT.imag / (2 * math.pi), rel=1e-6)
+    assert free["growth_rate"] == pytest.approx(ROOT.real, rel=1e-6)
+    assert result["hopf_frequency"] is None and result["regime"] == "periodic"
+
+
+def test_an_untrustworthy_root_fit_prints_no_root(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    synthetic_bag(tmp_path / "bag", seconds=12.0, noise=2e-4)  # noise RMS 2e-4, the transient's ~1e-4
+    assert main([str(tmp_path / "bag"), "--out", str(tmp_path / "out")]) == 0
+    line = capsys.readouterr().out
+    assert "identified roots: not trustworthy" in line and "1/s" in line
+    summary = json.loads((tmp_path / "out" / "analysis.json").read_text())
+    assert summary["identified_roots"] is None and summary["identified_root"] is None
+    assert summary["fit_quality"]["trustworthy"] is False and "unexplained" in summary["fit_quality"]["reason"]
+    assert summary["free_oscillation"] is None and summary["hopf_frequency"] is None
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "| identified roots | not trustworthy: the model leaves" in report
 
 
 def test_cli_json_report_and_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -6,15 +6,22 @@ import numpy as np
 import pytest
 
 from rtds_analysis.signals import (
+    FIT_POLE_SHIFT_MAX,
+    FIT_RESIDUAL_MAX,
     AnalysisError,
     amplitude_spectrum,
     classify_regime,
+    delay_estimate,
     dominant_root,
     envelope_growth_rate,
     forced_component,
+    free_oscillation,
     hopf_peak,
+    identify_roots,
+    match_roots,
     matrix_pencil_poles,
     spectral_peaks,
+    spectral_summary,
     tracking_criteria,
 )
 
@@ -93,15 +100,30 @@ def _tracking_by_definition(commanded: np.ndarray, measured: np.ndarray, max_lag
             100 * np.max(np.abs(error)) / np.max(np.abs(commanded)))
 
 
+def _coefficient_by_definition(commanded: np.ndarray, measured: np.ndarray, max_lag: int) -> np.ndarray:
+    """The w^2-weighted correlation coefficient of measured[l:l + length] with commanded[:length] per lag."""
+    length = commanded.size - max_lag
+    weights = np.hanning(length) ** 2
+    c = commanded[:length] - np.average(commanded[:length], weights=weights)
+    out = []
+    for lag in range(max_lag + 1):
+        m = measured[lag:lag + length] - np.average(measured[lag:lag + length], weights=weights)
+        out.append(np.sum(m * c * weights) / np.sqrt(np.sum(m * m * weights) * np.sum(c * c * weights)))
+    return np.array(out)
+
+
 @pytest.mark.parametrize("block", [1000, 4096, 7919, 1 << 20])
 def test_tracking_criteria_in_blocks_equal_the_definition(block: int) -> None:
     rng = np.random.default_rng(7)
     t = np.arange(30011) / FS
     commanded = np.sin(2 * np.pi * 2.0 * t) + 0.3 * np.sin(2 * np.pi * 4.59 * t) + 0.05 * rng.standard_normal(t.size)
     measured = np.interp(t - 0.0231, t, commanded) + 0.05 * rng.standard_normal(t.size) + 0.01
-    j = tracking_criteria(commanded, measured, FS, max_lag_s=0.2, block=block)
+    j = tracking_criteria(commanded, measured, FS, max_lag_s=0.2, block=block, normalised=True)
     lag, rms, peak = _tracking_by_definition(commanded, measured, 200)
     assert j.delay * FS == pytest.approx(lag, abs=1e-9)
+    assert j.normalised_correlation is not None
+    np.testing.assert_allclose(j.normalised_correlation, _coefficient_by_definition(commanded, measured, 200),
+                               rtol=0, atol=1e-10)
     assert j.rms_error_percent == pytest.approx(rms, rel=1e-12)
     assert j.peak_error_percent == pytest.approx(peak, rel=1e-12)
 
@@ -132,13 +154,91 @@ def test_regime_sustained_versus_dying_non_harmonic_content() -> None:
     t = np.arange(10000) / FS
     forced = np.sin(2 * np.pi * 2.0 * t)
     for rate, expected in ((0.0, "quasi-periodic"), (-0.15, "periodic")):  # -0.15: down to 22 % in 10 s
-        free = 0.3 * np.exp(rate * t) * np.sin(2 * np.pi * 4.59 * t)
-        x = forced + free
-        hopf = hopf_peak(spectral_peaks(*amplitude_spectrum(x, FS)), 2.0, tolerance=0.1)
-        assert hopf is not None and abs(hopf.frequency - 4.59) < 0.02
-        free_rate = envelope_growth_rate(free, FS, 1 / 4.59)
-        assert free_rate == pytest.approx(rate, abs=0.01)
-        assert classify_regime(envelope_growth_rate(x, FS, 0.5), t[-1], hopf, free_rate) == expected
+        x = forced + 0.3 * np.exp(rate * t) * np.sin(2 * np.pi * 4.59 * t)
+        summary = spectral_summary(t, x, FS, 2.0)
+        assert summary["regime"] == expected
+        free = summary["free_oscillation"]
+        assert free is not None and free.frequency == pytest.approx(4.59, rel=1e-6)
+        assert free.growth_rate == pytest.approx(rate, abs=1e-6)
+        if rate == 0.0:  # sustained: the Hopf frequency, from the spectrum, which resolves it
+            assert free.state == "sustained" and summary["hopf_source"] == "spectrum"
+            assert summary["hopf"].frequency == pytest.approx(4.59, abs=0.02)
+        else:  # decaying: reported as such, no Hopf frequency
+            assert free.state == "decaying" and summary["hopf"] is None
+
+
+def test_a_decaying_transient_in_noise_is_not_quasi_periodic() -> None:
+    """A real-time run of the stable rig: the start-up transient (4.2 Hz, decaying at 0.3/s) sinks into the
+    measurement noise within the window; the envelope of the noise does not decay, the transient does."""
+    rng = np.random.default_rng(11)
+    t = np.arange(10000) / FS
+    x = (2e-3 * np.sin(2 * np.pi * 2.0 * t) + 4e-4 * np.exp(-0.3 * t) * np.sin(2 * np.pi * 4.2 * t)
+         + 2e-6 * rng.standard_normal(t.size))
+    summary = spectral_summary(t, x, FS, 2.0)
+    assert summary["regime"] == "periodic" and summary["hopf"] is None
+    free = summary["free_oscillation"]
+    assert free is not None and free.state == "decaying"
+    assert free.frequency == pytest.approx(4.2, rel=1e-3) and free.growth_rate == pytest.approx(-0.3, rel=0.02)
+
+
+def test_the_hopf_frequency_next_to_the_forcing_comes_from_the_identified_root() -> None:
+    """Section 5 at delay 0.9: the growing Hopf mode 0.5248 + 5.2339i (0.833 cycles/unit) next to the
+    forcing 0.796 in a 7.5-unit window (bins of 0.133): one spectral peak; the root fit separates them."""
+    rate = 100.0
+    t = np.arange(750) / rate
+    root = complex(0.5248, 5.2339)
+    x = 0.1 * np.sin(5.0 * t + 0.2) + 3.0 * np.exp(root.real * t) * np.cos(root.imag * t + 0.5)
+    summary = spectral_summary(t, x, rate, 5.0 / (2 * np.pi))
+    assert summary["regime"] == "growing"
+    assert summary["hopf_source"] == "identified root"
+    assert summary["hopf"].frequency == pytest.approx(root.imag / (2 * np.pi), rel=1e-6)
+    assert summary["free_oscillation"].state == "growing"
+
+
+TWO_MODES = (complex(-0.10, 2 * np.pi * 4.18), complex(-0.12, 2 * np.pi * 4.21))  # 0.03 Hz apart
+
+
+def two_close_modes(noise: float, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(30000) / FS
+    s1, s2 = TWO_MODES
+    x = (np.sin(2 * np.pi * 2.0 * t) + 0.4 * np.exp(s1.real * t) * np.cos(s1.imag * t)
+         + 0.3 * np.exp(s2.real * t) * np.cos(s2.imag * t + 1.0))
+    return t, x + noise * np.random.default_rng(seed).standard_normal(t.size)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.01])
+def test_two_close_modes_of_similar_decay_are_both_identified(noise: float) -> None:
+    t, x = two_close_modes(noise)
+    fit = identify_roots(t, x, 2.0, FS)
+    assert fit is not None and fit.trustworthy and fit.reason is None
+    assert fit.residual_ratio <= FIT_RESIDUAL_MAX and fit.pole_shift <= FIT_POLE_SHIFT_MAX
+    found = [r.root for r in fit.roots]
+    assert len(found) == 2  # nothing else above ROOT_REPORT_FRACTION that stays put when the order grows
+    matches = match_roots(found, list(TWO_MODES))
+    assert [m for m, _ in matches] == list(TWO_MODES)  # strongest (0.4) first, each to its own mode
+    for _, error in matches:
+        assert error is not None and error < (1e-9 if noise == 0.0 else 1e-3)
+    # each root's real part too, the quantity a single-root fit of two close modes gets wrong
+    for s, mode in zip(found, TWO_MODES, strict=True):
+        assert s.real == pytest.approx(mode.real, rel=1e-9 if noise == 0.0 else 0.08)
+    assert dominant_root(t, x, 2.0, FS) == found[0]
+
+
+def test_a_fit_drowned_in_noise_is_not_trustworthy() -> None:
+    t, x = two_close_modes(0.3)  # noise RMS 0.3 against a free response of RMS ~0.05
+    fit = identify_roots(t, x, 2.0, FS)
+    assert fit is not None and not fit.trustworthy
+    assert fit.residual_ratio > FIT_RESIDUAL_MAX and fit.reason is not None and "unexplained" in fit.reason
+    assert dominant_root(t, x, 2.0, FS) is None
+    assert free_oscillation(fit, 30.0) is None
+
+
+def test_match_roots_takes_the_nearest_theory_root() -> None:
+    theory = [complex(-0.1, 26.4), complex(-136.5, 184.8)]
+    matches = match_roots([complex(-0.11, 26.5), complex(-130.0, 180.0)], theory)
+    assert matches[0] == (theory[0], pytest.approx(abs(complex(-0.01, 0.1)) / abs(theory[0])))
+    assert matches[1][0] == theory[1]
+    assert match_roots([complex(1.0, 1.0)], []) == [(None, None)]
 
 
 def test_dominant_root_of_a_long_run_is_not_aliased_by_the_decimation() -> None:
@@ -149,3 +249,43 @@ def test_dominant_root_of_a_long_run_is_not_aliased_by_the_decimation() -> None:
     found = dominant_root(t, x, 2.0, FS, max_frequency=1.5 * 26.4 / (2 * np.pi))
     assert found is not None
     assert abs(found.real + 0.1) < 1e-6 and abs(found.imag - 26.4) < 1e-6
+
+
+def _delayed(x: np.ndarray, samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """(commanded, measured) with measured_k = commanded_{k - samples}."""
+    return x[samples:], x[:-samples]
+
+
+def test_delay_estimate_of_a_growing_response_is_unbiased() -> None:
+    """Section 5 at delay 0.9 (1000 samples per unit): the raw J1 correlation of a signal growing at 0.52 per
+    unit peaks about rate / omega^2 = 0.019 late; the normalised one at the delay."""
+    rate, delay_samples = 1000.0, 900
+    t = np.arange(10000 + delay_samples) / rate
+    x = 0.1 * np.sin(5.0 * t) + 3.0 * np.exp(0.5248 * t) * np.cos(5.2339 * t + 0.5)
+    commanded, measured = _delayed(x, delay_samples)
+    period = 2 * np.pi / 5.0
+    tracking = tracking_criteria(commanded, measured, rate, max_lag_s=0.9 + 0.5 * period, normalised=True)
+    estimate = delay_estimate(tracking, rate, prior=0.9, period=period)
+    assert estimate.delay == pytest.approx(0.9, abs=0.1 / rate) and estimate.reason is None
+    assert tracking.delay > 0.9 + 10 / rate  # the raw correlation's bias this removes
+
+
+def test_delay_estimate_states_the_period_ambiguity_and_uses_the_prior() -> None:
+    t = np.arange(20000 + 30) / FS
+    commanded, measured = _delayed(np.sin(2 * np.pi * 2.0 * t), 30)  # 30 ms; the period is 500 ms
+    # maxima at 0.03, 0.53 and 1.03 s
+    tracking = tracking_criteria(commanded, measured, FS, max_lag_s=1.2, normalised=True)
+    alone = delay_estimate(tracking, FS, prior=None, period=0.5)
+    assert alone.delay is None and alone.reason is not None and "ambiguous" in alone.reason
+    assert alone.candidates == pytest.approx([0.03, 0.53, 1.03], abs=2e-3)
+    with_prior = delay_estimate(tracking, FS, prior=0.5, period=0.5)
+    assert with_prior.delay == pytest.approx(0.53, abs=1e-4) and with_prior.note is not None
+
+
+def test_a_delay_beyond_the_search_is_none_with_the_reason() -> None:
+    t = np.arange(10000 + 900) / FS
+    x = np.sin(2 * np.pi * 0.8 * t) + 0.5 * np.sin(2 * np.pi * 0.83 * t)
+    commanded, measured = _delayed(x, 900)  # 0.9 s, the search stops at 0.565 s
+    tracking = tracking_criteria(commanded, measured, FS, max_lag_s=0.565, normalised=True)
+    estimate = delay_estimate(tracking, FS, prior=None, period=1.25)
+    assert estimate.delay is None and estimate.reason is not None and "no correlation maximum inside" in estimate.reason

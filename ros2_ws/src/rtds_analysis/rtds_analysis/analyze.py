@@ -10,13 +10,22 @@ parameters (stored by rtds_experiment in the bag's custom data, or ``--params`` 
 Quantities (frequencies in cycles per time unit, Hz for SI runs; roots: real part 1/time unit, imaginary
 part rad/time unit):
 * over the *spectrum window* (the second half of [start, end] unless --start is given): amplitude spectrum
-  and peaks, forcing frequency (from the parameters), Hopf frequency (strongest non-harmonic peak, null if
-  none), envelope growth rate, regime (periodic / quasi-periodic / growing), steady forced amplitude (null
-  when growing);
-* over [start, end]: the identified dominant root (matrix pencil of the response minus its forced part)
-  and the RTHS-benchmark tracking criteria J1 (ms), J2 (%), J3 (%) of measured against commanded;
+  and peaks, forcing frequency (from the parameters), envelope growth rate, regime (``growing`` when the
+  envelope grows by > 20 %; ``quasi-periodic`` when a free oscillation is sustained or growing; else
+  ``periodic``, also with a decaying transient), Hopf frequency (``hopf_frequency``: that of a sustained or
+  growing free oscillation, from the spectrum where it resolves it and from the identified root where it
+  does not, ``hopf_frequency_source``; null for a decaying one), steady forced amplitude (null when growing);
+* over [start, end]: the roots of the free response (response minus its forced sinusoid; matrix pencil with
+  model-order selection, rtds_analysis.signals.identify_roots), ``identified_roots`` strongest first, each
+  with its amplitude, the nearest of the theory's rightmost roots (``theory_match``) and |s - s_theory| /
+  |s_theory| (``relative_error``); ``fit_quality`` (residual RMS / free-response RMS, trusted <= 0.2, and
+  the strongest root's shift when the model order grows by 2, trusted <= 2 % of |s|; when not trustworthy
+  ``identified_roots`` is null and ``reason`` says why); ``identified_root``: the first of them;
+  ``free_oscillation``: the strongest oscillating root (frequency, growth rate, amplitude, state growing /
+  sustained / decaying over the spectrum window); the RTHS-benchmark tracking criteria J1 (ms), J2 (%),
+  J3 (%) of measured against commanded;
 * loop delay: injected delay + the beam's median execution lag (from /diagnostics; J1 if absent), and the
-  theory (rtds_core rightmost root and exact forced amplitude) at that delay.
+  theory (rtds_core rightmost roots and exact forced amplitude) at that delay.
 Writes report.md and PNG figures (time series, phase portrait (u(t), u(t - tau)), spectrum with the peaks
 labelled, synchronisation subspace) into --out (default: BAG_analysis next to the bag). With profile messages
 on ``beam_profile`` (FE beam) also ``space_time.png`` and ``profile_snapshots.png`` and ``profile_samples`` in
@@ -41,14 +50,12 @@ import numpy.typing as npt
 from rtds_analysis.bag import BagError, custom_data, open_reader
 from rtds_analysis.profile import profile_outputs
 from rtds_analysis.signals import (
+    FIT_POLE_SHIFT_MAX,
+    FIT_RESIDUAL_MAX,
     AnalysisError,
-    amplitude_spectrum,
-    classify_regime,
-    dominant_root,
-    envelope_growth_rate,
-    forced_component,
-    hopf_peak,
-    spectral_peaks,
+    RootFit,
+    match_roots,
+    spectral_summary,
     tracking_criteria,
 )
 from rtds_common.sensor_codec import decode_joint_state_position
@@ -515,14 +522,20 @@ def theory_amplitudes(params: ExperimentParameters | EquationParameters, frequen
     return length * np.asarray(exact), length * np.asarray(scales)
 
 
+#: how many rightmost theory roots the identified roots are matched against
+THEORY_ROOT_COUNT = 6
+
+
 def theory(params: ExperimentParameters | EquationParameters, delay: float) -> dict[str, Any]:
-    """Rightmost root (1/time unit, rad/time unit), exact forced amplitude (displacement unit) and the
-    forcing frequency at ``delay`` (time units), from the single-mode model of rtds_core."""
+    """The THEORY_ROOT_COUNT rightmost roots (rightmost first, Im >= 0; 1/time unit, rad/time unit), the
+    rightmost one, exact forced amplitude (displacement unit) and the forcing frequency at ``delay`` (time
+    units), from the single-mode model of rtds_core."""
     equation, time_unit, length = equation_form(params, delay)
     loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
-    root = complex(rightmost_roots(loop, equation.delay, count=1).roots[0]) / time_unit
+    roots = [complex(r) / time_unit for r in rightmost_roots(loop, equation.delay, count=THEORY_ROOT_COUNT).roots]
+    root = roots[0]
     amplitude = float(exact_steady_response(loop, equation.alpha_star, equation.omega, equation.delay).amplitude)
-    return {"root": root, "stable": root.real < 0.0, "steady_amplitude": length * amplitude,
+    return {"root": root, "roots": roots, "stable": root.real < 0.0, "steady_amplitude": length * amplitude,
             "forcing_frequency": equation.omega / (2.0 * math.pi) / time_unit}
 
 
@@ -546,34 +559,6 @@ def forcing_frequency(params: ExperimentParameters | EquationParameters | None) 
     return params.omega / (2.0 * math.pi)
 
 
-def spectral_summary(t: FloatArray, x: FloatArray, rate: float, forcing: float | None,
-                     window: str = "hann", relative_threshold: float = 0.02, count: int = 8) -> dict[str, Any]:
-    """The window quantities shared by rtds_analyze and analysis_node: spectrum and peaks, forcing (the
-    strongest peak when not given), Hopf peak, envelope growth, free growth, regime, steady amplitude.
-    AnalysisError when the window cannot resolve the forcing frequency."""
-    frequencies, amplitudes = amplitude_spectrum(x, rate, window)
-    resolution = float(frequencies[1])
-    peaks = spectral_peaks(frequencies, amplitudes, relative_threshold, count)
-    if forcing is None and peaks:
-        forcing = peaks[0].frequency
-    if forcing is not None and forcing < 2.0 * resolution:
-        raise AnalysisError(f"spectrum window {t[-1] - t[0]:.3g} too short to resolve the forcing frequency "
-                            f"{forcing:.3g} (resolution {resolution:.3g})")
-    tolerance = resolution  # peaks are refined to a fraction of a bin; a Hann main lobe is +-2 bins
-    hopf = hopf_peak(peaks, forcing or 0.0, tolerance)
-    candidates = [p.frequency for p in peaks if p.frequency > resolution] + ([forcing] if forcing else [])
-    slowest = min(candidates, default=0.0)
-    growth = envelope_growth_rate(x, rate, 1.0 / slowest if slowest > 0 else None)
-    free_growth = None
-    if forcing is not None and hopf is not None:
-        free_growth = envelope_growth_rate(x - forced_component(t, x, forcing)[1], rate, 1.0 / hopf.frequency)
-    regime = classify_regime(growth, t[-1] - t[0], hopf, free_growth)
-    steady = forced_component(t, x, forcing)[0] if (forcing is not None and regime != "growing") else None
-    return {"frequencies": frequencies, "amplitudes": amplitudes, "peaks_list": peaks, "forcing_frequency": forcing,
-            "hopf": hopf, "growth_rate": growth, "free_growth_rate": free_growth, "regime": regime,
-            "steady_amplitude": steady, "resolution": resolution}
-
-
 def analyse(data: RunData, params: ExperimentParameters | EquationParameters | None, start: float | None = None,
             end: float | None = None) -> dict[str, Any]:
     """Every quantity of the module doc, as one JSON-ready dict (plus arrays under "_arrays")."""
@@ -585,7 +570,7 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
     rate = 1.0 / data.sample_period
     half = slice(t.size // 2 if start is None else 0, t.size)
     ts, us = t[half], u[half]
-    window = spectral_summary(ts, us, rate, forcing_frequency(params))
+    window = spectral_summary(ts, us, rate, forcing_frequency(params), fit_window=(t, u))
     forcing, peaks, hopf = window["forcing_frequency"], window["peaks_list"], window["hopf"]
     frequencies, amplitudes = window["frequencies"], window["amplitudes"]
     growth, free_growth, regime, steady = (window["growth_rate"], window["free_growth_rate"], window["regime"],
@@ -599,23 +584,28 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
             "diagnostics (injected delay + median execution lag)"
     else:
         loop_delay, delay_source = tracking.delay, "J1 (no diagnostics in the bag)"
-    # the highest frequency in the whole slice (a transient may be gone from the spectrum window)
-    whole = spectral_peaks(*amplitude_spectrum(u, rate), relative_threshold=1e-3)
-    highest = max([p.frequency for p in whole] + ([forcing] if forcing else []), default=None)
-    identified = (dominant_root(t, u, forcing, rate, max_frequency=1.5 * highest if highest else None)
-                  if forcing is not None else None)
     predicted = theory(params, loop_delay) if params is not None else None
+    fit: RootFit | None = window["root_fit"]
+    identified = identified_roots(fit, predicted["roots"] if predicted else [])
+    free = window["free_oscillation"]
     return {
         "regime": regime,
         "forcing_frequency": forcing,
         "hopf_frequency": hopf.frequency if hopf is not None else None,
+        "hopf_frequency_source": window["hopf_source"],
+        "free_oscillation": None if free is None else {
+            "frequency": free.frequency, "growth_rate": free.growth_rate, "amplitude": free.amplitude,
+            "state": free.state},
         "growth_rate": growth,
         "free_growth_rate": free_growth,
         "steady_amplitude": steady,
         "loop_delay": loop_delay,
         "loop_delay_source": delay_source,
-        "identified_root": _root(identified),
+        "identified_root": ({"real": identified[0]["real"], "imag": identified[0]["imag"]} if identified else None),
+        "identified_roots": identified,
+        "fit_quality": fit_quality(fit),
         "theory_root": _root(predicted["root"]) if predicted else None,
+        "theory_roots": [_root(r) for r in predicted["roots"]] if predicted else None,
         "theory_stable": predicted["stable"] if predicted else None,
         "theory_steady_amplitude": predicted["steady_amplitude"] if predicted else None,
         "tracking": {"J1_ms": tracking.delay * 1e3, "J2_percent": tracking.rms_error_percent,
@@ -638,6 +628,27 @@ def _float(value: str | None) -> float | None:
 
 def _root(value: complex | None) -> dict[str, float] | None:
     return None if value is None else {"real": float(value.real), "imag": float(value.imag)}
+
+
+def identified_roots(fit: RootFit | None, theory_roots: list[complex]) -> list[dict[str, Any]] | None:
+    """The JSON list of a trustworthy fit's roots, strongest first: real (1/time unit), imag (rad/time unit),
+    amplitude (displacement unit), the nearest theory root and |s - s_theory| / |s_theory|; None when there
+    is no fit or it is not trustworthy (``fit_quality`` says why)."""
+    if fit is None or not fit.trustworthy:
+        return None
+    roots = [r.root for r in fit.roots]
+    return [{"real": float(s.real), "imag": float(s.imag), "amplitude": r.amplitude, "theory_match": _root(match),
+             "relative_error": error}
+            for s, r, (match, error) in zip(roots, fit.roots, match_roots(roots, theory_roots), strict=True)]
+
+
+def fit_quality(fit: RootFit | None) -> dict[str, Any]:
+    """The JSON form of a RootFit's quality, with the thresholds it is judged by."""
+    if fit is None:
+        return {"trustworthy": False, "reason": "no free response: the response is its forced part (or too short)"}
+    return {"trustworthy": fit.trustworthy, "reason": fit.reason, "model_order": fit.order,
+            "residual_ratio": fit.residual_ratio, "residual_ratio_max": FIT_RESIDUAL_MAX,
+            "pole_shift": float(fit.pole_shift), "pole_shift_max": FIT_POLE_SHIFT_MAX, "fit_window": fit.span}
 
 
 #: a figure draws at most this many points per line. Longer runs: the time series becomes a min/max
@@ -748,14 +759,35 @@ def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Pat
             return ", ".join(f"{k} {fmt(v)}" for k, v in value.items())
         return f"{value:.6g}" if isinstance(value, float) else str(value)
 
+    free = result["free_oscillation"]
+    hopf = result["hopf_frequency"]
     rows = [("regime", result["regime"]), (f"forcing frequency (1/{time_unit})", result["forcing_frequency"]),
-            (f"Hopf frequency (1/{time_unit})", result["hopf_frequency"]),
+            (f"Hopf frequency (1/{time_unit})",
+             f"{fmt(hopf)} (from the {result['hopf_frequency_source']})" if hopf is not None else
+             "none (no sustained or growing free oscillation)"),
+            (f"free oscillation: frequency (1/{time_unit}), growth rate (1/{time_unit}), amplitude, state",
+             "none" if free is None else f"{fmt(free['frequency'])}, {fmt(free['growth_rate'])}, "
+             f"{fmt(free['amplitude'])}, {free['state']}"),
             (f"envelope growth rate (1/{time_unit})", result["growth_rate"]),
             ("steady forced amplitude", result["steady_amplitude"]),
             ("theory: steady forced amplitude", result["theory_steady_amplitude"]),
-            (f"loop delay ({time_unit})", result["loop_delay"]), ("loop delay from", result["loop_delay_source"]),
-            ("identified dominant root", result["identified_root"]), ("theory rightmost root", result["theory_root"]),
-            ("tracking J1 (ms) / J2 (%) / J3 (%)", result["tracking"])]
+            (f"loop delay ({time_unit})", result["loop_delay"]), ("loop delay from", result["loop_delay_source"])]
+    quality = result["fit_quality"]
+    if result["identified_roots"] is None:
+        rows.append(("identified roots", f"not trustworthy: {quality['reason']}"))
+    else:
+        rows.append(("root fit: model order, residual / free RMS, pole shift under order + 2",
+                     f"{quality['model_order']}, {fmt(quality['residual_ratio'])} (trusted <= "
+                     f"{fmt(quality['residual_ratio_max'])}), {fmt(quality['pole_shift'])} (trusted <= "
+                     f"{fmt(quality['pole_shift_max'])})"))
+        for i, root in enumerate(result["identified_roots"]):
+            match = root["theory_match"]
+            rows.append((f"identified root {i + 1}: root, amplitude; nearest theory root, relative error (%)",
+                         f"{fmt(root['real'])}{root['imag']:+.6g}i, {fmt(root['amplitude'])}; " + (
+                             f"{fmt(match['real'])}{match['imag']:+.6g}i, {100 * root['relative_error']:.3g}"
+                             if match is not None else "no theory")))
+    rows += [("theory rightmost root", result["theory_root"]),
+             ("tracking J1 (ms) / J2 (%) / J3 (%)", result["tracking"])]
     lines = [f"# Analysis of `{bag}`", "", "| quantity | value |", "|---|---|"]
     lines += [f"| {name} | {fmt(value)} |" for name, value in rows]
     lines += ["", "Roots: real part 1/time unit, imaginary part rad/time unit.", ""]
@@ -822,9 +854,26 @@ def main(argv: list[str] | None = None) -> int:
     except (BagError, AnalysisError, ParameterError, UsageError) as error:
         return _fail(error)
     summary = {**public(result), **profile_summary, "report": str(report), "figures": [str(p) for p in figures]}
-    return _finish(summary, out / "analysis.json", args.json,
-                   f"{result['regime']}; forcing {result['forcing_frequency']}, Hopf {result['hopf_frequency']}, "
-                   f"growth {result['growth_rate']:.4g}, loop delay {result['loop_delay']:.5g}; report {report}")
+    return _finish(summary, out / "analysis.json", args.json, summary_line(result, unit) + f"; report {report}")
+
+
+def summary_line(result: dict[str, Any], unit: str) -> str:
+    """rtds_analyze's one line: regime, forcing and Hopf frequency, the free oscillation, growth, loop delay."""
+    def number(value: float | None, digits: int = 4) -> str:
+        return "none" if value is None else f"{value:.{digits}g}"
+
+    free = result["free_oscillation"]
+    hopf = result["hopf_frequency"]
+    hopf_text = "Hopf none" if hopf is None else \
+        f"Hopf {number(hopf)} 1/{unit} (from the {result['hopf_frequency_source']})"
+    free_text = "no free oscillation" if free is None else (
+        f"{free['state']} free oscillation {number(free['frequency'])} 1/{unit} (rate {number(free['growth_rate'])} "
+        f"1/{unit})")
+    roots = result["identified_roots"]
+    root_text = "identified roots: not trustworthy" if roots is None else f"{len(roots)} identified root(s)"
+    return (f"{result['regime']}; forcing {number(result['forcing_frequency'])} 1/{unit}, {hopf_text}, {free_text}, "
+            f"growth {number(result['growth_rate'])} 1/{unit}, loop delay {number(result['loop_delay'], 5)} {unit}; "
+            f"{root_text}")
 
 
 if __name__ == "__main__":
