@@ -48,7 +48,9 @@ def test_online_analysis_of_a_realtime_run(tmp_path: Path, ros_domain_id: int) -
     assert float(status["tip_peak_0.frequency"]) == pytest.approx(2.0, abs=0.01)
     delay = float(status["loop_delay"])
     assert 0.017 <= delay < 0.03, delay
-    assert status["theory_stable"] == "True" and status["regime"] in ("periodic", "quasi-periodic")
+    # stable at every delay: the start-up transient (and what a stall excites) decays, it is no Hopf frequency
+    assert status["theory_stable"] == "True" and status["regime"] == "periodic", status
+    assert status["hopf_frequency"] == "none", status
     assert int(status["statuses_published"]) >= 5
     spectra = count_spectra(Path(summary["bag"]))
     assert spectra >= 5

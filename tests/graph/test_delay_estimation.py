@@ -14,16 +14,18 @@ from test_graph_stepped import CONFIG, EXPERIMENT, run_isolated
 
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.compensation import TransferDynamics
-from rtds_core.parameters import ExperimentParameters, load_parameters
+from rtds_core.parameters import EquationParameters, ExperimentParameters, load_parameters
+from rtds_core.stability import rightmost_roots
 
-SAMPLE_PERIOD_S = 1e-3
+SAMPLE_PERIOD_S = 1e-3  # both presets
 
 
-def run_with_analysis(tmp_path: Path, domain_id: int, delay: float, extra: list[str]) -> dict[str, str]:
+def run_with_analysis(tmp_path: Path, domain_id: int, delay: float, extra: list[str],
+                      preset: str = "paper_experiment", duration: float = 12.0) -> dict[str, str]:
     out = tmp_path / "run"
-    argv = [str(EXPERIMENT), "--preset", "paper_experiment", "--mode", "stepped", "--delay", repr(delay),
-            "--duration", "12", "--online-analysis", "--domain-id", str(domain_id), "--out", str(out), "--json",
-            "--timeout", "90", *extra]
+    argv = [str(EXPERIMENT), "--preset", preset, "--mode", "stepped", "--delay", repr(delay),
+            "--duration", repr(duration), "--online-analysis", "--domain-id", str(domain_id), "--out", str(out),
+            "--json", "--timeout", "90", *extra]
     result = run_isolated(argv, 150.0, listing=tmp_path / "shm_after.txt")
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     summary = json.loads(result.stdout.strip().splitlines()[-1])
@@ -45,6 +47,28 @@ def test_online_estimate_equals_a_constant_delay_within_one_sample(tmp_path: Pat
     assert int(status["estimation_missed_samples"]) == 0, status
     assert int(status["estimation_samples"]) >= 10_000 - round(delay / SAMPLE_PERIOD_S) - 1, status
     assert abs(estimate - delay) < SAMPLE_PERIOD_S
+    # the stated rig is stable at every delay: its 4.2 Hz start-up transient is a decaying free oscillation,
+    # not a Hopf frequency
+    assert status["regime"] == "periodic" and status["hopf_frequency"] == "none", status
+    assert status["free_oscillation.state"] == "decaying", status
+    assert float(status["free_oscillation.frequency"]) == pytest.approx(4.21, abs=0.05)
+
+
+def test_online_delay_and_hopf_frequency_past_the_hopf_point(tmp_path: Path, ros_domain_id: int) -> None:
+    """Section 5 at delay 0.9 (past the first crossing): the forcing period is 1.26 time units, so a search up
+    to 0.45 of it cannot reach 0.9; the growing Hopf mode (0.833 cycles/unit) is one spectral peak with the
+    0.796 forcing in the window, the root fit of the free response separates it."""
+    params = load_parameters(CONFIG / "paper_section5.yaml")
+    assert isinstance(params, EquationParameters)
+    theory_root = rightmost_roots(SingleModeLoop(params.zeta, params.kappa, params.mu_star, params.v), 0.9,
+                                  count=1).roots[0]
+    status = run_with_analysis(tmp_path, ros_domain_id, 0.9, ["--no-safety"], "paper_section5", 15.0)
+    print({k: v for k, v in status.items() if "peak" not in k})
+    assert status["regime"] == "growing" and status["free_oscillation.state"] == "growing", status
+    assert status["hopf_frequency_source"] == "identified root", status
+    assert float(status["hopf_frequency"]) == pytest.approx(theory_root.imag / (2 * cmath.pi), rel=1e-3)
+    assert float(status["estimation_period_ambiguity"]) == pytest.approx(2 * cmath.pi / params.omega)
+    assert abs(float(status["estimated_delay"]) - 0.9) < SAMPLE_PERIOD_S, status  # the preset's 0.001 too
 
 
 def test_online_estimate_sees_what_the_prediction_removes(tmp_path: Path, ros_domain_id: int) -> None:

@@ -12,24 +12,35 @@ stamps) and ``interface_command`` (the MSD's commanded displacement, for the del
   that maximises the cross-correlation of the measured tip displacement with the commanded displacement, both
   by sample time, refined below one sample by a parabola). It sees what the actuator really does: the
   injected delay, plus the lag's, minus what a compensator predicts. Lags up to ``delay_estimation.max_lag_s``
-  are searched (default: 0.45 of the forcing period, as a sinusoid repeats itself after one, and at most a
-  quarter of the window). The status carries it as ``estimated_delay`` with J2 and J3 (tracking errors, %)
-  and, in real time, ``estimated_total_delay`` = the estimate plus the actuator's median execution lag;
+  are searched (default: the preset's delay ``transfer.delay_s`` plus half a forcing period, at least 0.45 of
+  a period, at most a quarter of the window). Under sinusoidal forcing the correlation repeats every forcing
+  period: maxima of similar height (``signals.delay_estimate``) are resolved by the preset's delay as a
+  prior, and the status states the period (``estimation_period_ambiguity``) when the search spans more than
+  half of one. A correlation with no maximum inside the search gives no number: the status carries
+  ``estimated_delay`` "none" and ``delay_estimation`` the reason, and nothing is published. Else the status
+  carries ``estimated_delay`` with J2 and J3 (tracking errors, %) and, in real time,
+  ``estimated_total_delay`` = the estimate plus the actuator's median execution lag;
 
 * ``tip_spectrum`` (std_msgs/Float64MultiArray): the single-sided amplitude spectrum of the tip
   displacement over the window. Layout: ``data = [f_0 .. f_{n-1}, A_0 .. A_{n-1}]``, two dims:
   ``dim[0]`` label "frequency_then_amplitude" size 2 stride 2n, ``dim[1]`` label "bin" size n stride n;
   frequencies in cycles per time unit (Hz for SI runs), amplitudes in m (sinusoid amplitude);
 * a DiagnosticStatus on /diagnostics (name analysis_node) with the dominant frequencies and amplitudes of
-  the tip and of the force, the forcing frequency, the Hopf frequency (strongest non-harmonic peak, or
-  "none"), the envelope growth rate, the regime, the loop delay measured from the stamps (the delay the
+  the tip and of the force, the forcing frequency, the envelope growth rate, the regime, the strongest free
+  oscillation of the window (``free_oscillation.frequency``, ``.growth_rate``, ``.state``: growing,
+  sustained or decaying; from the roots identified in the tip's free response, ``root_fit`` says whether
+  that fit is trustworthy), the Hopf frequency (that of a growing or sustained free oscillation, "none" for
+  a decaying one; ``hopf_frequency_source``: the spectrum, or the identified root where the spectrum cannot
+  separate it from the forcing), the loop delay measured from the stamps (the delay the
   transfer applied, time_from_start of point 0, plus the median lateness of the force messages when the
   middleware here received them: an upper bound of the actuator's lag by one hop), and the theory from
   rtds_core at that delay (rightmost root real part 1/time unit and imaginary part rad/time unit, stable
   or not, forced amplitude).
 
-The analysis is rtds_analysis.analyze.spectral_summary, the same as rtds_analyze's. A ``window_s`` too
-short to resolve the forcing frequency (fewer than 2 cycles) is refused at start (exit 2, one line).
+The analysis is rtds_analysis.signals.spectral_summary, the same as rtds_analyze's, on the longest stretch of
+the window without a missed sample (``window_samples``: its length; the analysis takes samples as uniform).
+A ``window_s`` too short to resolve the forcing frequency (fewer than 2 cycles) is refused at start (exit 2,
+one line).
 Stops on SIGINT/SIGTERM or at the loop's end marker (final status "finished").
 """
 
@@ -49,14 +60,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_analysis.analyze import forcing_frequency, spectral_summary, theory
-from rtds_analysis.signals import AnalysisError, tracking_criteria
+from rtds_analysis.analyze import forcing_frequency, theory
+from rtds_analysis.signals import AnalysisError, delay_estimate, spectral_summary, tracking_criteria
 from rtds_common.experiment import declare_experiment
 from rtds_common.loop_node import ABORT_FRAME_ID
 from rtds_common.qos import SENSOR_QOS
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
 from rtds_common.topics import ENCODER, ESTIMATED_LOOP_DELAY, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
 from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
+from rtds_core.parameters import ExperimentParameters
 from rtds_core.validation import ParameterError
 
 TIP_SPECTRUM = "tip_spectrum"
@@ -70,9 +82,18 @@ SPECS = (
     ParameterSpec("peak_threshold", 0.02, "peaks below this fraction of the largest are ignored", 1e-6, 1.0),
     ParameterSpec("peak_count", 5, "dominant peaks reported", 1, 50),
     ParameterSpec("delay_estimation.max_lag_s", -1.0,
-                  "longest delay searched by the online estimate (s, or equation time units); < 0: 0.45 of the "
-                  "forcing period, at most window_s / 4", -1.0, 1e5),
+                  "longest delay searched by the online estimate (s, or equation time units); < 0: transfer.delay_s "
+                  "+ half a forcing period, at least 0.45 of one, at most window_s / 4", -1.0, 1e5),
 )
+
+
+def longest_consecutive_run(index: np.ndarray) -> slice:
+    """The longest stretch of ``index`` (sorted sample numbers) that advances by one at each step."""
+    breaks = np.flatnonzero(np.diff(index) != 1)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks + 1, [index.size]])
+    longest = int(np.argmax(ends - starts))
+    return slice(int(starts[longest]), int(ends[longest]))
 
 
 READY_TIMEOUT_S = 10.0  # how long the "ready" status waits for a /diagnostics reader (a runner)
@@ -102,9 +123,14 @@ class AnalysisNode(Node):
         self.force: deque[tuple[int, float]] = deque(maxlen=size)
         self.commanded: deque[tuple[int, float]] = deque(maxlen=size)
         self.sample_period_ns = round(self.setup.sample_period * 1e9)
+        parameters = self.setup.parameters
+        self.prior_delay = parameters.delay_s if isinstance(parameters, ExperimentParameters) else parameters.delay
+        self.forcing_period = 1.0 / self.forcing if self.forcing else None
         max_lag = float(self.options["delay_estimation.max_lag_s"])
         if max_lag < 0:
-            max_lag = 0.45 / self.forcing if self.forcing else window / 4.0
+            max_lag = window / 4.0
+            if self.forcing_period is not None:
+                max_lag = max(0.45 * self.forcing_period, self.prior_delay + 0.5 * self.forcing_period)
         self.max_lag = min(max_lag, window / 4.0)
         self.delays: deque[float] = deque(maxlen=size)
         self.lateness: deque[float] = deque(maxlen=size)
@@ -167,29 +193,35 @@ class AnalysisNode(Node):
         common, in_command, in_tip = np.intersect1d(command_index, tip_index, assume_unique=False,
                                                     return_indices=True)
         if common.size < 64:
-            return {"delay_estimation": f"only {common.size} sample times in common"}
-        breaks = np.flatnonzero(np.diff(common) != 1)
-        starts = np.concatenate([[0], breaks + 1])
-        ends = np.concatenate([breaks + 1, [common.size]])
-        longest = int(np.argmax(ends - starts))
-        run = slice(int(starts[longest]), int(ends[longest]))
-        count = int(ends[longest] - starts[longest])
-        if count < max(64, 4 * round(self.max_lag / self.setup.sample_period)):
-            return {"delay_estimation": f"the longest stretch of consecutive samples both have is {count} long"}
+            return {"estimated_delay": "none", "delay_estimation": f"only {common.size} sample times in common"}
+        run = longest_consecutive_run(common)
+        count = run.stop - run.start
+        needed = max(64, 4 * round(self.max_lag / self.setup.sample_period))
+        if count < needed:
+            return {"estimated_delay": "none", "delay_estimation": f"the longest stretch of consecutive samples "
+                    f"both have is {count} long, {needed} needed (4 x the longest lag searched)"}
         command_run, tip_run = command[in_command[run]], tip[in_tip[run]]
         rate = 1.0 / self.setup.sample_period
         try:
-            tracking = tracking_criteria(command_run, tip_run, rate, self.max_lag)
+            tracking = tracking_criteria(command_run, tip_run, rate, self.max_lag, normalised=True)
         except AnalysisError as error:
-            return {"delay_estimation": str(error)}
-        values: dict[str, Any] = {"estimated_delay": tracking.delay, "estimation_missed_samples":
-                                  int(common[-1] - common[0] + 1 - common.size),
+            return {"estimated_delay": "none", "delay_estimation": str(error)}
+        estimate = delay_estimate(tracking, rate, self.prior_delay if self.prior_delay > 0 else None,
+                                  self.forcing_period)
+        values: dict[str, Any] = {"estimated_delay": estimate.delay if estimate.delay is not None else "none",
+                                  "estimation_missed_samples": int(common[-1] - common[0] + 1 - common.size),
                                   "tracking_rms_error_percent": tracking.rms_error_percent,
                                   "tracking_peak_error_percent": tracking.peak_error_percent,
-                                  "estimation_samples": count}
+                                  "estimation_samples": count, "estimation_max_lag": self.max_lag}
+        if self.forcing_period is not None and self.max_lag > 0.5 * self.forcing_period:
+            values["estimation_period_ambiguity"] = self.forcing_period
+        if estimate.reason is not None or estimate.note is not None:
+            values["delay_estimation"] = estimate.reason or estimate.note
+        if estimate.delay is None:
+            return values
         if self.lateness:
-            values["estimated_total_delay"] = tracking.delay + max(float(np.median(self.lateness)), 0.0)
-        self.delay_publisher.publish(Float64(data=float(tracking.delay)))
+            values["estimated_total_delay"] = estimate.delay + max(float(np.median(self.lateness)), 0.0)
+        self.delay_publisher.publish(Float64(data=float(estimate.delay)))
         return values
 
     def _on_force(self, data: bytes, info: dict[str, Any]) -> None:
@@ -209,12 +241,19 @@ class AnalysisNode(Node):
             self.lateness.append((received - int(batch.stamp_ns + batch.offsets_ns[-1])) * 1e-9)
 
     def _series(self, samples: deque[tuple[int, float]]) -> tuple[np.ndarray, np.ndarray] | None:
+        """(time from its first sample, values) of the longest stretch of consecutive samples in the window (the
+        analysis takes its samples as uniform: a missed sample would shift every later one); None under 64."""
         if len(samples) < 64:
             return None
         stamps = np.array([s for s, _ in samples], dtype=np.int64)
         values = np.array([v for _, v in samples])
         order = np.argsort(stamps, kind="stable")
-        return (stamps[order] - stamps[order][0]) * 1e-9, values[order]
+        stamps, values = stamps[order], values[order]
+        run = longest_consecutive_run(np.round(stamps / self.sample_period_ns).astype(np.int64))
+        if run.stop - run.start < 64:
+            return None
+        stamps, values = stamps[run], values[run]
+        return (stamps - stamps[0]) * 1e-9, values
 
     def analyse(self) -> dict[str, Any]:
         """The status values of the current window ({} when the window is still too short)."""
@@ -242,10 +281,18 @@ class AnalysisNode(Node):
                     values[f"force_peak_{i}.amplitude"] = peak.amplitude
             except AnalysisError:
                 pass
-        hopf = summary["hopf"]
+        hopf, free, fit = summary["hopf"], summary["free_oscillation"], summary["root_fit"]
         values.update({"forcing_frequency": summary["forcing_frequency"],
                        "hopf_frequency": hopf.frequency if hopf is not None else "none",
+                       "hopf_frequency_source": summary["hopf_source"] or "none",
                        "growth_rate": summary["growth_rate"], "regime": summary["regime"]})
+        if free is None:
+            values["free_oscillation"] = "none"
+        else:
+            values.update({"free_oscillation.frequency": free.frequency, "free_oscillation.growth_rate":
+                           free.growth_rate, "free_oscillation.state": free.state})
+        values["root_fit"] = "none" if fit is None else ("trustworthy" if fit.trustworthy else
+                                                         f"not trustworthy: {fit.reason}")
         values.update(self.estimate_delay())
         if self.delays:
             lag = float(np.median(self.lateness)) if self.lateness else 0.0
