@@ -3,8 +3,9 @@
 paper_section5 in stepped mode through the node graph (three processes), recorded by rtds_experiment into
 an MCAP bag; the installed ``rtds_analyze BAG --json`` (a separate process) analyses it. Checked against
 rtds_core's theory computed here (rightmost root, exact forced amplitude), which the analysis does not use
-for what it measures: the identified root comes from a matrix-pencil fit of the recorded response, the
-growth rate from its envelope, the amplitude from a least-squares fit at the forcing frequency.
+for what it measures: the identified roots come from a matrix-pencil fit of the recorded free response (the
+theory is only matched to them afterwards), the growth rate from its envelope, the amplitude from a
+least-squares fit at the forcing frequency.
 """
 
 from __future__ import annotations
@@ -68,9 +69,22 @@ def test_bag_of_the_graph_analysed_against_the_theory(tmp_path: Path, ros_domain
     # the identified root: within 2 % (growth rate and frequency) of the theory's rightmost root
     assert identified["real"] == pytest.approx(root.real, rel=0.02)
     assert identified["imag"] == pytest.approx(root.imag, rel=0.02)
+    # every identified root next to its nearest theory root, the first one the rightmost
+    quality = summary["fit_quality"]
+    assert isinstance(quality, dict) and quality["trustworthy"] is True, quality
+    roots = summary["identified_roots"]
+    assert isinstance(roots, list) and roots[0]["real"] == identified["real"]
+    assert roots[0]["theory_match"] == pytest.approx({"real": root.real, "imag": root.imag})
+    assert roots[0]["relative_error"] < 0.02
+    free = summary["free_oscillation"]
+    assert isinstance(free, dict)
     if root.real > 0:
         assert summary["regime"] == "growing" and summary["steady_amplitude"] is None
         assert summary["growth_rate"] == pytest.approx(root.real, rel=0.02)
+        # the Hopf mode: next to the forcing (0.833 and 0.796 cycles/unit), from the identified root
+        assert free["state"] == "growing" and summary["hopf_frequency_source"] == "identified root"
+        assert summary["hopf_frequency"] == pytest.approx(root.imag / (2 * math.pi), rel=0.02)
     else:
         assert summary["regime"] == "periodic"
         assert summary["steady_amplitude"] == pytest.approx(amplitude, rel=0.01)
+        assert free["state"] == "decaying" and summary["hopf_frequency"] is None
