@@ -8,6 +8,7 @@ only) and checks the report against rtds_core computed here. The full report is 
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 from pathlib import Path
 
@@ -43,6 +44,11 @@ def test_section5_growth_claims_and_the_tip_mass_variant(tmp_path: Path, ros_dom
     assert rows["S5-2"]["verdict"] == "partly reproduced"
     assert rows["S5-3"]["verdict"] == "partly reproduced" and "slower" in rows["S5-3"]["why"]
     assert f"{root9.real:.4g}" in rows["S5-2"]["theory"]
+    # the Hopf mode at 0.9 next to the forcing: its frequency from the identified root, in the verdict's row
+    hopf9 = root9.imag / (2 * math.pi)
+    assert runs["s5_tau0.9"]["hopf_frequency"] == pytest.approx(hopf9, rel=0.02)
+    assert runs["s5_tau0.9"]["hopf_frequency_source"] == "identified root"
+    assert "(from the identified root;" in rows["S5-2"]["graph"]
     assert rows["V-1"]["verdict"] == "not reproduced"
     report = (out / "REPRODUCTION.md").read_text()
     assert "| S5-2 |" in report and "| V-1 |" in report and "## Graph runs" in report

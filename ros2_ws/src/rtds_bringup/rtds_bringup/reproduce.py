@@ -131,16 +131,21 @@ def claim_s5_unstable(r: Reproduction) -> None:
     run12 = r.graph("s5_tau1.2", "paper_section5", 1.2, 40.0)
     root9, root12 = _rightmost(loop, 0.9), _rightmost(loop, 1.2)
     first = crossings(loop, 3.0)[0]
-    identified9 = complex(run9["identified_root"]["real"], run9["identified_root"]["imag"])
+    first9 = run9["identified_root"]
+    identified9 = complex(first9["real"], first9["imag"]) if first9 is not None else None
+    hopf9 = run9["hopf_frequency"]
     r.add("S5-2", "5, fig. 5", "tau = 0.9: the steady state has lost stability; the solution develops into a "
           "(bounded) quasi-periodic orbit", "quasi-periodic orbit (figure)",
-          f"{run9['regime']}: growth {_fmt(run9['growth_rate'])} /unit; identified root {_fmt(identified9)} "
-          f"(free oscillation {identified9.imag / (2 * math.pi):.4g} cycles/unit next to the forcing "
-          f"{_fmt(run9['forcing_frequency'])}: too close for the spectrum window to separate)",
+          f"{run9['regime']}: growth {_fmt(run9['growth_rate'])} /unit; Hopf frequency {_fmt(hopf9)} cycles/unit "
+          f"(from the {run9['hopf_frequency_source'] or 'none'}; next to the forcing "
+          f"{_fmt(run9['forcing_frequency'])}: too close for the spectrum window to separate, the root fit does); "
+          + (f"identified root {_fmt(identified9)}" if identified9 is not None else
+             f"identified roots not trustworthy ({run9['fit_quality']['reason']})"),
           f"unstable since tau = {first.delay:.4f} (first crossing, n = 0 branch); rightmost root {_fmt(root9)} "
           f"(Hopf {root9.imag / (2 * math.pi):.4g} cycles/unit)",
-          PARTLY if run9["regime"] == "growing" and root9.real > 0 and abs(identified9 / root9 - 1) < 0.02
-          else NOT_REPRODUCED,
+          PARTLY if run9["regime"] == "growing" and root9.real > 0 and identified9 is not None
+          and abs(identified9 / root9 - 1) < 0.02 and hopf9 is not None
+          and abs(hopf9 / (root9.imag / (2 * math.pi)) - 1) < 0.02 else NOT_REPRODUCED,
           "Loss of stability and the second (Hopf) frequency are reproduced, but eq. (2.6) is linear: past the "
           f"boundary its solution grows like exp({root9.real:.3f} t) and cannot settle on a bounded "
           "quasi-periodic orbit. A bounded orbit needs a nonlinearity on the rig side: with beam_node's optional "
@@ -263,9 +268,12 @@ def claim_s6_transition(r: Reproduction) -> None:
           "so c = v - mu* kappa^2 nearly vanishes and the delayed force cannot destabilise the loop. See the "
           "labelled variant V-1 for an unstated tip mass.", runs[0.072]["figures"] + runs[0.112]["figures"])
     hopf = runs[0.072]["hopf_frequency"]
+    free = runs[0.072]["free_oscillation"]
+    free_text = "no free oscillation identified" if free is None else (
+        f"{free['state']} free oscillation {_fmt(free['frequency'])} Hz (rate {_fmt(free['growth_rate'])} /s)")
     r.add("S6-3", "6, fig. 12b", "at 72 ms a second spectral peak at 4.59 Hz (analytical 4.65 Hz), the Hopf "
           "frequency, next to the 2 Hz forcing", "4.59 Hz (analytical 4.65 Hz)",
-          f"Hopf peak {_fmt(hopf)} Hz (free motion decays); peaks "
+          f"Hopf frequency {_fmt(hopf)} Hz; {free_text}; peaks "
           + ", ".join(f"{p['frequency']:.3g}" for p in runs[0.072]["peaks"][:3]) + " Hz",
           f"no Hopf frequency (no crossing); the rightmost (decaying) root oscillates at "
           f"{roots[0.072].imag / (2 * math.pi):.4g} Hz", NOT_REPRODUCED,
