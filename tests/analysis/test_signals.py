@@ -181,6 +181,28 @@ def test_a_decaying_transient_in_noise_is_not_quasi_periodic() -> None:
     assert free.frequency == pytest.approx(4.2, rel=1e-3) and free.growth_rate == pytest.approx(-0.3, rel=0.02)
 
 
+@pytest.mark.parametrize(("rate", "frequency", "noise", "state"), [(-0.3, 4.2, 0.05, "decaying"),
+                                                                   (0.0, 4.59, 0.3, "sustained")])
+def test_without_a_trustworthy_fit_the_spectral_peak_decides_narrow_band(rate: float, frequency: float,
+                                                                         noise: float, state: str) -> None:
+    """Noise too strong for the root fit (or a quasi-periodic orbit with many combination tones): the free
+    oscillation at the non-harmonic peak, its rate from its amplitude there in the two halves of the window."""
+    rng = np.random.default_rng(11)
+    t = np.arange(10000) / FS
+    x = (np.sin(2 * np.pi * 2.0 * t) + 0.3 * np.exp(rate * t) * np.sin(2 * np.pi * frequency * t)
+         + noise * rng.standard_normal(t.size))
+    summary = spectral_summary(t, x, FS, 2.0)
+    assert summary["root_fit"] is not None and not summary["root_fit"].trustworthy
+    free = summary["free_oscillation"]
+    assert free is not None and free.source == "spectrum" and free.state == state
+    assert free.frequency == pytest.approx(frequency, abs=0.01) and free.growth_rate == pytest.approx(rate, abs=0.02)
+    if state == "decaying":
+        assert summary["regime"] == "periodic" and summary["hopf"] is None
+    else:
+        assert summary["regime"] == "quasi-periodic" and summary["hopf_source"] == "spectrum"
+        assert summary["hopf"].frequency == pytest.approx(frequency, abs=0.01)
+
+
 def test_the_hopf_frequency_next_to_the_forcing_comes_from_the_identified_root() -> None:
     """Section 5 at delay 0.9: the growing Hopf mode 0.5248 + 5.2339i (0.833 cycles/unit) next to the
     forcing 0.796 in a 7.5-unit window (bins of 0.133): one spectral peak; the root fit separates them."""

@@ -595,7 +595,7 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
         "hopf_frequency_source": window["hopf_source"],
         "free_oscillation": None if free is None else {
             "frequency": free.frequency, "growth_rate": free.growth_rate, "amplitude": free.amplitude,
-            "state": free.state},
+            "state": free.state, "source": free.source},
         "growth_rate": growth,
         "free_growth_rate": free_growth,
         "steady_amplitude": steady,

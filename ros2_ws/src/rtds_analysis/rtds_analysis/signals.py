@@ -310,15 +310,17 @@ def match_roots(identified: list[complex], theory: list[complex]) -> list[tuple[
 
 @dataclass(frozen=True)
 class FreeOscillation:
-    """The strongest free oscillation of a response (the strongest oscillating root of a trustworthy
-    RootFit): frequency (cycles per time unit), growth rate (its root's real
-    part, 1/time unit), amplitude (IdentifiedRoot.amplitude) and state over a window of duration T:
-    'growing' (grows by more than 20 %), 'sustained' (does not halve) or 'decaying' (halves or less)."""
+    """The strongest free oscillation of a response: frequency (cycles per time unit), growth rate (1/time
+    unit), amplitude (signal unit) and state over a window of duration T: 'growing' (grows by more than
+    20 %), 'sustained' (does not halve) or 'decaying' (halves or less); ``source``: 'identified root' (the
+    strongest oscillating root of a trustworthy RootFit, ``free_oscillation``) or 'spectrum' (a non-harmonic
+    peak, ``spectral_free_oscillation``)."""
 
     frequency: float
     growth_rate: float
     amplitude: float
     state: str
+    source: str
 
 
 def oscillation_state(growth_rate: float, duration: float) -> str:
@@ -337,8 +339,23 @@ def free_oscillation(fit: RootFit | None, duration: float) -> FreeOscillation | 
         frequency = candidate.root.imag / (2.0 * math.pi)
         if frequency > 0.0:
             return FreeOscillation(frequency, candidate.root.real, candidate.amplitude,
-                                   oscillation_state(candidate.root.real, duration))
+                                   oscillation_state(candidate.root.real, duration), "identified root")
     return None
+
+
+def spectral_free_oscillation(t: FloatArray, x: FloatArray, forcing_frequency: float, peak: Peak
+                              ) -> FreeOscillation:
+    """The free oscillation at a non-harmonic spectral ``peak`` when no trustworthy root fit is at hand (e.g. a
+    bounded quasi-periodic orbit with many combination tones): its growth rate from its amplitude at the
+    peak's frequency (least-squares sinusoid) in the first and the second half of the free response,
+    2 ln(A_2 / A_1) / T. Narrow-band: broadband noise, which does not decay, does not hold it up."""
+    free = free_response(t, x, forcing_frequency)
+    half = t.size // 2
+    early = forced_component(t[:half], free[:half], peak.frequency)[0]
+    late = forced_component(t[half:], free[half:], peak.frequency)[0]
+    duration = float(t[-1] - t[0])
+    rate = 2.0 * math.log(max(late, 1e-300) / max(early, 1e-300)) / duration
+    return FreeOscillation(peak.frequency, rate, peak.amplitude, oscillation_state(rate, duration), "spectrum")
 
 
 #: a free oscillation makes the regime quasi-periodic (or names the Hopf frequency) only when its amplitude is
@@ -362,11 +379,12 @@ def spectral_summary(t: FloatArray, x: FloatArray, rate: float, forcing: float |
 
     spectrum and peaks; forcing (the strongest peak when not given); envelope growth; the roots of the free
     response (``identify_roots`` over ``fit_window`` = (t, x), default the window itself) and the strongest
-    free oscillation; the regime (``classify_regime``); the Hopf frequency: that of a growing or sustained
-    free oscillation when the regime is 'growing' or 'quasi-periodic', from the spectrum's non-harmonic peak
-    where it resolves it (within 2 bins) and from the identified root where it does not (a free oscillation
-    next to the forcing), None for a decaying one (or, in a growing regime without a trustworthy fit, the
-    non-harmonic peak); the steady forced amplitude (None when growing).
+    free oscillation (``free_oscillation``; without a trustworthy fit, ``spectral_free_oscillation`` at the
+    strongest non-harmonic peak); the regime (``classify_regime``); the Hopf frequency: that of a growing or
+    sustained free oscillation when the regime is 'growing' or 'quasi-periodic', from the spectrum's
+    non-harmonic peak where it resolves it (within 2 bins) and from the identified root where it does not (a
+    free oscillation next to the forcing), None for a decaying one; the steady forced amplitude (None when
+    growing).
     AnalysisError when the window cannot resolve the forcing frequency."""
     frequencies, amplitudes = amplitude_spectrum(x, rate, window)
     resolution = float(frequencies[1])
@@ -392,6 +410,8 @@ def spectral_summary(t: FloatArray, x: FloatArray, rate: float, forcing: float |
     except AnalysisError:
         fit = None  # too short for a root fit
     free = free_oscillation(fit, duration)
+    if free is None and spectral is not None and forcing is not None:
+        free = spectral_free_oscillation(t, x, forcing, spectral)
     strongest = peaks[0].amplitude if peaks else 0.0
     significant = free if free is not None and free.amplitude >= FREE_OSCILLATION_MIN_FRACTION * strongest else None
     regime = classify_regime(growth, duration, significant)
@@ -402,8 +422,6 @@ def spectral_summary(t: FloatArray, x: FloatArray, rate: float, forcing: float |
             hopf, source = spectral, "spectrum"
         else:
             hopf, source = Peak(significant.frequency, significant.amplitude), "identified root"
-    elif regime == "growing" and free is None and spectral is not None:
-        hopf, source = spectral, "spectrum"
     steady = forced_component(t, x, forcing)[0] if (forcing is not None and regime != "growing") else None
     return {"frequencies": frequencies, "amplitudes": amplitudes, "peaks_list": peaks, "forcing_frequency": forcing,
             "hopf": hopf, "hopf_source": source, "growth_rate": growth, "root_fit": fit, "free_oscillation": free,
