@@ -29,13 +29,13 @@ stamps) and ``interface_command`` (the MSD's commanded displacement, for the del
   the tip and of the force, the forcing frequency, the envelope growth rate, the regime, the strongest free
   oscillation of the window (``free_oscillation.frequency``, ``.growth_rate``, ``.state``: growing,
   sustained or decaying; from the roots identified in the tip's free response, ``root_fit`` says whether
-  that fit is trustworthy), the Hopf frequency (that of a growing or sustained free oscillation, "none" for
-  a decaying one; ``hopf_frequency_source``: the spectrum, or the identified root where the spectrum cannot
-  separate it from the forcing), the loop delay measured from the stamps (the delay the
-  transfer applied, time_from_start of point 0, plus the median lateness of the force messages when the
-  middleware here received them: an upper bound of the actuator's lag by one hop), and the theory from
-  rtds_core at that delay (rightmost root real part 1/time unit and imaginary part rad/time unit, stable
-  or not, forced amplitude).
+  that fit is trustworthy, else from the strongest non-harmonic peak), the Hopf frequency (that of a growing
+  or sustained free oscillation, "none" for a decaying one; ``hopf_frequency_source``: the spectrum, or the
+  identified root where the spectrum cannot separate it from the forcing), the loop delay measured from the
+  stamps (the delay the transfer applied, time_from_start of point 0, plus the median lateness of the force
+  messages when the middleware here received them: an upper bound of the actuator's lag by one hop), and
+  the theory from rtds_core at that delay (rightmost root real part 1/time unit and imaginary part
+  rad/time unit, stable or not, forced amplitude).
 
 The analysis is rtds_analysis.signals.spectral_summary, the same as rtds_analyze's, on the longest stretch of
 the window without a missed sample (``window_samples``: its length; the analysis takes samples as uniform).
@@ -61,7 +61,14 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_analysis.analyze import forcing_frequency, theory
-from rtds_analysis.signals import AnalysisError, delay_estimate, spectral_summary, tracking_criteria
+from rtds_analysis.signals import (
+    AnalysisError,
+    amplitude_spectrum,
+    delay_estimate,
+    spectral_peaks,
+    spectral_summary,
+    tracking_criteria,
+)
 from rtds_common.experiment import declare_experiment
 from rtds_common.loop_node import ABORT_FRAME_ID
 from rtds_common.qos import SENSOR_QOS
@@ -273,14 +280,10 @@ class AnalysisNode(Node):
             values[f"tip_peak_{i}.frequency"] = peak.frequency
             values[f"tip_peak_{i}.amplitude"] = peak.amplitude
         force = self._series(self.force)
-        if force is not None:
-            try:
-                force_summary = spectral_summary(force[0], force[1], rate, self.forcing)
-                for i, peak in enumerate(force_summary["peaks_list"][:3]):
-                    values[f"force_peak_{i}.frequency"] = peak.frequency
-                    values[f"force_peak_{i}.amplitude"] = peak.amplitude
-            except AnalysisError:
-                pass
+        if force is not None:  # its peaks only (the root fit of spectral_summary is for the tip)
+            for i, peak in enumerate(spectral_peaks(*amplitude_spectrum(force[1], rate))[:3]):
+                values[f"force_peak_{i}.frequency"] = peak.frequency
+                values[f"force_peak_{i}.amplitude"] = peak.amplitude
         hopf, free, fit = summary["hopf"], summary["free_oscillation"], summary["root_fit"]
         values.update({"forcing_frequency": summary["forcing_frequency"],
                        "hopf_frequency": hopf.frequency if hopf is not None else "none",

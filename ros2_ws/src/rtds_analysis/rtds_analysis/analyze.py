@@ -22,7 +22,8 @@ part rad/time unit):
   the strongest root's shift when the model order grows by 2, trusted <= 2 % of |s|; when not trustworthy
   ``identified_roots`` is null and ``reason`` says why); ``identified_root``: the first of them;
   ``free_oscillation``: the strongest oscillating root (frequency, growth rate, amplitude, state growing /
-  sustained / decaying over the spectrum window); the RTHS-benchmark tracking criteria J1 (ms), J2 (%),
+  sustained / decaying over the spectrum window; without a trustworthy fit the strongest non-harmonic peak,
+  ``source`` says which); the RTHS-benchmark tracking criteria J1 (ms), J2 (%),
   J3 (%) of measured against commanded;
 * loop delay: injected delay + the beam's median execution lag (from /diagnostics; J1 if absent), and the
   theory (rtds_core rightmost roots and exact forced amplitude) at that delay.
