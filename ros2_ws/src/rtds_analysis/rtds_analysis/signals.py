@@ -1,5 +1,7 @@
-"""Signal analysis of a run (no ROS): spectrum and peaks, Hopf frequency, envelope growth, regime, the
-identified dominant root (matrix pencil) and the RTHS-benchmark tracking criteria J1-J3.
+"""Signal analysis of a run (no ROS): spectrum and peaks, envelope growth, the roots of the free response
+(matrix pencil with model-order selection and a fit quality) and the free oscillation, regime, Hopf
+frequency (``spectral_summary``, shared by rtds_analyze and analysis_node), the RTHS-benchmark tracking
+criteria J1-J3 and a delay estimate that states its period ambiguity.
 
 Conventions: signals are 1-D float arrays sampled uniformly at ``sample_rate`` (samples per time unit: Hz
 for dimensional runs); frequencies are in cycles per time unit, growth rates and root real parts in 1/time
