@@ -12,8 +12,8 @@ import rclpy
 
 
 def wait_for_samples(node: Any, topic: str, count: int, timeout_s: float) -> int:
-    """Take ``topic`` (the loop QoS) until ``count`` messages carrying samples came (start probes and markers,
-    which carry none, do not count): the run is under way. Returns how many came; TimeoutError otherwise."""
+    """Take ``topic`` (the loop QoS) until ``count`` samples came (the points of its messages: start probes and
+    markers carry none): the run is under way. Returns how many came; TimeoutError otherwise."""
     from trajectory_msgs.msg import JointTrajectory
 
     from rtds_common.qos import LOOP_QOS
@@ -23,8 +23,7 @@ def wait_for_samples(node: Any, topic: str, count: int, timeout_s: float) -> int
     seen = [0]
 
     def on_message(data: bytes) -> None:
-        if decode_trajectory(data).size:
-            seen[0] += 1
+        seen[0] += decode_trajectory(data).size
 
     loop = LeanLoop(node)
     loop.subscribe_raw(JointTrajectory, topic, on_message, LOOP_QOS)

@@ -134,3 +134,15 @@ def test_a_refused_lifecycle_transition_gives_the_nodes_reason() -> None:
     assert outcome.stop_reason == ("lifecycle activate refused by transfer_node (transfer_node: activate refused: "
                                    "the emergency stop is latched)")
     assert "safety_reset" in (outcome.next_step or "")
+
+
+def test_a_failed_run_names_the_undeclared_observers() -> None:
+    recording = {"expected_samples": 10000, "missing_commands": 381, "missing_actuator_commands": 0,
+                 "missing_forces": 0, "complete": False}
+    summary = _summary(ok=False, recording=recording)
+    summary["nodes"]["transfer_node"]["extra_readers"] = "/actuator_command (3 readers for 2: /beam_node, /plotter, /x)"
+    outcome = run_outcome(summary)
+    assert outcome.stop_reason is not None and outcome.stop_reason.endswith(
+        "(observers beyond the declared ones: transfer_node: /actuator_command (3 readers for 2: /beam_node, "
+        "/plotter, /x))")
+    assert run_outcome(_summary(nodes={**summary["nodes"]})).ok  # a complete run stays ok with them

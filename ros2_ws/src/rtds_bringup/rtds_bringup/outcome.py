@@ -85,7 +85,12 @@ def run_outcome(summary: dict[str, Any], samples_planned: int | None = None) -> 
         with contextlib.suppress(KeyError, ValueError):
             done = min(samples, int(transfer["safety.trip_sample"]))
 
+    crowded = "; ".join(f"{name}: {status['extra_readers']}" for name, status in nodes.items()
+                        if status.get("extra_readers"))
+
     def result(reason: str | None, next_step: str | None) -> Outcome:
+        if reason is not None and crowded:  # a full-rate observer may have cost the run its margin
+            reason += f" (observers beyond the declared ones: {crowded})"
         return Outcome(reason is None and bool(summary.get("ok")), reason, next_step, done, planned)
 
     def log_of(name: str) -> str:

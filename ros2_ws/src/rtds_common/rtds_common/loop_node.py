@@ -178,6 +178,7 @@ class LoopNode(LifecycleNode):
         self.probe_forward: Any = None  # publisher that start probes are forwarded to (transfer, beam)
         self.probes_returned: dict[int, int] = {}  # probe number -> arrival time (ns, monotonic)
         self.output_acknowledged = False  # forwarding nodes: every reader of probe_forward acknowledged
+        self.extra_readers = ""  # outputs with readers beyond the loop's and the observers (wait_for_peers)
         watchdog = float(self.options["watchdog_timeout_s"])
         #: realtime: the watchdog in ns (stepped runs have no time base: idle_timeout_s watches them)
         self.watchdog_ns = round((watchdog if watchdog > 0.0 else WATCHDOG_SAMPLES * self.setup.sample_period) * NS)
@@ -550,6 +551,12 @@ class LoopNode(LifecycleNode):
             self.get_logger().error(self.failure)
         else:
             self.get_logger().info("peers matched")
+            self.extra_readers = self._extra_readers(needs)
+            if self.extra_readers:
+                self.get_logger().warning(
+                    f"more readers than the loop and its observers on {self.extra_readers}: a full-rate observer of "
+                    "a loop topic takes CPU and DDS delivery from the test; watch analysis_node's outputs or the "
+                    "bag instead, or count it in -p observers:=N")
             crowded = self.loop.pin_writers(self.on_new_writer)  # from now on each input obeys these writers only
             if crowded:
                 topic, who = next(iter(crowded.items()))
@@ -564,6 +571,18 @@ class LoopNode(LifecycleNode):
                     self.get_logger().error(self.failure)
         # The other ends may still be matching: the start handshake (probes, see module doc) settles it.
         return ok
+
+    def _extra_readers(self, needs: Sequence[tuple[Any, int]]) -> str:
+        """The outputs with more readers than they wait for (the loop's and the declared observers), with the
+        readers' nodes: "" when there are none."""
+        extra = []
+        for publisher, need in needs:
+            count = int(publisher.get_subscription_count())
+            if count > need:
+                names = sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                               for info in self.get_subscriptions_info_by_topic(publisher.topic_name))
+                extra.append(f"{publisher.topic_name} ({count} readers for {need}: {', '.join(names)})")
+        return "; ".join(extra)
 
     def on_new_writer(self, topic: str, who: str) -> None:
         """Another writer matched a loop input during the run (LeanLoop.pin_writers): the input's messages are
@@ -583,6 +602,8 @@ class LoopNode(LifecycleNode):
         intruders = self.loop.refused_writers() if hasattr(self, "loop") else []
         if intruders:  # named now: a writer's node name may have come after the writer was refused
             values = {**values, "intruders": "; ".join(intruders)}
+        if getattr(self, "extra_readers", ""):
+            values = {**values, "extra_readers": self.extra_readers}
         values = {**values, "run": self.runs,
                   **{f"rejected.{reason}": count for reason, count in sorted(self.rejected_reasons.items())}}
         self.diagnostics.publish(level, message, values)
