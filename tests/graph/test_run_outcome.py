@@ -140,9 +140,8 @@ def test_a_failed_run_names_the_undeclared_observers() -> None:
     recording = {"expected_samples": 10000, "missing_commands": 381, "missing_actuator_commands": 0,
                  "missing_forces": 0, "complete": False}
     summary = _summary(ok=False, recording=recording)
-    summary["nodes"]["transfer_node"]["extra_readers"] = "/actuator_command (3 readers for 2: /beam_node, /plotter, /x)"
+    summary["nodes"]["transfer_node"]["extra_readers"] = "/actuator_command (2 observers for 1: /plotter, /x)"
     outcome = run_outcome(summary)
     assert outcome.stop_reason is not None and outcome.stop_reason.endswith(
-        "(observers beyond the declared ones: transfer_node: /actuator_command (3 readers for 2: /beam_node, "
-        "/plotter, /x))")
+        "(observers beyond the declared ones: transfer_node: /actuator_command (2 observers for 1: /plotter, /x))")
     assert run_outcome(_summary(nodes={**summary["nodes"]})).ok  # a complete run stays ok with them

@@ -179,6 +179,7 @@ class LoopNode(LifecycleNode):
         self.probes_returned: dict[int, int] = {}  # probe number -> arrival time (ns, monotonic)
         self.output_acknowledged = False  # forwarding nodes: every reader of probe_forward acknowledged
         self.extra_readers = ""  # outputs with readers beyond the loop's and the observers (wait_for_peers)
+        self.reader_allowances: list[tuple[Any, int]] = []  # (output, observers it waits for), set by wait_for_peers
         watchdog = float(self.options["watchdog_timeout_s"])
         #: realtime: the watchdog in ns (stepped runs have no time base: idle_timeout_s watches them)
         self.watchdog_ns = round((watchdog if watchdog > 0.0 else WATCHDOG_SAMPLES * self.setup.sample_period) * NS)
@@ -551,12 +552,10 @@ class LoopNode(LifecycleNode):
             self.get_logger().error(self.failure)
         else:
             self.get_logger().info("peers matched")
-            self.extra_readers = self._extra_readers(needs)
-            if self.extra_readers:
-                self.get_logger().warning(
-                    f"more readers than the loop and its observers on {self.extra_readers}: a full-rate observer of "
-                    "a loop topic takes CPU and DDS delivery from the test; watch analysis_node's outputs or the "
-                    "bag instead, or count it in -p observers:=N")
+            self.reader_allowances = [(publisher, max(minimum, loop_readers + observers) - loop_readers)
+                                      for publisher, loop_readers in outputs]
+            self.reader_allowances += [(sensor, sensor_observers) for sensor in sensors]
+            self._note_extra_readers("before the run")
             crowded = self.loop.pin_writers(self.on_new_writer)  # from now on each input obeys these writers only
             if crowded:
                 topic, who = next(iter(crowded.items()))
@@ -572,16 +571,34 @@ class LoopNode(LifecycleNode):
         # The other ends may still be matching: the start handshake (probes, see module doc) settles it.
         return ok
 
-    def _extra_readers(self, needs: Sequence[tuple[Any, int]]) -> str:
-        """The outputs with more readers than they wait for (the loop's and the declared observers), with the
-        readers' nodes: "" when there are none."""
+    def _note_extra_readers(self, when: str) -> None:
+        """Keep (``extra_readers``, for the final status) the undeclared readers of the outputs: before the run,
+        and again at its end (one may have joined, and the graph names late-announced nodes by then); logged the
+        first time they are found."""
+        if not self.reader_allowances:
+            return
+        found = self._extra_readers(self.reader_allowances)
+        if not found:
+            return
+        first, self.extra_readers = not self.extra_readers, found
+        if first:
+            self.get_logger().warning(
+                f"more readers than the loop and its observers on {self.extra_readers} ({when}): a full-rate observer "
+                "of a loop topic takes CPU and DDS delivery from the test; watch analysis_node's outputs or the bag "
+                "instead, or count it in -p observers:=N")
+
+    def _extra_readers(self, allowances: Sequence[tuple[Any, int]]) -> str:
+        """The outputs read by more processes besides the loop nodes than the observers they wait for, with those
+        readers' nodes: "" when there are none. (Which loop nodes read an output can depend on a peer's own
+        parameters, e.g. the transfer node's force check, so loop nodes are told apart by name.)"""
         extra = []
-        for publisher, need in needs:
-            count = int(publisher.get_subscription_count())
-            if count > need:
-                names = sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-                               for info in self.get_subscriptions_info_by_topic(publisher.topic_name))
-                extra.append(f"{publisher.topic_name} ({count} readers for {need}: {', '.join(names)})")
+        for publisher, allowance in allowances:
+            # a reader whose node has not announced itself yet is neither: it is not counted
+            others = sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                            for info in self.get_subscriptions_info_by_topic(publisher.topic_name)
+                            if info.node_name not in LOOP_NODE_NAMES and not info.node_name.startswith("_NODE_NAME_"))
+            if len(others) > allowance:
+                extra.append(f"{publisher.topic_name} ({len(others)} observers for {allowance}: {', '.join(others)})")
         return "; ".join(extra)
 
     def on_new_writer(self, topic: str, who: str) -> None:
@@ -602,8 +619,10 @@ class LoopNode(LifecycleNode):
         intruders = self.loop.refused_writers() if hasattr(self, "loop") else []
         if intruders:  # named now: a writer's node name may have come after the writer was refused
             values = {**values, "intruders": "; ".join(intruders)}
-        if getattr(self, "extra_readers", ""):
-            values = {**values, "extra_readers": self.extra_readers}
+        if hasattr(self, "reader_allowances"):
+            self._note_extra_readers("during the run")  # one that joined after the start
+            if self.extra_readers:
+                values = {**values, "extra_readers": self.extra_readers}
         values = {**values, "run": self.runs,
                   **{f"rejected.{reason}": count for reason, count in sorted(self.rejected_reasons.items())}}
         self.diagnostics.publish(level, message, values)
@@ -613,6 +632,10 @@ class LoopNode(LifecycleNode):
         if hasattr(self, "loop"):
             self.loop.close()
         self.service_loop.close()
+
+
+#: the loop's own nodes (their readers are the loop's, whatever their parameters)
+LOOP_NODE_NAMES = frozenset({"msd_node", "transfer_node", "beam_node"})
 
 
 def percentiles(values: Sequence[float] | np.ndarray, scale: float = 1.0) -> dict[str, float]:
