@@ -272,8 +272,13 @@ def _units(problem: Problem) -> dict[str, str]:
     return {"delay": "s", "real": "1/s", "imag": "rad/s", "frequency_hz": "Hz"}
 
 
+def _run_name(args: argparse.Namespace) -> str:
+    """The run a figure's title names: the parameter file's stem (the preset), else the options' equation."""
+    return Path(args.params).stem if args.params else "eq. (2.6) from options"
+
+
 def _cmd_chart(args: argparse.Namespace) -> dict[str, Any]:
-    from rtds_core.plots import plot_stability_chart
+    from rtds_core.plots import plot_stability_chart, plot_units, run_title
 
     problem = _problem(args)
     d0, d1, nd = args.delay_range
@@ -286,17 +291,20 @@ def _cmd_chart(args: argparse.Namespace) -> dict[str, Any]:
     v_ratio = problem.equation.v / problem.equation.mu_star if problem.equation.mu_star > 0 else BETA_1_POW4
     if _transfer_dynamics(args) is None:
         stable = stability_chart(problem.equation.zeta, problem.equation.kappa, delays, mus, v_ratio).stable
-        title = f"Stability chart, zeta={problem.equation.zeta:g}, kappa={problem.equation.kappa:g} (shaded: stable)"
+        subject = f"Stability chart, zeta = {problem.equation.zeta:g}, kappa = {problem.equation.kappa:g}"
     else:
         stable = _compensated_chart(problem, args, delays, mus, v_ratio)
-        title = (f"Compensated stability chart (order {args.compensation_order}), zeta={problem.equation.zeta:g}, "
-                 f"kappa={problem.equation.kappa:g} (shaded: stable)")
+        subject = (f"Compensated stability chart (order {args.compensation_order}), "
+                   f"zeta = {problem.equation.zeta:g}, kappa = {problem.equation.kappa:g}")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     unit = "s" if problem.time_unit_s is not None else "equation time unit"
+    units = plot_units(problem.time_unit_s is not None)
+    title = run_title(subject, _run_name(args), problem.delay_out(problem.equation.delay) if args.params else None,
+                      units, "theory")
     png = plot_stability_chart(
         delays_out, mus, stable, out / "stability_chart.png", title,
-        delay_label=f"delay ({unit})",
+        delay_label=f"delay tau ({units.time})",
         marker=(problem.delay_out(problem.equation.delay), problem.equation.mu_star) if args.params else None,
     )
     # Boundaries: for each mu*, the delay intervals where the loop is stable.
@@ -342,7 +350,8 @@ def _compensated_chart(problem: Problem, args: argparse.Namespace, delays: np.nd
 
 
 def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
-    from rtds_core.plots import plot_amplitude_response
+    from rtds_core.parameters import TIP_VALUE_1
+    from rtds_core.plots import plot_amplitude_response, plot_units, run_title
 
     problem = _problem(args)
     loop = problem.loop
@@ -355,6 +364,8 @@ def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
     omega = omega_out / problem.rate_out(1.0)
     delays_out = args.delays if args.delays else [problem.delay_out(problem.equation.delay)]
     alpha = problem.equation.alpha_star if args.alpha_star is None else args.alpha_star
+    units = plot_units(problem.time_unit_s is not None)
+    length = TIP_VALUE_1 * units.length_per_unit if units.si else 1.0  # plotted: the tip u = u_1(1) q in mm
     curves = []
     series = []
     for delay_out in delays_out:
@@ -362,17 +373,21 @@ def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
         stable = rightmost_roots(loop, delay, 1).unstable_count == 0
         exact = exact_steady_response(loop, alpha, omega, delay).amplitude
         ms = multiple_scales_response(loop, alpha, omega, delay).amplitude
-        tag = f"tau={delay_out:g}" + ("" if stable else " (UNSTABLE: no steady state)")
-        curves.append((f"exact, {tag}", exact, "-"))
-        curves.append((f"multiple scales, {tag}", ms, "--"))
+        tag = f"delay {delay_out:g} {units.time}" + ("" if stable else " (UNSTABLE: no steady state)")
+        curves.append((f"exact, {tag}", length * exact, "-"))
+        curves.append((f"multiple scales, {tag}", length * ms, "--"))
         series.append({"delay": delay_out, "stable": stable, "exact_amplitude": exact.tolist(),
                        "multiple_scales_amplitude": ms.tolist()})
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    x_label = "forcing frequency (rad/s)" if problem.time_unit_s else "forcing frequency omega"
-    png = plot_amplitude_response(omega_out, curves, out / "amplitude_response.png",
-                                  "Amplitude response of q (exact linear vs corrected multiple scales)", x_label,
-                                  "amplitude of q")
+    x_label = (f"forcing frequency ({units.frequency})" if units.si
+               else f"forcing angular frequency omega ({units.angular_frequency})")
+    name = f"u ({units.length})" if units.si else f"q ({units.length})"
+    png = plot_amplitude_response(omega_out / (2 * math.pi) if units.si else omega_out, curves,
+                                  out / "amplitude_response.png",
+                                  run_title(f"Amplitude response of {name.split()[0]} (exact linear vs corrected "
+                                            "multiple scales)", _run_name(args), None, units, "theory"),
+                                  x_label, f"amplitude of {name}")
     result = {"png": str(png), "angular_frequency": omega_out.tolist(), "series": series,
               "amplitude_unit": "m (modal coordinate q; tip = u_1(1) q)" if problem.time_unit_s else "q units"}
     (out / "amplitude_response.json").write_text(json.dumps(result))
@@ -388,7 +403,8 @@ def _cmd_report(args: argparse.Namespace) -> dict[str, Any]:
     if args.max_delay is not None and args.max_delay <= 0:
         raise UsageError("--max-delay must be > 0")
     summary: dict[str, Any] = write_stability_report(
-        problem.equation, problem.time_unit_s, args.out, source=str(args.params), delays=args.delays,
+        problem.equation, problem.time_unit_s, args.out, source=str(args.params) if args.params else "",
+        delays=args.delays,
         max_delay=args.max_delay)
     return summary
 

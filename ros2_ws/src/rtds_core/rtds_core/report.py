@@ -19,13 +19,16 @@ import numpy.typing as npt
 
 from rtds_core.characteristic import BETA_1_POW4, MultiModeLoop, SingleModeLoop, msd_polynomial
 from rtds_core.dde import simulate_neutral_dde
-from rtds_core.parameters import EquationParameters
+from rtds_core.parameters import TIP_VALUE_1, EquationParameters
 from rtds_core.plots import (
+    format_delay,
     plot_amplitude_response,
     plot_rightmost_real_part,
     plot_root_map,
     plot_stability_chart,
     plot_time_series_and_phase,
+    plot_units,
+    run_title,
 )
 from rtds_core.response import exact_steady_response, exact_steady_state, multiple_scales_response
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
@@ -66,7 +69,13 @@ def write_stability_report(
     """
     out.mkdir(parents=True, exist_ok=True)
     scale = 1.0 if time_unit_s is None else time_unit_s  # seconds per equation time unit
-    t_unit = "s" if time_unit_s is not None else "time units"
+    units = plot_units(time_unit_s is not None)
+    t_unit = units.time
+    # the figures' displacement: the interface (tip) displacement u = u_1(1) q for the SI rig, q otherwise
+    length = TIP_VALUE_1 * units.length_per_unit if units.si else 1.0
+    displacement = f"u ({units.length})" if units.si else f"q ({units.length})"
+    run = Path(source).stem if source else "eq. (2.6)"
+    mode = "theory"
     loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
     preset_delay = equation.delay
     requested = [d / scale for d in delays] if delays else []
@@ -81,7 +90,7 @@ def write_stability_report(
     files = {
         "rightmost_real_part": plot_rightmost_real_part(
             sweep * scale, real_parts / scale, [c.delay * scale for c in found], out / "rightmost_real_part.png",
-            "Rightmost characteristic root against delay (dotted: crossings)", f"delay ({t_unit})"),
+            run_title("Rightmost characteristic root against delay", run, None, units, mode), units),
     }
     # Stability chart around the preset's mu*.
     mu_top = min(0.99, max(0.99, equation.mu_star * 1.5))
@@ -90,7 +99,8 @@ def write_stability_report(
     chart = stability_chart(equation.zeta, equation.kappa, chart_delays, np.linspace(0.0, mu_top, 500), v_ratio)
     files["stability_chart"] = plot_stability_chart(
         chart_delays * scale, chart.mu_star, chart.stable, out / "stability_chart.png",
-        f"Stable region (shaded), zeta={equation.zeta:.4g}, kappa={equation.kappa:.4g}", f"delay ({t_unit})",
+        run_title(f"Stable region, zeta = {equation.zeta:.4g}, kappa = {equation.kappa:.4g}", run,
+                  preset_delay * scale, units, mode), f"delay tau ({units.time})",
         marker=(preset_delay * scale, equation.mu_star))
 
     rows: list[dict[str, Any]] = []
@@ -130,11 +140,14 @@ def write_stability_report(
         delay_samples = max(1, round(delay / solution.step))
         name = f"time_series_delay_{delay * scale:.4g}".replace(".", "p")
         files[name] = plot_time_series_and_phase(
-            solution.time[show] * scale, solution.displacement[show], delay_samples, out / f"{name}.png",
-            f"Eq. (2.6) from rest, delay {delay * scale:.4g} {t_unit}: "
-            + ("stable, periodic" if stable else f"unstable, growth {rightmost.real / scale:.4g}/{t_unit}"),
-            "q(t)", f"t ({t_unit})")
-    files["root_map"] = plot_root_map(roots_for_map, out / "root_map.png", "Rightmost roots and neutral asymptotes")
+            solution.time[show] * scale, length * solution.displacement[show], delay_samples, out / f"{name}.png",
+            run_title("Eq. (2.6) from rest: " + ("stable, periodic" if stable else
+                                                 f"unstable, growth {rightmost.real / scale:.4g} {units.rate}"),
+                      run, delay * scale, units, mode),
+            displacement, f"t ({units.time})")
+    files["root_map"] = plot_root_map(roots_for_map, out / "root_map.png",
+                                      run_title("Rightmost roots and neutral asymptotes (dashed)", run, None, units,
+                                                mode), units)
 
     # Amplitude response at the preset delay (and the first-critical neighbourhood).
     omega = np.linspace(0.5 * equation.kappa, 1.5 * equation.kappa, 600)
@@ -142,14 +155,19 @@ def write_stability_report(
     for delay in analysis_delays:
         if rightmost_roots(loop, delay, 1).unstable_count:
             continue
-        curves.append((f"exact, delay {delay * scale:.4g}",
-                       exact_steady_response(loop, equation.alpha_star, omega, delay).amplitude, "-"))
-        curves.append((f"multiple scales, delay {delay * scale:.4g}",
-                       multiple_scales_response(loop, equation.alpha_star, omega, delay).amplitude, "--"))
+        tag = f"delay {format_delay(delay * scale, units)}"
+        curves.append((f"exact, {tag}",
+                       length * exact_steady_response(loop, equation.alpha_star, omega, delay).amplitude, "-"))
+        curves.append((f"multiple scales, {tag}",
+                       length * multiple_scales_response(loop, equation.alpha_star, omega, delay).amplitude, "--"))
     if curves:
+        frequency = omega / scale / (2 * math.pi) if units.si else omega
         files["amplitude_response"] = plot_amplitude_response(
-            omega / scale, curves, out / "amplitude_response.png", "Amplitude response of q",
-            "forcing angular frequency (rad/s)" if time_unit_s else "forcing frequency omega", "amplitude of q")
+            frequency, curves, out / "amplitude_response.png",
+            run_title(f"Amplitude response of {displacement.split()[0]} (stable delays)", run, None, units, mode),
+            f"forcing frequency ({units.frequency})" if units.si
+            else f"forcing angular frequency omega ({units.angular_frequency})",
+            f"amplitude of {displacement}")
 
     margin, margin_at = _minimum_modulus_margin(loop)
     multi = []
@@ -160,7 +178,8 @@ def write_stability_report(
                           "rightmost_root": {"real": mm.roots[0].real / scale, "imag": mm.roots[0].imag / scale}})
     summary: dict[str, Any] = {
         "source": source,
-        "units": {"delay": t_unit, "rates": f"1/{t_unit}", "angular_frequency": f"rad/{t_unit}"},
+        "units": {"delay": t_unit, "rates": units.rate, "angular_frequency": units.angular_frequency,
+                  "steady_amplitude": "m (modal coordinate q; tip = u_1(1) q)" if units.si else "equation units"},
         "equation": {"zeta": equation.zeta, "kappa": equation.kappa, "mu_star": equation.mu_star, "v": equation.v,
                      "alpha_star": equation.alpha_star, "omega": equation.omega, "delay": equation.delay},
         "crossings": [{"delay": c.delay * scale, "angular_frequency": c.angular_frequency / scale,
@@ -179,7 +198,8 @@ def write_stability_report(
 
 
 def _markdown(summary: dict[str, Any], files: dict[str, Path], out: Path) -> str:
-    unit = summary["units"]["delay"]
+    unit, rate, rad = summary["units"]["delay"], summary["units"]["rates"], summary["units"]["angular_frequency"]
+    amplitude_unit = summary["units"]["steady_amplitude"]
     eq = summary["equation"]
     lines = [
         "# rtds stability report",
@@ -192,17 +212,18 @@ def _markdown(summary: dict[str, Any], files: dict[str, Path], out: Path) -> str
         "",
     ]
     if summary["crossings"]:
-        lines += ["| delay | angular frequency | direction | branch n |", "|---|---|---|---|"]
+        lines += [f"| delay ({unit}) | angular frequency ({rad}) | direction | branch n |", "|---|---|---|---|"]
         lines += [f"| {c['delay']:.6g} | {c['angular_frequency']:.6g} | {c['direction']} | {c['branch']} |"
                   for c in summary["crossings"]]
     else:
         gap = summary["delay_independent_stability_margin"]
         lines.append(
             "No crossing of the imaginary axis exists: |P(i psi)| > |Z(i psi)| for every psi (smallest gap "
-            f"{gap['min_modulus_gap']:.4g} at psi = {gap['at_angular_frequency']:.5g} rad/{unit}), so the "
+            f"{gap['min_modulus_gap']:.4g} at psi = {gap['at_angular_frequency']:.5g} {rad}), so the "
             "single-mode loop is stable for every delay.")
     lines += ["", "## At the analysed delays (theory vs direct integration of eq. 2.6 from rest)", "",
-              "| delay | RHP roots | rightmost root | simulated growth | steady amplitude exact / MS / simulated |",
+              f"| delay ({unit}) | RHP roots | rightmost root ({rate}, {rad}) | simulated growth ({rate}) "
+              f"| steady amplitude exact / MS / simulated ({amplitude_unit}) |",
               "|---|---|---|---|---|"]
     for row in summary["delays"]:
         root = row["rightmost_root"]
@@ -213,7 +234,7 @@ def _markdown(summary: dict[str, Any], files: dict[str, Path], out: Path) -> str
                      f"| {growth} | {amplitude} |")
     if summary["multi_mode_at_preset_delay"]:
         lines += ["", "## Beam modes at the preset delay (undamped beam, eq. 2.4 in well-posed form)", "",
-                  "| modes | RHP roots | rightmost root |", "|---|---|---|"]
+                  f"| modes | RHP roots | rightmost root ({rate}, {rad}) |", "|---|---|---|"]
         for m in summary["multi_mode_at_preset_delay"]:
             r = m["rightmost_root"]
             lines.append(f"| {m['modes']} | {m['unstable_count']} | {r['real']:+.6g} {r['imag']:+.6g}i |")
