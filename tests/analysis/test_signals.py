@@ -28,6 +28,19 @@ def test_a_sinusoid_on_a_bin_shows_its_amplitude() -> None:
     assert f[i] == pytest.approx(2.0) and a[i] == pytest.approx(1.5, rel=1e-12)
 
 
+def test_a_zero_padded_spectrum_is_the_same_spectrum_sampled_more_densely() -> None:
+    t = np.arange(3000) / FS  # 3 s: 1/3 Hz bins, 2.5 Hz halfway between two
+    x = np.sin(2 * np.pi * 2.5 * t)
+    f, a = amplitude_spectrum(x, FS)
+    fp, ap = amplitude_spectrum(x, FS, padded_length=8 * x.size)
+    assert fp[1] == pytest.approx(f[1] / 8) and fp.size == 4 * x.size + 1
+    np.testing.assert_allclose(ap[::8], a, rtol=1e-9, atol=1e-15)  # every 8th padded bin is an original bin
+    # between the bins the padded spectrum finds the top of the peak (Hann scalloping loss 15 % on the bins)
+    assert ap.max() == pytest.approx(1.0, abs=2e-3) and a.max() < 0.9
+    with pytest.raises(ValueError, match="padded_length 10 is shorter than the signal"):
+        amplitude_spectrum(x, FS, padded_length=10)
+
+
 def test_peaks_between_bins_are_refined_and_the_hopf_peak_is_not_a_harmonic() -> None:
     t = np.arange(8000) / FS  # 0.125 Hz bins; 4.59 Hz falls between two
     x = 1.0 * np.sin(2 * np.pi * 2.0 * t) + 0.2 * np.sin(2 * np.pi * 4.0 * t) + 0.4 * np.sin(2 * np.pi * 4.59 * t + 1)

@@ -36,21 +36,27 @@ def _checked(x: npt.ArrayLike, name: str, minimum: int = 16) -> FloatArray:
     return data
 
 
-def amplitude_spectrum(x: npt.ArrayLike, sample_rate: float, window: str = "hann") -> tuple[FloatArray, FloatArray]:
-    """Single-sided amplitude spectrum: (frequencies, amplitudes), shapes (n//2+1,).
+def amplitude_spectrum(x: npt.ArrayLike, sample_rate: float, window: str = "hann",
+                       padded_length: int | None = None) -> tuple[FloatArray, FloatArray]:
+    """Single-sided amplitude spectrum: (frequencies, amplitudes), shapes (m//2+1,), m = ``padded_length``
+    (default: the signal's length n).
 
     The mean is removed and the window's coherent gain divided out, so a sinusoid of amplitude A on a bin
-    shows a peak of A."""
+    shows a peak of A. A ``padded_length`` above n zero-pads the windowed signal: the same spectrum sampled
+    m/n times more densely (a figure then draws a peak's main lobe, not a triangle); no finer resolution."""
     data = _checked(x, "signal")
+    size = data.size if padded_length is None else int(padded_length)
+    if size < data.size:
+        raise ValueError(f"padded_length {size} is shorter than the signal ({data.size} samples)")
     windowed = sps.get_window(window, data.size, fftbins=True)
     gain = float(windowed.sum())
     windowed *= data - data.mean()  # in place: one signal-sized temporary less (long runs)
-    spectrum = np.fft.rfft(windowed)
+    spectrum = np.fft.rfft(windowed, n=size)
     del windowed
     amplitudes = np.abs(spectrum)
     del spectrum
     amplitudes *= 2.0 / gain
-    return np.asarray(np.fft.rfftfreq(data.size, 1.0 / sample_rate), dtype=np.float64), amplitudes
+    return np.asarray(np.fft.rfftfreq(size, 1.0 / sample_rate), dtype=np.float64), amplitudes
 
 
 def spectral_peaks(frequencies: FloatArray, amplitudes: FloatArray, relative_threshold: float = 0.02,

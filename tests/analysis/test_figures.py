@@ -1,0 +1,47 @@
+"""rtds_analyze's figures are readable: units on every axis (s, mm, Hz for the SI rig), titles naming the
+bag, the loop delay and the mode, legends off the data, tick labels apart, spectrum peaks labelled with
+their unit and drawn with enough points across the main lobe (zero-padded)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from test_analyze import FORCING_HZ, synthetic_bag
+
+from rtds_analysis.analyze import main
+
+SECONDS = 12.0  # the spectrum window: the second half, 6 s (0.17 Hz bins)
+
+
+def test_analysis_figures_are_readable_and_name_the_run(tmp_path: Path, saved_figures: dict[str, Any],
+                                                        figure_check: Any) -> None:
+    synthetic_bag(tmp_path / "bag_demo", seconds=SECONDS)
+    assert main([str(tmp_path / "bag_demo"), "--json", "--out", str(tmp_path / "out")]) == 0
+    assert set(saved_figures) == {"time_series", "phase_portrait", "spectrum", "synchronisation"}
+    for name, fig in saved_figures.items():
+        assert figure_check.problems(fig) == [], name
+        titles = figure_check.titles(fig)
+        assert "bag_demo" in titles and "stepped" in titles, (name, titles)
+        assert "17 ms" in titles, (name, titles)
+    series = saved_figures["time_series"].axes[0]
+    assert (series.get_xlabel(), series.get_ylabel()) == ("time t (s)", "displacement (mm)")
+    # the synthetic run's 1 mm forcing amplitude is drawn in mm
+    assert 1.0 < np.max(np.abs(series.lines[0].get_ydata())) < 1.5
+
+
+def test_spectrum_peaks_are_labelled_in_hz_and_not_triangles(tmp_path: Path, saved_figures: dict[str, Any]) -> None:
+    synthetic_bag(tmp_path / "bag", seconds=SECONDS)
+    assert main([str(tmp_path / "bag"), "--json", "--out", str(tmp_path / "out")]) == 0
+    ax = saved_figures["spectrum"].axes[0]
+    assert ax.get_xlabel() == "frequency (Hz)" and ax.get_ylabel() == "amplitude (mm)"
+    labels = [text.get_text() for text in ax.texts]
+    assert labels and all(label.endswith(" Hz") for label in labels), labels
+    assert f"{FORCING_HZ:.3g} Hz" in labels
+    frequency, amplitude = (np.asarray(v, dtype=float) for v in ax.lines[0].get_data())
+    # a Hann window of T = 6 s has a main lobe of +-2/T around the 2 Hz forcing peak
+    lobe = np.abs(frequency - FORCING_HZ) < 2.0 / (SECONDS / 2)
+    assert np.count_nonzero(lobe) >= 16
+    # zero-padding samples the same spectrum more densely: the forcing amplitude (1 mm) is kept
+    assert abs(amplitude[lobe].max() - 1.0) < 0.01
