@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 from test_analyze import FORCING_HZ, synthetic_bag
+from test_sweep import synthetic_sweep
 
 from rtds_analysis.analyze import main
 
@@ -45,3 +46,15 @@ def test_spectrum_peaks_are_labelled_in_hz_and_not_triangles(tmp_path: Path, sav
     assert np.count_nonzero(lobe) >= 16
     # zero-padding samples the same spectrum more densely: the forcing amplitude (1 mm) is kept
     assert abs(amplitude[lobe].max() - 1.0) < 0.01
+
+
+def test_sweep_figure_is_readable_and_names_the_sweep(tmp_path: Path, saved_figures: dict[str, Any],
+                                                      figure_check: Any) -> None:
+    synthetic_sweep(tmp_path / "sweep_demo", [1.8, 2.2])
+    assert main([str(tmp_path / "sweep_demo"), "--json"]) == 0
+    fig = saved_figures["amplitude_response"]
+    assert figure_check.problems(fig) == []
+    titles = figure_check.titles(fig)
+    assert "sweep_demo" in titles and "delay 17 ms" in titles and "stepped" in titles, titles
+    ax = fig.axes[0]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("forcing frequency (Hz)", "steady amplitude of u (mm)")

@@ -802,7 +802,7 @@ def _main_sweep(args: argparse.Namespace) -> int:
         result = sweep.analyse_sweep(args.bag, progress=not args.json)
         out = args.out if args.out is not None else args.bag / "analysis"
         out.mkdir(parents=True, exist_ok=True)
-        figure = sweep.write_sweep_figure(result, out)
+        figure = sweep.write_sweep_figure(result, out, run=args.bag.name)
         report = sweep.write_sweep_report(result, args.bag, out, figure)
     except (BagError, AnalysisError, ParameterError, UsageError) as error:
         return _fail(error)

@@ -81,6 +81,7 @@ def analyse_sweep(folder: Path, progress: bool = True) -> dict[str, Any]:
             "relative_difference": (None if measured is None else float(measured / exact - 1.0)),
             "theory_stable": result["theory_stable"], "growth_rate": result["growth_rate"],
             "strongest_peak_frequency": result["peaks"][0]["frequency"] if result["peaks"] else None,
+            "mode": result["mode"],
         })
         if progress:
             print(f"\r[sweep] {number}/{total} analysed", end="", flush=True)
@@ -106,40 +107,53 @@ def analyse_sweep(folder: Path, progress: bool = True) -> dict[str, Any]:
     }
 
 
-def write_sweep_figure(result: dict[str, Any], out: Path) -> Path:
+def sweep_figure(result: dict[str, Any], run: str = "") -> Any:
+    """The amplitude response figure of a sweep (matplotlib Figure): mm against Hz (or s) for SI runs, the
+    equation's units otherwise; the title names ``run`` (the sweep folder), the fixed delay or frequency
+    and the mode."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    si = result["units"] == "SI"
-    scale, unit = (1e3, "mm") if si else (1.0, "")
+    from rtds_core.plots import legend_outside, plot_units, run_title
+
+    units = plot_units(result["units"] == "SI")
+    scale = units.length_per_unit
     kind = result["kind"]
     curves = result["_curves"]
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    ax.plot(curves["x"], scale * curves["exact"], "k-", lw=1.2, label="exact linear response (rtds_core)")
-    ax.plot(curves["x"], scale * curves["multiple_scales"], "C0--", lw=1.0, label="multiple scales, corrected (3.9)")
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    ax.plot(curves["x"], scale * curves["exact"], "k-", lw=1.2, label="exact linear response\n(rtds_core)")
+    ax.plot(curves["x"], scale * curves["multiple_scales"], "C0--", lw=1.0,
+            label="multiple scales,\ncorrected (3.9)")
     steady = [p for p in result["points"] if p["steady_amplitude"] is not None]
     ax.plot([p[kind] for p in steady], [scale * p["steady_amplitude"] for p in steady], "r*", ms=10,
             label="node graph (measured)")
     growing = [p for p in result["points"] if p["steady_amplitude"] is None]
     if growing:
         ax.plot([p[kind] for p in growing], [scale * float(np.nanmin(curves["exact"]))] * len(growing), "rx", ms=9,
-                label="node graph: growing (no steady amplitude)")
+                label="node graph: growing\n(no steady amplitude)")
     ax.set_yscale("log")
-    time_unit = "s" if si else "time unit"
-    ax.set_xlabel(f"forcing frequency ({'Hz' if si else 'cycles per time unit'})" if kind == "frequency"
-                  else f"delay ({time_unit})")
-    ax.set_ylabel(f"steady amplitude of the interface displacement{f' ({unit})' if unit else ''}")
+    ax.set_xlabel(f"forcing frequency ({units.frequency})" if kind == "frequency" else f"delay ({units.time})")
+    ax.set_ylabel(f"steady amplitude of u ({units.length})")
+    modes = sorted({str(p["mode"]) for p in result["points"] if p.get("mode")})
     fixed_name, fixed_value = next(iter(result["fixed"].items()))
-    ax.set_title(f"amplitude response ({fixed_name} {fixed_value:.4g})")
+    if fixed_name == "delay":
+        title = run_title("amplitude response (frequency sweep)", run, fixed_value, units, ", ".join(modes))
+    else:
+        title = run_title(f"amplitude response (delay sweep), forcing {fixed_value:.4g} {units.frequency}", run,
+                          None, units, ", ".join(modes))
+    ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = out / "amplitude_response.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    legend_outside(ax)
+    return fig
+
+
+def write_sweep_figure(result: dict[str, Any], out: Path, run: str = "") -> Path:
+    """sweep_figure saved as ``amplitude_response.png`` in ``out``."""
+    from rtds_core.plots import save_figure
+
+    return save_figure(sweep_figure(result, run), out / "amplitude_response.png")
 
 
 def write_sweep_report(result: dict[str, Any], folder: Path, out: Path, figure: Path) -> Path:
