@@ -77,8 +77,12 @@ def readability_problems(fig: Figure) -> list[str]:
         name = f"axes {k} ({ax.get_title()[:40]!r})"
         if not (ax.get_title() or suptitle):
             problems.append(f"{name}: no title")
-        for which, label in (("x", ax.get_xlabel()), ("y", ax.get_ylabel())):
-            if not _has_unit(label):
+        for which, siblings in (("x", ax.get_shared_x_axes().get_siblings(ax)),
+                                ("y", ax.get_shared_y_axes().get_siblings(ax))):
+            # panels sharing an axis: one of them carries the label
+            labels = [(other.get_xlabel() if which == "x" else other.get_ylabel()) for other in siblings]
+            label = ax.get_xlabel() if which == "x" else ax.get_ylabel()
+            if not any(_has_unit(text) for text in labels):
                 problems.append(f"{name}: {which} label {label!r} names no unit")
         legend = ax.get_legend()
         if legend is not None:

@@ -79,7 +79,7 @@ class Reproduction:
         result = analyse(data, params)
         unit = "s" if isinstance(params, ExperimentParameters) else "time unit"
         (folder / "analysis").mkdir(parents=True, exist_ok=True)
-        paths = write_figures(result, folder / "analysis", unit) if figures else []
+        paths = write_figures(result, folder / "analysis", unit, run=f"{preset} ({key})") if figures else []
         extra: dict[str, Any] = {}
         if beam == "fe":
             from rtds_analysis.profile import profile_outputs
@@ -162,25 +162,54 @@ def claim_s5_unstable(r: Reproduction) -> None:
 FIGURE3_PANELS = (("a", 5.4, 0.003), ("b", 8.0, 0.003), ("c", 5.4, 0.153))
 
 
+def figure3_figure(delays: np.ndarray, mu_stars: np.ndarray,
+                   panels: list[tuple[str, float, float, np.ndarray, list[tuple[float, bool]]]]) -> Any:
+    """Figure 3: one stability chart per (panel, kappa, zeta, stable[mu*, delay]) with the graph runs at
+    mu* = 0.6 marked (delay, stable?); section-5 equation units."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    from rtds_core.plots import EQUATION_UNITS, legend_outside, run_title
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(16, 4.6), sharey=True)
+    for ax, (panel, kappa, zeta, stable, runs) in zip(axes, panels, strict=True):
+        ax.contourf(delays, mu_stars, stable.astype(float), levels=[0.5, 1.5], colors=["#7fb3d5"])
+        ax.contour(delays, mu_stars, stable.astype(float), levels=[0.5], colors="k", linewidths=0.8)
+        for delay, graph_stable in runs:
+            ax.plot(delay, 0.6, "o" if graph_stable else "x", color="C3", ms=8,
+                    label="graph run: stable" if graph_stable else "graph run: growing")
+        ax.set_title(f"figure 3{panel}: kappa = {kappa}, zeta = {zeta}")
+        ax.set_xlabel(f"delay tau ({EQUATION_UNITS.time})")
+    axes[0].set_ylabel("mu*, mass ratio (dimensionless)")
+    entries: dict[str, Any] = {"stable (theory)": Patch(color="#7fb3d5")}
+    for ax in axes:  # one legend, right of the last chart, for the markers of every chart
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(label, handle)
+    legend_outside(axes[-1], list(entries.values()), list(entries))
+    fig.suptitle(run_title("stability charts of eq. (2.6) (shaded: stable) and graph runs at mu* = 0.6",
+                           "paper_section5", None, EQUATION_UNITS, "stepped"))
+    return fig
+
+
 def claim_figure3(r: Reproduction) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+    from rtds_core.plots import save_figure
 
     delays = np.linspace(0.01, 3.0, 600)
     mu_stars = np.linspace(0.0, 0.99, 300)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), sharey=True)
     first: dict[str, float] = {}
     agree, total = 0, 0
     details = []
-    for ax, (panel, kappa, zeta) in zip(axes, FIGURE3_PANELS, strict=True):
+    panels = []
+    for panel, kappa, zeta in FIGURE3_PANELS:
         chart = stability_chart(zeta, kappa, delays, mu_stars)
-        ax.contourf(delays, mu_stars, chart.stable.astype(float), levels=[0.5, 1.5], colors=["#7fb3d5"])
-        ax.contour(delays, mu_stars, chart.stable.astype(float), levels=[0.5], colors="k", linewidths=0.8)
         loop = _section5_loop(kappa, zeta)
         found = crossings(loop, 3.0)
         first[panel] = found[0].delay
+        runs = []
         # graph checks on mu* = 0.6: well inside the stable part and inside the first unstable band
         for delay in (0.5 * found[0].delay, 0.5 * (found[0].delay + found[1].delay)):
             root = _rightmost(loop, delay)
@@ -190,18 +219,10 @@ def claim_figure3(r: Reproduction) -> None:
             total += 1
             agree += int(graph_stable == (root.real < 0))
             details.append(f"({panel}) tau {delay:.3f}: graph {run['regime']}, theory Re s {root.real:+.3f}")
-            ax.plot(delay, 0.6, "o" if graph_stable else "x", color="C3", ms=8,
-                    label="graph run: stable" if graph_stable else "graph run: growing")
-        ax.set_title(f"figure 3{panel}: kappa = {kappa}, zeta = {zeta}")
-        ax.set_xlabel("delay tau (time units)")
-        handles, labels = ax.get_legend_handles_labels()
-        ax.legend(dict(zip(labels, handles, strict=True)).values(), dict(zip(labels, handles, strict=True)).keys(),
-                  fontsize=8, loc="upper right")
-    axes[0].set_ylabel("mu*")
-    fig.tight_layout()
-    path = r.out / "figures" / "figure3_stability_charts.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+            runs.append((delay, graph_stable))
+        panels.append((panel, kappa, zeta, chart.stable, runs))
+    path = save_figure(figure3_figure(delays, mu_stars, panels), r.out / "figures" / "figure3_stability_charts.png",
+                       dpi=110)
     figure = [str(path.relative_to(r.out))]
     r.add("F3-1", "4, fig. 3", "stability boundaries in the (tau, mu*) plane for the three (kappa, zeta) sets",
           "three charts (figure; no numbers printed)",
@@ -305,13 +326,36 @@ def claim_s6_peak(r: Reproduction) -> None:
           runs[0.017]["figures"][:1])
 
 
+def figure8_figure(curve: np.ndarray, curves: dict[float, tuple[np.ndarray, np.ndarray]], points: list[float],
+                   measured: list[float]) -> Any:
+    """Figure 8: the rig's amplitude response (exact and corrected (3.9), m, by delay in s) against the
+    forcing frequency (Hz), with the graph runs at 17 ms; drawn in mm."""
+    import matplotlib.pyplot as plt
+
+    from rtds_core.plots import SI_UNITS, legend_outside, run_title
+
+    fig, ax = plt.subplots(figsize=(9, 4.6))
+    for (d, (exact, scales)), style in zip(curves.items(), ("-", ":", "--"), strict=False):
+        ax.plot(curve, 1e3 * exact, "k" + style, lw=1.1, label=f"exact linear, {1e3 * d:.0f} ms")
+        ax.plot(curve, 1e3 * scales, "C0" + style, lw=1.0, label=f"corrected (3.9), {1e3 * d:.0f} ms")
+    ax.plot(points, [1e3 * m for m in measured], "r*", ms=10, label="node graph, 17 ms")
+    ax.set_yscale("log")
+    ax.set_xlabel("forcing frequency (Hz)")
+    ax.set_ylabel("steady amplitude of u (mm)")
+    ax.set_title(run_title("figure 8: amplitude response of the stated rig", "paper_experiment", 0.017, SI_UNITS,
+                           "stepped"))
+    ax.grid(True, which="both", alpha=0.3)
+    legend_outside(ax)
+    return fig
+
+
 def claim_s6_curve(r: Reproduction) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     from rtds_analysis.analyze import theory_amplitudes
+    from rtds_core.plots import save_figure
 
     params, _, _ = _rig(0.017)
     points = [1.0, 2.0, 3.0, 3.8, 4.6]
@@ -321,21 +365,9 @@ def claim_s6_curve(r: Reproduction) -> None:
     worst = max(abs(run["steady_amplitude"] / e - 1) for run, e in zip(runs, exact, strict=True))
     curve = np.linspace(0.5, 5.5, 2000)
     curves = {d: theory_amplitudes(params, curve, d) for d in (0.017, 0.095)}
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    for d, style in ((0.017, "-"), (0.095, ":")):
-        ax.plot(curve, 1e3 * curves[d][0], "k" + style, lw=1.1, label=f"exact linear, {1e3 * d:.0f} ms")
-        ax.plot(curve, 1e3 * curves[d][1], "C0" + style, lw=1.0, label=f"corrected (3.9), {1e3 * d:.0f} ms")
-    ax.plot(points, [1e3 * run["steady_amplitude"] for run in runs], "r*", ms=10, label="node graph, 17 ms")
-    ax.set_yscale("log")
-    ax.set_xlabel("forcing frequency (Hz)")
-    ax.set_ylabel("steady amplitude of the interface displacement (mm)")
-    ax.set_title("figure 8: amplitude response of the stated rig")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = r.out / "figures" / "figure8_amplitude_response.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    measured = [run["steady_amplitude"] for run in runs]
+    path = save_figure(figure8_figure(curve, curves, points, measured),
+                       r.out / "figures" / "figure8_amplitude_response.png", dpi=110)
     off = [abs(float(theory_amplitudes(params, f, 0.017)[1]) / e - 1) for f, e in zip(points, exact, strict=True)]
     r.add("S6-5", "6, fig. 8", "the measured amplitude response follows the theoretical curve (3.9)",
           "close agreement (figure)",
@@ -348,11 +380,36 @@ def claim_s6_curve(r: Reproduction) -> None:
           "near the resonance only.", [str(path.relative_to(r.out))])
 
 
+def tip_mass_figure(masses: np.ndarray, critical_s: np.ndarray, hopf_hz: np.ndarray) -> Any:
+    """Variant V-1: the first critical delay (s, drawn in ms) and the Hopf frequency (Hz) against an added
+    tip mass (kg), next to the paper's numbers."""
+    import matplotlib.pyplot as plt
+
+    from rtds_core.plots import SI_UNITS, legend_outside, run_title
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 4.4))
+    a1.plot(masses, 1e3 * critical_s, "k-", label="single-mode theory")
+    a1.axhspan(67, 72, color="C1", alpha=0.3, label="paper: 67-72 ms")
+    a1.set_xlabel("added tip mass, not stated in the paper (kg)")
+    a1.set_ylabel("first critical delay (ms)")
+    legend_outside(a1)
+    a2.plot(masses, hopf_hz, "k-", label="single-mode theory")
+    a2.axhline(4.59, color="C1", label="paper: 4.59 Hz\n(measured)")
+    a2.axhline(4.65, color="C2", ls="--", label="paper: 4.65 Hz\n(analytical)")
+    a2.set_xlabel("added tip mass, not stated in the paper (kg)")
+    a2.set_ylabel("Hopf frequency at the first crossing (Hz)")
+    legend_outside(a2)
+    fig.suptitle(run_title("variant V-1: a mass on the beam tip (load cell, actuator rod)", "paper_experiment",
+                           None, SI_UNITS, "theory"))
+    return fig
+
+
 def claim_tip_mass_variant(r: Reproduction) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+    from rtds_core.plots import save_figure
 
     params, loop, unit = _rig(0.017)
     masses = np.linspace(0.0, 2.0, 81)
@@ -362,23 +419,8 @@ def claim_tip_mass_variant(r: Reproduction) -> None:
         found = [c for c in crossings(varied, 0.5 / unit) if c.direction == "destabilising"]
         critical.append(found[0].delay * unit if found else math.nan)
         hopf.append(found[0].angular_frequency / unit / (2 * math.pi) if found else math.nan)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    a1.plot(masses, 1e3 * np.array(critical), "k-")
-    a1.axhspan(67, 72, color="C1", alpha=0.3, label="paper: 67-72 ms")
-    a1.set_xlabel("added tip mass (kg), not stated in the paper")
-    a1.set_ylabel("first critical delay (ms)")
-    a1.legend(fontsize=8)
-    a2.plot(masses, hopf, "k-")
-    a2.axhline(4.59, color="C1", label="paper: 4.59 Hz (measured)")
-    a2.axhline(4.65, color="C2", ls="--", label="paper: 4.65 Hz (analytical)")
-    a2.set_xlabel("added tip mass (kg), not stated in the paper")
-    a2.set_ylabel("Hopf frequency at the first crossing (Hz)")
-    a2.legend(fontsize=8)
-    fig.suptitle("variant V-1: a mass on the beam tip (load cell, actuator rod), single-mode theory")
-    fig.tight_layout()
-    path = r.out / "figures" / "variant_tip_mass.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(tip_mass_figure(masses, np.array(critical), np.array(hopf)),
+                       r.out / "figures" / "variant_tip_mass.png", dpi=110)
     crit, freq = np.array(critical), np.array(hopf)
     near = int(np.nanargmin(np.abs(freq - 4.59)))
     window = np.flatnonzero((crit >= 0.067) & (crit <= 0.072))

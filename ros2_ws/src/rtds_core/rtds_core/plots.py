@@ -25,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import numpy.typing as npt
+from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
@@ -74,9 +75,12 @@ def run_title(subject: str, run: str, delay: float | None, units: PlotUnits, mod
     return f"{subject}\n{', '.join(parts)}"
 
 
-def legend_outside(ax: Axes, **kwargs: object) -> None:
-    """A legend right of the axes (it covers no data); save_figure's tight layout makes room for it."""
-    handles, labels = ax.get_legend_handles_labels()
+def legend_outside(ax: Axes, handles: Sequence[Artist] | None = None, labels: Sequence[str] | None = None,
+                   **kwargs: object) -> None:
+    """A legend right of the axes (it covers no data); save_figure's tight layout makes room for it.
+    Default entries: the labelled artists of ``ax``."""
+    if handles is None or labels is None:
+        handles, labels = ax.get_legend_handles_labels()
     if handles:
         ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0,
                   fontsize=8, **kwargs)
