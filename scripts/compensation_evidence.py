@@ -36,6 +36,7 @@ from rtds_core.characteristic import SingleModeLoop  # noqa: E402
 from rtds_core.closed_loop import build_loop, run_closed_loop  # noqa: E402
 from rtds_core.compensation import TransferDynamics  # noqa: E402
 from rtds_core.parameters import EquationParameters, ExperimentParameters, load_parameters  # noqa: E402
+from rtds_core.plots import EQUATION_UNITS, SI_UNITS, legend_outside, run_title, save_figure  # noqa: E402
 from rtds_core.stability import crossings, rightmost_roots  # noqa: E402
 
 CONFIG = REPO / "ros2_ws" / "src" / "rtds_bringup" / "config"
@@ -67,19 +68,18 @@ def section5(out: Path) -> dict[str, object]:
     curves: dict[str, list[float]] = {}
     for label, dynamics in SECTION5_DESIGNS.items():
         curves[label] = [rightmost_real(base, dynamics, float(d)) for d in tqdm(delays, desc=label[:30], leave=False)]
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(11, 4.5))
     for label, values in curves.items():
         ax.plot(delays, values, label=label, lw=2 if label == "plain delay" else 1.4)
     ax.axhline(0.0, color="k", lw=0.8)
     ax.axvline(critical, color="grey", ls=":", label=f"critical delay {critical:.3f} (plain)")
     ax.set_yscale("symlog", linthresh=0.5)
-    ax.set_xlabel("delay tau (equation time unit)")
-    ax.set_ylabel("Re of the rightmost root")
-    ax.set_title("paper_section5: forward prediction cannot restore the delay-free loop")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "section5_rightmost.png", dpi=120)
-    plt.close(fig)
+    ax.set_xlabel(f"delay tau ({EQUATION_UNITS.time})")
+    ax.set_ylabel(f"Re of the rightmost root ({EQUATION_UNITS.rate})")
+    ax.set_title(run_title("forward prediction cannot restore the delay-free loop", "paper_section5", None,
+                           EQUATION_UNITS, "theory"))
+    legend_outside(ax)
+    save_figure(fig, out / "section5_rightmost.png")
 
     # time series at 0.45: the steppers of the graph
     delay = 0.45
@@ -98,7 +98,7 @@ def section5(out: Path) -> dict[str, object]:
     s = 1j * params.omega
     compensated_amplitude = abs(params.alpha_star * (1 + s * compensated_loop.actuator_time_constant)
                                 / complex(compensated_loop.characteristic(s, delay)))
-    fig, ax = plt.subplots(figsize=(8, 4.2))
+    fig, ax = plt.subplots(figsize=(10, 4.2))
     for label, trajectory in series.items():
         ax.plot(trajectory.time_s, trajectory.displacement_m, lw=0.8, label=label)
     for sign in (1, -1):
@@ -106,13 +106,12 @@ def section5(out: Path) -> dict[str, object]:
         ax.axhline(sign * compensated_amplitude, color="tab:orange", ls=":", lw=0.8,
                    label="compensated theory amplitude" if sign > 0 else None)
     ax.set_ylim(-3 * free, 3 * free)
-    ax.set_xlabel("time (equation time unit)")
-    ax.set_ylabel("q")
-    ax.set_title("paper_section5, tau = 0.45: plain delay grows; compensated is stable but 60 % low")
-    ax.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
-    fig.savefig(out / "section5_time_series.png", dpi=120)
-    plt.close(fig)
+    ax.set_xlabel(f"time t ({EQUATION_UNITS.time})")
+    ax.set_ylabel(f"q ({EQUATION_UNITS.length})")
+    ax.set_title(run_title("plain delay grows; compensated is stable but 60 % low", "paper_section5", delay,
+                           EQUATION_UNITS, "stepped (the graph's steppers)"))
+    legend_outside(ax)
+    save_figure(fig, out / "section5_time_series.png")
     return {"critical_delay": critical, "delays": delays.tolist(), "rightmost_real": curves,
             "tau_0.45": {"plain_rightmost": rightmost_real(base, None, delay),
                          "compensated_rightmost": rightmost_real(base, design, delay),
@@ -140,7 +139,7 @@ def rig(out: Path) -> dict[str, object]:
             amplitude = abs((1 + s * loop.actuator_time_constant) / complex(loop.characteristic(s, equation.delay)))
             errors.append(amplitude / free - 1.0)
         result[f"order {order}"] = {"rightmost_real_per_s": reals, "amplitude_error": errors}
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9.5, 6.5), sharex=True)
     for label, values in result.items():
         top.plot(spacings, values["rightmost_real_per_s"], "o-", label=label)
         stable = np.array(values["rightmost_real_per_s"]) < 0
@@ -148,16 +147,15 @@ def rig(out: Path) -> dict[str, object]:
     top.axhline(0.0, color="k", lw=0.8)
     top.set_yscale("symlog", linthresh=0.1)
     top.set_ylabel("Re rightmost root (1/s)")
-    top.set_title("paper_experiment, 17 ms + 5 ms lag: prediction over 22 ms from points m ms apart")
-    top.legend(fontsize=8)
+    top.set_title(run_title("prediction over 22 ms (5 ms actuator lag) from fit points m ms apart",
+                            "paper_experiment", params.delay_s, SI_UNITS, "theory"))
+    legend_outside(top)
     bottom.axhline(100 * plain_error, color="k", ls="--", label=f"plain delay ({100 * plain_error:+.3f} %)")
     bottom.axhline(0.0, color="grey", lw=0.6)
     bottom.set_xlabel("spacing of the fit points (samples of 1 ms)")
-    bottom.set_ylabel("forced amplitude vs delay-free (%)\n(stable designs only)")
-    bottom.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "rig_spacing.png", dpi=120)
-    plt.close(fig)
+    bottom.set_ylabel("forced amplitude vs delay-free,\nstable designs only (%)")
+    legend_outside(bottom)
+    save_figure(fig, out / "rig_spacing.png")
     return {"lag_s": lag, "spacing_samples": spacings, "plain_amplitude_error": plain_error, "designs": result}
 
 

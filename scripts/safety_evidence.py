@@ -51,6 +51,7 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from rtds_analysis.bag import recorded_samples  # noqa: E402
+from rtds_core.plots import EQUATION_UNITS, SI_UNITS, legend_outside, run_title, save_figure  # noqa: E402
 
 
 def ring_peer(node: str, fuzz: int) -> dict[str, Any]:
@@ -212,31 +213,30 @@ def plot_disarm(actuator: Any, path: Path) -> None:
     y = np.asarray(actuator.value[window]) * 1e3
     ramp = np.asarray([bool(f) for f in actuator.frame[window]])
     plot_actuator_stop(x, y, ramp, "actuator: safe ramp (frame rtds/disarm)",
-                       [(0.0, ":", "lifecycle deactivate of transfer_node")], "samples after the deactivate (1 kHz)",
-                       "transfer_node deactivated mid-run: the actuator ramps to rest, no latch, the next run starts",
-                       path)
+                       [(0.0, ":", "lifecycle deactivate\nof transfer_node")],
+                       "time after the deactivate (ms, 1 kHz samples)",
+                       run_title("transfer_node deactivated mid-run: the actuator ramps to rest, no latch, the next "
+                                 "run starts", "paper_experiment, managed", 0.017, SI_UNITS, "realtime"), path)
 
 
 def plot_actuator_stop(x: Any, y: Any, ramp: Any, ramp_label: str, marks: list[tuple[float, str, str]],
                        xlabel: str, title: str, path: Path) -> None:
     """The actuator (mm) against samples: forwarded commands, then the ramp in red; vertical marks (x, style,
     label)."""
-    figure, axis = plt.subplots(figsize=(9, 4))
-    axis.plot(x[~ramp], y[~ramp], lw=1.0, label="actuator: delayed MSD command")
+    figure, axis = plt.subplots(figsize=(11, 4.2))
+    axis.plot(x[~ramp], y[~ramp], lw=1.0, label="actuator: delayed\nMSD command")
     axis.plot(x[ramp], y[ramp], "r", lw=1.6, label=ramp_label)
     for position, style, label in marks:
         axis.axvline(position, color="k", lw=0.8, ls=style, label=label)
     axis.set(xlabel=xlabel, ylabel="actuator displacement (mm)", title=title)
-    axis.legend(fontsize=7)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
+    legend_outside(axis)
+    save_figure(figure, path)
 
 
 def plot_instability(samples: dict[str, Any], transfer: dict[str, str], path: Path) -> None:
     command, actuator = samples["/interface_command"], samples["/actuator_command"]
     ramp = [i for i, f in enumerate(actuator.frame) if f == "rtds/safe_stop"]
-    figure, axis = plt.subplots(figsize=(9, 4))
+    figure, axis = plt.subplots(figsize=(11, 4.2))
     axis.plot(np.asarray(command.index) * 1e-3, command.value, lw=0.8, label="MSD command")
     axis.plot(np.asarray(actuator.index) * 1e-3, actuator.value, lw=0.8, alpha=0.7, label="actuator (delayed)")
     axis.plot(np.asarray(actuator.index)[ramp] * 1e-3, np.asarray(actuator.value)[ramp], "r", lw=1.6,
@@ -245,12 +245,11 @@ def plot_instability(samples: dict[str, Any], transfer: dict[str, str], path: Pa
                                (float(transfer["safety.displacement_limit"]), "--", "displacement limit 10 X_ref")):
         axis.axhline(value, color="k", ls=style, lw=0.8, label=name)
         axis.axhline(-value, color="k", ls=style, lw=0.8)
-    axis.set(xlabel="t (equation time units)", ylabel="interface displacement",
-             title="section 5 at tau = 1.2: the instability guard stops the test")
-    axis.legend(fontsize=7, loc="upper left")
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
+    axis.set(xlabel=f"t ({EQUATION_UNITS.time})", ylabel=f"interface displacement ({EQUATION_UNITS.length})",
+             title=run_title("the instability guard stops the test", "paper_section5", 1.2, EQUATION_UNITS,
+                             "stepped"))
+    legend_outside(axis)
+    save_figure(figure, path)
 
 
 def plot_kill(samples: dict[str, Any], path: Path) -> None:
@@ -261,10 +260,11 @@ def plot_kill(samples: dict[str, Any], path: Path) -> None:
     y = np.asarray(actuator.value)[window] * 1e3
     ramp = np.asarray([actuator.frame[i] == "rtds/safe_stop" for i in window])
     plot_actuator_stop(x, y, ramp, "actuator: safe ramp to 0",
-                       [(0.0, ":", "last command of the killed msd_node"),
+                       [(0.0, ":", "last command of the\nkilled msd_node"),
                         (WATCHDOG_S * 1e3, "--", "watchdog (0.25 s)")],
-                       "samples after the last MSD command (1 kHz)",
-                       "msd_node SIGKILLed in a real-time run: the transfer node stops the actuator", path)
+                       "time after the last MSD command (ms, 1 kHz samples)",
+                       run_title("msd_node SIGKILLed: the transfer node stops the actuator", "paper_experiment",
+                                 0.017, SI_UNITS, "realtime"), path)
 
 
 def tables(evidence: dict[str, Any]) -> str:
