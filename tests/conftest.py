@@ -75,6 +75,10 @@ def readability_problems(fig: Figure) -> list[str]:
         if not (ax.lines or ax.collections or ax.images):
             continue
         name = f"axes {k} ({ax.get_title()[:40]!r})"
+        if getattr(ax, "_colorbar", None) is not None:  # a colour bar: its label names the unit
+            if not _has_unit(ax.get_ylabel() or ax.get_xlabel()):
+                problems.append(f"{name}: colour bar label {ax.get_ylabel() or ax.get_xlabel()!r} names no unit")
+            continue
         if not (ax.get_title() or suptitle):
             problems.append(f"{name}: no title")
         for which, siblings in (("x", ax.get_shared_x_axes().get_siblings(ax)),

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 from test_analyze import FORCING_HZ, synthetic_bag
+from test_profile import write_bag
 from test_sweep import synthetic_sweep
 
 from rtds_analysis.analyze import main
@@ -58,3 +59,16 @@ def test_sweep_figure_is_readable_and_names_the_sweep(tmp_path: Path, saved_figu
     assert "sweep_demo" in titles and "delay 17 ms" in titles and "stepped" in titles, titles
     ax = fig.axes[0]
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("forcing frequency (Hz)", "steady amplitude of u (mm)")
+
+
+def test_beam_profile_figures_are_readable_and_name_the_run(tmp_path: Path, saved_figures: dict[str, Any],
+                                                            figure_check: Any) -> None:
+    write_bag(tmp_path / "bag_fe", seconds=6.0)
+    assert main([str(tmp_path / "bag_fe"), "--json", "--out", str(tmp_path / "out")]) == 0
+    for name in ("space_time", "profile_snapshots"):
+        fig = saved_figures[name]
+        assert figure_check.problems(fig) == [], name
+        titles = figure_check.titles(fig)
+        assert "bag_fe" in titles and "realtime" in titles and "17 ms" in titles, (name, titles)
+    snapshots = saved_figures["profile_snapshots"].axes[0]
+    assert all(text.get_text().endswith(" s") for text in snapshots.get_legend().get_texts())

@@ -146,49 +146,47 @@ def read_profile(path: Path | str) -> ProfileData | None:
 
 
 def write_profile_figures(data: ProfileData, out: Path, delay: float | None, time_unit: str,
-                          forcing_frequency: float | None = None) -> list[Path]:
-    """space_time.png and profile_snapshots.png in ``out`` (module doc); returns their paths."""
+                          forcing_frequency: float | None = None, run: str = "", mode: str | None = None) -> list[Path]:
+    """space_time.png and profile_snapshots.png in ``out`` (module doc); returns their paths. Units: s and mm
+    for an SI run (``time_unit`` "s"), the equation's units otherwise; titles name ``run`` (the bag), the loop
+    delay and ``mode``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    scale, unit = (1e3, "mm") if data.si_units else (1.0, "length units")
-    where = "position along the beam x (m)" if data.si_units else "position along the beam x / L"
+    from rtds_core.plots import legend_outside, plot_units, run_title, save_figure
+
+    units = plot_units(time_unit == "s")
+    scale, unit = (1e3, "mm") if data.si_units else (1.0, "equation units")
+    where = "position along the beam x (m)" if data.si_units else "position along the beam x/L (dimensionless)"
     shown = slice(max(0, data.time.size - MAX_COLUMNS), data.time.size)
     t, w = data.time[shown], data.deflection[shown] * scale
     limit = float(np.max(np.abs(w))) or 1.0
-    delay_text = f"tau = {delay:.4g} {time_unit}" if delay is not None else "delay unknown"
     part = "" if shown.start == 0 else f" (last {t.size} of {data.time.size} profiles)"
     paths = []
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = plt.subplots(figsize=(9, 4.2))
     mesh = ax.pcolormesh(t, data.positions, w.T, shading="nearest", cmap="RdBu_r", vmin=-limit, vmax=limit,
                          rasterized=True)
     fig.colorbar(mesh, ax=ax, label=f"deflection w ({unit})")
-    ax.set_xlabel(f"time t ({time_unit})")
+    ax.set_xlabel(f"time t ({units.time})")
     ax.set_ylabel(where)
-    ax.set_title(f"spatio-temporal dynamics of the beam w(x, t), {delay_text}{part}")
-    paths.append(out / "space_time.png")
-    fig.tight_layout()
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    ax.set_title(run_title(f"spatio-temporal dynamics of the beam w(x, t){part}", run, delay, units, mode))
+    paths.append(save_figure(fig, out / "space_time.png", dpi=110))
 
     span = 1.0 / forcing_frequency if forcing_frequency else 0.1 * (t[-1] - t[0])
     picks = np.unique(np.searchsorted(t, np.linspace(max(t[0], t[-1] - span), t[-1], SNAPSHOTS)).clip(0, t.size - 1))
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(8, 4.2))
     colours = plt.get_cmap("viridis")(np.linspace(0.0, 1.0, picks.size))
     for index, colour in zip(picks.tolist(), colours, strict=True):
-        ax.plot(data.positions, w[index], marker=".", lw=1.0, color=colour, label=f"t = {t[index]:.4g}")
+        ax.plot(data.positions, w[index], marker=".", lw=1.0, color=colour, label=f"t = {t[index]:.4g} {units.time}")
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xlabel(where)
     ax.set_ylabel(f"deflection w ({unit})")
-    ax.set_title(f"deflection profiles over the last {'forcing period' if forcing_frequency else 'tenth'}, "
-                 f"{delay_text}")
-    ax.legend(fontsize=7, loc="upper left")
-    paths.append(out / "profile_snapshots.png")
-    fig.tight_layout()
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    ax.set_title(run_title(f"deflection profiles over the last {'forcing period' if forcing_frequency else 'tenth'}",
+                           run, delay, units, mode))
+    legend_outside(ax)
+    paths.append(save_figure(fig, out / "profile_snapshots.png", dpi=110))
     return paths
 
 
@@ -197,5 +195,6 @@ def profile_outputs(bag: Path, out: Path, result: dict[str, Any], time_unit: str
     data = read_profile(bag)
     if data is None:
         return [], {}
-    figures = write_profile_figures(data, out, result.get("loop_delay"), time_unit, result.get("forcing_frequency"))
+    figures = write_profile_figures(data, out, result.get("loop_delay"), time_unit, result.get("forcing_frequency"),
+                                    run=bag.name, mode=result.get("mode"))
     return figures, {"profile_samples": int(data.time.size)}
