@@ -4,11 +4,12 @@ off the data, tick labels apart."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
 from rtds_core.cli import main
-from rtds_core.parameters import load_parameters
+from rtds_core.parameters import TIP_VALUE_1, load_parameters
 from rtds_core.report import write_stability_report
 
 CONFIG = Path(__file__).resolve().parents[2] / "ros2_ws" / "src" / "rtds_bringup" / "config"
@@ -95,3 +96,15 @@ def test_the_figure_check_finds_each_kind_of_problem(figure_check: Any) -> None:
     fig.tight_layout()
     assert figure_check.problems(fig) == []
     plt.close(fig)
+
+
+def test_report_tables_name_their_units(tmp_path: Path) -> None:
+    _report("paper_experiment", tmp_path)
+    text = (tmp_path / "report.md").read_text()
+    assert "| delay (s) | RHP roots | rightmost root (1/s, rad/s) | simulated growth (1/s) | steady amplitude of " \
+           "u (mm): exact / MS / simulated |" in text
+    summary = json.loads((tmp_path / "report.json").read_text())
+    row = summary["delays"][0]
+    # the table's u in mm is u_1(1) x the JSON's modal amplitude q in m
+    assert f"| {1e3 * TIP_VALUE_1 * row['steady_amplitude_exact']:.6g} / " in text
+    assert summary["units"]["steady_amplitude"].startswith("m (modal coordinate q")

@@ -199,7 +199,9 @@ def write_stability_report(
 
 def _markdown(summary: dict[str, Any], files: dict[str, Path], out: Path) -> str:
     unit, rate, rad = summary["units"]["delay"], summary["units"]["rates"], summary["units"]["angular_frequency"]
-    amplitude_unit = summary["units"]["steady_amplitude"]
+    si = unit == "s"
+    # the table shows the interface (tip) displacement u = u_1(1) q in mm for the SI rig (the JSON keeps q in m)
+    amplitude_scale, amplitude_name = (TIP_VALUE_1 * 1e3, "u (mm)") if si else (1.0, "q (equation units)")
     eq = summary["equation"]
     lines = [
         "# rtds stability report",
@@ -223,13 +225,14 @@ def _markdown(summary: dict[str, Any], files: dict[str, Path], out: Path) -> str
             "single-mode loop is stable for every delay.")
     lines += ["", "## At the analysed delays (theory vs direct integration of eq. 2.6 from rest)", "",
               f"| delay ({unit}) | RHP roots | rightmost root ({rate}, {rad}) | simulated growth ({rate}) "
-              f"| steady amplitude exact / MS / simulated ({amplitude_unit}) |",
+              f"| steady amplitude of {amplitude_name}: exact / MS / simulated |",
               "|---|---|---|---|---|"]
     for row in summary["delays"]:
         root = row["rightmost_root"]
         growth = f"{row['growth_rate_simulated']:.6g}" if "growth_rate_simulated" in row else "decays"
-        amplitude = (f"{row['steady_amplitude_exact']:.6g} / {row['steady_amplitude_multiple_scales']:.6g} / "
-                     f"{row['steady_amplitude_simulated']:.6g}" if row["stable"] else "none (grows)")
+        amplitude = (" / ".join(f"{amplitude_scale * row[key]:.6g}" for key in (
+            "steady_amplitude_exact", "steady_amplitude_multiple_scales", "steady_amplitude_simulated"))
+            if row["stable"] else "none (grows)")
         lines.append(f"| {row['delay']:.6g} | {row['unstable_count']} | {root['real']:+.6g} {root['imag']:+.6g}i "
                      f"| {growth} | {amplitude} |")
     if summary["multi_mode_at_preset_delay"]:
