@@ -752,7 +752,7 @@ def _padded_spectrum(result: dict[str, Any]) -> tuple[FloatArray, FloatArray]:
     the peaks and numbers of the analysis come from the unpadded spectrum)."""
     t, u = result["_arrays"]["t"], result["_arrays"]["u"]
     first, last = result["windows"]["spectrum"]
-    window = u[(t >= first) & (t <= last)]
+    window = u[int(np.searchsorted(t, first, "left")):int(np.searchsorted(t, last, "right"))]  # a view
     padded = max(window.size, min(SPECTRUM_PADDING * window.size, MAX_PADDED_SAMPLES))
     return amplitude_spectrum(window, 1.0 / (t[1] - t[0]), padded_length=padded)
 
