@@ -8,18 +8,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from test_analyze import FORCING_HZ, synthetic_bag
 from test_profile import write_bag
 from test_sweep import synthetic_sweep
 
-from rtds_analysis.analyze import main
+from rtds_analysis.analyze import MAX_PLOT_POINTS, RunData, analyse, main, write_figures
+from rtds_core.parameters import load_parameters
+
+CONFIG = Path(__file__).resolve().parents[2] / "ros2_ws" / "src" / "rtds_bringup" / "config"
 
 SECONDS = 12.0  # the spectrum window: the second half, 6 s (0.17 Hz bins)
 
 
+@pytest.mark.parametrize("seconds", [SECONDS, 25.0])  # 25 s: more than MAX_PLOT_POINTS samples (envelopes)
 def test_analysis_figures_are_readable_and_name_the_run(tmp_path: Path, saved_figures: dict[str, Any],
-                                                        figure_check: Any) -> None:
-    synthetic_bag(tmp_path / "bag_demo", seconds=SECONDS)
+                                                        figure_check: Any, seconds: float) -> None:
+    synthetic_bag(tmp_path / "bag_demo", seconds=seconds)
     assert main([str(tmp_path / "bag_demo"), "--json", "--out", str(tmp_path / "out")]) == 0
     assert set(saved_figures) == {"time_series", "phase_portrait", "spectrum", "synchronisation"}
     for name, fig in saved_figures.items():
@@ -31,6 +36,7 @@ def test_analysis_figures_are_readable_and_name_the_run(tmp_path: Path, saved_fi
     assert (series.get_xlabel(), series.get_ylabel()) == ("time t (s)", "displacement (mm)")
     # the synthetic run's 1 mm forcing amplitude is drawn in mm
     assert 1.0 < np.max(np.abs(series.lines[0].get_ydata())) < 1.5
+    assert ("min/max envelope" in series.get_title()) == (seconds * 1000 > MAX_PLOT_POINTS)
 
 
 def test_spectrum_peaks_are_labelled_in_hz_and_not_triangles(tmp_path: Path, saved_figures: dict[str, Any]) -> None:
@@ -72,3 +78,20 @@ def test_beam_profile_figures_are_readable_and_name_the_run(tmp_path: Path, save
         assert "bag_fe" in titles and "realtime" in titles and "17 ms" in titles, (name, titles)
     snapshots = saved_figures["profile_snapshots"].axes[0]
     assert all(text.get_text().endswith(" s") for text in snapshots.get_legend().get_texts())
+
+
+def test_equation_unit_figures_of_a_long_run_keep_their_titles_inside(tmp_path: Path, saved_figures: dict[str, Any],
+                                                                      figure_check: Any) -> None:
+    """Section 5 (equation units) over 30 time units at h = 1e-3: the longest labels and titles."""
+    params = load_parameters(CONFIG / "paper_section5.yaml")
+    t = np.arange(30000) * 1e-3
+    u = 0.15 * np.sin(5.0 * t)
+    y = np.concatenate([np.zeros(200), u[:-200]])  # the tip: the command 0.2 time units later
+    data = RunData(t, u, y, 1e-3, {"transfer_node": {"injected_delay_s": "0.2"}}, {"rtds.mode": "stepped"}, 0, {})
+    write_figures(analyse(data, params), tmp_path, "time unit", run="paper_section5 (s5_tau0.2)")
+    assert set(saved_figures) == {"time_series", "phase_portrait", "spectrum", "synchronisation"}
+    for name, fig in saved_figures.items():
+        assert figure_check.problems(fig) == [], name
+        titles = figure_check.titles(fig)
+        assert "paper_section5" in titles and "0.2 equation time units" in titles and "stepped" in titles, titles
+    assert saved_figures["time_series"].axes[0].get_xlabel() == "time t (equation time units)"

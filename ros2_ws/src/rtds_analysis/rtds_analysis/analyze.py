@@ -675,7 +675,7 @@ def analysis_figures(result: dict[str, Any], time_unit: str, run: str = "") -> d
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
 
-    from rtds_core.plots import format_delay, legend_outside, plot_units, run_title
+    from rtds_core.plots import legend_outside, plot_units, run_title
 
     units = plot_units(time_unit == "s")
     scale = units.length_per_unit
@@ -706,11 +706,11 @@ def analysis_figures(result: dict[str, Any], time_unit: str, run: str = "") -> d
     lag = max(1, round(delay / (t[1] - t[0])))
     last = slice(max(0, t.size - MAX_PLOT_POINTS), t.size)  # the portraits: the last stretch of the run
     note = "" if last.start == 0 else f" (last {t[-1] - t[last.start]:.4g} {units.time})"
-    fig, ax = plt.subplots(figsize=(5, 5))
+    fig, ax = plt.subplots(figsize=(6, 5.5))
     ax.plot(scale * u[lag:][last], scale * u[:-lag][last], lw=0.5)
     ax.set_xlabel(f"u(t) ({units.length})")
     ax.set_ylabel(f"u(t - tau) ({units.length})")
-    ax.set_title(run_title(f"phase portrait, tau = {format_delay(delay, units)}{note}", run, None, units, mode))
+    ax.set_title(run_title(f"phase portrait{note}, tau = loop delay", run, delay, units, mode), fontsize=10)
     ax.xaxis.set_major_locator(MaxNLocator(5))
     figures["phase_portrait"] = fig
 
@@ -734,13 +734,13 @@ def analysis_figures(result: dict[str, Any], time_unit: str, run: str = "") -> d
                            "(zero-padded)", run, delay, units, mode))
     figures["spectrum"] = fig
 
-    fig, ax = plt.subplots(figsize=(6.5, 5))
+    fig, ax = plt.subplots(figsize=(7, 5.5))
     ax.plot(scale * u[last], scale * y[last], lw=0.5, label="run")
     lim = scale * float(np.max(np.abs(u[last]))) or 1.0
     ax.plot([-lim, lim], [-lim, lim], "k:", lw=0.8, label="perfect\ntracking")
     ax.set_xlabel(f"commanded ({units.length})")
     ax.set_ylabel(f"measured ({units.length})")
-    ax.set_title(run_title("synchronisation subspace" + note, run, delay, units, mode))
+    ax.set_title(run_title("synchronisation subspace" + note, run, delay, units, mode), fontsize=10)
     ax.xaxis.set_major_locator(MaxNLocator(5))
     legend_outside(ax)
     figures["synchronisation"] = fig
