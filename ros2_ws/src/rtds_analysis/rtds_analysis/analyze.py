@@ -55,6 +55,7 @@ from rtds_analysis.signals import (
     FIT_RESIDUAL_MAX,
     AnalysisError,
     RootFit,
+    amplitude_spectrum,
     match_roots,
     spectral_summary,
     tracking_criteria,
@@ -791,6 +792,7 @@ def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Pat
 
     free = result["free_oscillation"]
     hopf = result["hopf_frequency"]
+    length_unit = "m" if time_unit == "s" else "equation units"  # the interface displacement
     rows = [("regime", result["regime"]), (f"forcing frequency (1/{time_unit})", result["forcing_frequency"]),
             (f"Hopf frequency (1/{time_unit})",
              f"{fmt(hopf)} (from the {result['hopf_frequency_source']})" if hopf is not None else
@@ -799,8 +801,8 @@ def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Pat
              "none" if free is None else f"{fmt(free['frequency'])}, {fmt(free['growth_rate'])}, "
              f"{fmt(free['amplitude'])}, {free['state']}"),
             (f"envelope growth rate (1/{time_unit})", result["growth_rate"]),
-            ("steady forced amplitude", result["steady_amplitude"]),
-            ("theory: steady forced amplitude", result["theory_steady_amplitude"]),
+            (f"steady forced amplitude ({length_unit})", result["steady_amplitude"]),
+            (f"theory: steady forced amplitude ({length_unit})", result["theory_steady_amplitude"]),
             (f"loop delay ({time_unit})", result["loop_delay"]), ("loop delay from", result["loop_delay_source"])]
     quality = result["fit_quality"]
     if result["identified_roots"] is None:
@@ -877,7 +879,8 @@ def main(argv: list[str] | None = None) -> int:
         out = args.out if args.out is not None else args.bag.with_name(args.bag.name + "_analysis")
         out.mkdir(parents=True, exist_ok=True)
         unit = "s" if params is None or isinstance(params, ExperimentParameters) else "time unit"
-        figures = write_figures(result, out, unit, run=args.bag.name)
+        preset = data.custom.get("rtds.preset")
+        figures = write_figures(result, out, unit, run=f"{preset}, bag {args.bag.name}" if preset else args.bag.name)
         profile_figures, profile_summary = profile_outputs(args.bag, out, result, unit)  # FE beam: beam_profile
         figures += profile_figures
         report = write_report(result, args.bag, out, figures, unit)

@@ -310,6 +310,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         if writer is not None:
             writer.set_custom_data("rtds.parameters", json.dumps(flat))
             writer.set_custom_data("rtds.mode", mode)
+            writer.set_custom_data("rtds.preset", preset.stem)  # what figure titles name
             writer.set_custom_data("rtds.beam_model", beam)
             for name, msgtype, depth in topics:
                 writer.add_topic(name, msgtype, reliable_keep_last_qos(depth))
