@@ -1,10 +1,12 @@
-"""Asks running nodes for a parameter over the standard service, as ``ros2 param get`` does.
+"""Asks running nodes for a parameter and their lifecycle state over the standard services, as ``ros2 param get``
+and ``ros2 lifecycle get`` do.
 
     parameter_client.py --after-samples 1000 --name transfer.delay_s /msd_node /transfer_node /beam_node
 
 Waits until it has seen ``--after-samples`` samples on ``interface_command`` (the run is under way), then
-calls ``rcl_interfaces/srv/GetParameters`` on each node in turn and prints one JSON line: ``{"answers":
-{node: {"value": double value or null, "seconds": time to the answer or null}}}``.
+calls ``rcl_interfaces/srv/GetParameters`` and ``lifecycle_msgs/srv/GetState`` on each node in turn and prints
+one JSON line: ``{"answers": {node: {"value": double value or null, "seconds": time to the parameter's answer or
+null, "state": the lifecycle state's label or null}}}``.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import argparse
 import time
 
 import rclpy
+from lifecycle_msgs.srv import GetState
 from peer_exit import close_peer, report, wait_for_samples
 from rcl_interfaces.srv import GetParameters
 
@@ -42,8 +45,16 @@ def main() -> int:
                 rclpy.spin_until_future_complete(node, future, timeout_sec=args.answer_timeout_s)
                 if future.done() and future.result() is not None and future.result().values:
                     value, seconds = future.result().values[0].double_value, time.monotonic() - started
-            answers[name] = {"value": value, "seconds": seconds}
             node.destroy_client(client)
+            states = node.create_client(GetState, f"{name}/get_state")
+            state: str | None = None
+            if states.wait_for_service(timeout_sec=args.answer_timeout_s):
+                future = states.call_async(GetState.Request())
+                rclpy.spin_until_future_complete(node, future, timeout_sec=args.answer_timeout_s)
+                if future.done() and future.result() is not None:
+                    state = future.result().current_state.label
+            node.destroy_client(states)
+            answers[name] = {"value": value, "seconds": seconds, "state": state}
         report({"answers": answers, "seen": seen})
     finally:
         close_peer(node)

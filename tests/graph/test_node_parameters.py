@@ -150,9 +150,9 @@ PARAMETER_CLIENT = Path(__file__).resolve().parent / "parameter_client.py"
 
 
 def test_parameter_services_answer_during_a_realtime_run(tmp_path: Path, ros_domain_id: int) -> None:
-    """``ros2 param get`` on a running node: GetParameters on each loop node, 1 s into a real-time run, is
-    answered within 4 s with the value the node runs with, and the run still completes (before, the lean loop
-    did not serve the parameter services: no answer)."""
+    """``ros2 param get`` and ``ros2 lifecycle get`` on a running node: GetParameters and GetState on each loop
+    node, 1 s into a real-time run, are answered within 4 s (the value the node runs with, "active"), and the run
+    still completes (before, the lean loop served neither during an autostarted run: no answer)."""
     import json
     import shlex
 
@@ -170,7 +170,7 @@ def test_parameter_services_answer_during_a_realtime_run(tmp_path: Path, ros_dom
               f"{shlex.join(run)}; code=$?; wait; exit $code")
     result = run_isolated(["bash", "-c", script], 150.0)
     answers = json.loads((tmp_path / "answers.json").read_text().strip().splitlines()[-1])["answers"]
-    assert answers == {name: {"value": 0.017, "seconds": answers[name]["seconds"]}
+    assert answers == {name: {"value": 0.017, "seconds": answers[name]["seconds"], "state": "active"}
                        for name in ("/msd_node", "/transfer_node", "/beam_node")}, answers
     summary = json.loads((out / "summary.json").read_text())
     assert result.returncode == 0 and summary["ok"], summary.get("stop_reason")

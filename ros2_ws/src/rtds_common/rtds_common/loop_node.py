@@ -150,7 +150,7 @@ class LoopNode(LifecycleNode):
         self.entities_version = 0  # changes whenever the run's entities are built or destroyed
         #: managed: answers the lifecycle services while the node waits for its peers (without taking messages)
         self.service_loop = LeanLoop(self)
-        self.service_loop.adopt(self.parameter_services + ([] if self.autostart else self.lifecycle_services))
+        self.service_loop.adopt(self.parameter_services + self.lifecycle_services)
 
     def build_run(self) -> None:
         """Read and validate the parameters and build everything one run needs (``build()``)."""
@@ -163,9 +163,7 @@ class LoopNode(LifecycleNode):
         self.stepped = self.options["mode"] == "stepped"
         self.sample_period_ns = round(self.setup.sample_period * NS)
         self.loop = LeanLoop(self)
-        self.loop.adopt(self.parameter_services)
-        if not self.autostart:
-            self.loop.adopt(self.lifecycle_services)
+        self.loop.adopt(self.parameter_services + self.lifecycle_services)  # autostart too: ros2 lifecycle get
         self.failure: str | None = None
         self.stop_requested = None
         self.rejected = 0  # malformed loop messages (counted, logged, never used)
