@@ -307,3 +307,16 @@ def test_a_killed_writer_loses_at_most_the_flush_period(tmp_path: Path) -> None:
           f"{(killed_at_ns - last_time) / 1e9:.3f} s (flush period {flush} s)")
     assert killed_at_ns - last_time <= flush * 1e9 + 0.05e9  # one period (+ the time to write one chunk)
     assert os.path.isdir(tmp_path / "bag")  # the original is left as it was
+
+
+def test_a_bag_cut_at_any_byte_reads_as_a_prefix(tmp_path: Path) -> None:
+    """Wherever a killed writer's file ends (inside a record's opcode, its length field, its body), the sequential
+    reader that rtds_bag_recover uses stops at the last complete record: every byte of a short bag's tail, and a
+    stride through the rest."""
+    written = write_bag(tmp_path / "run", 300)
+    data = next((tmp_path / "run").glob("*.mcap")).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    for end in [*range(8, len(data) - 600, 97), *range(len(data) - 600, len(data))]:
+        cut.write_bytes(data[:end])
+        read = [message.data for message in iter_raw_mcap(cut) if message.topic == "/interface_command"]
+        assert read == written["/interface_command"][:len(read)], end

@@ -217,8 +217,10 @@ def iter_raw_mcap(mcap_path: Path) -> Iterator[BagMessage]:
                 elif isinstance(record, Message) and record.channel_id in channels:
                     topic, msgtype = channels[record.channel_id]
                     yield BagMessage(topic, msgtype, record.log_time, bytes(record.data))
-        except (McapError, EOFError, ValueError):
-            return  # the incomplete tail after the last complete record of a killed writer
+        except (McapError, EOFError, ValueError, struct.error):
+            # the incomplete tail after the last complete record of a killed writer (a record cut inside its
+            # length field ends in struct.error: mcap reads the 8-byte length from what is left)
+            return
 
 
 LOOP_TOPICS = ("/interface_command", "/actuator_command", "/interface_force")
