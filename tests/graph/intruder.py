@@ -34,7 +34,10 @@ def main() -> int:
     node = rclpy.create_node("intruder")
     published = 0
     try:
-        seen = wait_for_samples(node, args.topic, args.after_samples, args.timeout_s)
+        try:
+            seen = wait_for_samples(node, args.topic, args.after_samples, args.timeout_s)
+        except TimeoutError as error:  # the run did not get that far: say so (the test names it)
+            return report({"error": str(error), "published": 0})
         publisher = node.create_publisher(JointTrajectory, args.topic, LOOP_QOS)
         end = time.monotonic() + args.duration_s
         while time.monotonic() < end:

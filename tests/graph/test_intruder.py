@@ -2,7 +2,7 @@
 ``interface_command`` mid-run (what any process on a shared lab network can do: these wheels have no DDS
 security) moves nothing, and the run names it.
 
-Each loop node pins its inputs' writers once its peers are matched (rtds_common.runtime.LeanLoop.pin_writers).
+Each loop node pins each input to the writer of its first message (rtds_common.runtime.LeanLoop.pin_writers).
 A reader only receives from writers it has matched and counts them, so the transfer node sees the second
 writer before it could take any of its messages: it refuses that input from then on and stops the test safely
 (the emergency stop's ramp), naming the intruder's node.
@@ -38,9 +38,9 @@ def test_a_second_writer_on_interface_command_moves_nothing_and_is_named(tmp_pat
               f"{shlex.join(experiment)}; code=$?; wait; exit $code")
     result = run_isolated(["bash", "-c", script], 150.0, listing=tmp_path / "shm_after.txt")
     assert not result.leftovers, result.leftovers
-    intruded = json.loads((tmp_path / "intruder.json").read_text().strip().splitlines()[-1])
-    assert intruded["published"] > 100, intruded  # it did publish, mid-run
     summary = json.loads((out / "summary.json").read_text())
+    intruded = json.loads((tmp_path / "intruder.json").read_text().strip().splitlines()[-1])
+    assert intruded["published"] > 100, (intruded, summary["stop_reason"])  # it did publish, mid-run
     transfer = summary["nodes"]["transfer_node"]
     assert transfer["level"] == "2" and transfer["safety.stopped"] == "True", transfer
     # at the stop the intruder's node name may not have reached the graph yet (its gid has): the final status

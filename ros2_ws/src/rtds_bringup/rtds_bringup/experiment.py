@@ -115,12 +115,18 @@ class Recording:
 
 
 def _shm_files_in_use() -> set[str]:
-    """Names of /dev/shm files that another live process has mapped or open (other graphs on this host). This
-    process's own mappings do not count: once its context is shut down they are what Fast DDS kept of its
-    participant and of its peers' segments (a killed node's included), and an unlinked name stays mapped."""
+    """Names of /dev/shm files that another live process sharing this /dev/shm has mapped or open (other graphs
+    on this host). Fast DDS names its files by port, so a process with a private /dev/shm has files of the same
+    names: they are not these and do not count. This process's own mappings do not count either: once its
+    context is shut down they are what Fast DDS kept of its participant and of its peers' segments (a killed
+    node's included), and an unlinked name stays mapped."""
     names: set[str] = set()
     own = str(os.getpid())
+    shm_device = os.stat("/dev/shm").st_dev
     for pid in (p for p in os.listdir("/proc") if p.isdigit() and p != own):
+        with contextlib.suppress(OSError):  # a process with a /dev/shm of its own (a private tmpfs) has other
+            if os.stat(f"/proc/{pid}/root/dev/shm").st_dev != shm_device:  # files of the same names: not ours
+                continue
         with contextlib.suppress(OSError), open(f"/proc/{pid}/maps", encoding="utf-8", errors="replace") as maps:
             names.update(line.rsplit("/dev/shm/", 1)[1].strip() for line in maps if "/dev/shm/" in line)
         with contextlib.suppress(OSError):

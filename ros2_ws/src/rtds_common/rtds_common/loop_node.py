@@ -554,12 +554,7 @@ class LoopNode(LifecycleNode):
                                       for publisher, loop_readers in outputs]
             self.reader_allowances += [(sensor, sensor_observers) for sensor in sensors]
             self._note_extra_readers("before the run")
-            crowded = self.loop.pin_writers(self.on_new_writer)  # from now on each input obeys these writers only
-            if crowded:
-                topic, who = next(iter(crowded.items()))
-                self.failure = f"more than one writer on {topic} before the run: {who}"
-                self.get_logger().error(self.failure)
-                return False
+            self.loop.pin_writers(self.on_new_writer)  # from its first take on, each input obeys its writer only
             if observed:  # the observer's reader must have matched ours too, or a stop's reason would be lost
                 self.diagnostics.publish(DiagnosticStatus.OK, "starting", {})
                 if not self.diagnostics.wait_for_all_acked(float(self.options["startup_timeout_s"])):

@@ -185,31 +185,30 @@ class LeanLoop:
         """The writers added since pin_writers on the refused inputs, as last named: for the final report."""
         return [f"{topic}: {who}" for (topic, _), who in sorted(self._intruders.items())]
 
-    def pin_writers(self, on_new_writer: Callable[[str, str], None]) -> dict[str, str]:
-        """Keep every input to the writers it has now (called once the peers are matched, before the run).
+    def pin_writers(self, on_new_writer: Callable[[str, str], None]) -> None:
+        """From now on each input obeys the writers it has at its first take (called once the peers are matched,
+        before the run: the first message then is the upstream peer's start probe, from the writer the run uses;
+        a peer that rebuilt its writers for a new run has announced the old one's end before the new one's start).
 
         Rclpy's message info does not say which writer sent a message, but a reader only receives from the
-        writers it has matched, and it counts them: a count above the pinned one at a take means another writer
-        (an intruder on a shared network, or a restarted peer) may have sent what is queued.
+        writers it has matched, and it counts them: more than one at the first take, or a count above the pinned
+        one at a later take, means another writer (an intruder on a shared network) may have sent what is queued.
         ``on_new_writer(topic, who)`` is then called once, before any of that input's messages is handled, and
-        from then on the input's messages are taken and discarded (``discarded``). Returns {topic: the writers}
-        of the inputs that already have more than one writer (the caller refuses the run)."""
+        from then on the input's messages are taken and discarded (``discarded``)."""
         self._pinned, self._on_new_writer, self._refused = {}, on_new_writer, set()
-        crowded = {}
-        for subscription, _, _ in self._subscriptions + self._polled:
-            writers, matched = self._writers(subscription), int(subscription.get_publisher_count())
-            self._pinned[subscription] = (matched, set(writers))
-            if max(len(writers), matched) > 1:
-                crowded[subscription.topic_name] = "; ".join(sorted(writers.values())) or f"{matched} writers"
-        return crowded
 
     def _admit(self, subscription: Any) -> bool:
-        """False when ``subscription`` is refused (another writer matched since pin_writers)."""
+        """False when ``subscription`` is refused (more than one writer, or another writer since its first take)."""
         if subscription in self._refused:
             return False
         assert self._pinned is not None and self._on_new_writer is not None
+        count = int(subscription.get_publisher_count())
         pinned = self._pinned.get(subscription)
-        if pinned is None or int(subscription.get_publisher_count()) <= pinned[0]:
+        if pinned is None:  # the first take: its writers are the run's
+            self._pinned[subscription] = (1, set(self._writers(subscription)) if count <= 1 else set())
+            if count <= 1:
+                return True
+        elif count <= pinned[0]:
             return True
         self._refused.add(subscription)
         self._named_at = 0.0
