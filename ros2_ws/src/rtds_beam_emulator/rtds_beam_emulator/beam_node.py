@@ -230,7 +230,7 @@ class BeamNode(LoopNode):
         """The sample index of a command's first point (executed at ``first_ns``); real time: note how late
         the last one (``last_ns``) is executed; stepped: None (and a failure) unless it is the next sample."""
         if not self.stepped:  # how late the actuator executes the sample against its nominal time
-            self.execution_lags_ns.append(time.time_ns() - last_ns)
+            self.execution_lags_ns.append(self.wall_ns() - last_ns)
         first = round(first_ns / self.sample_period_ns)
         if not self.stepped and self.applied == 0:
             self.next_index = first

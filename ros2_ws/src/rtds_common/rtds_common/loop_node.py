@@ -18,8 +18,10 @@ Time stamps (all as ns; in ``units: equation`` runs one "second" is one equation
   every reader matched to its output (ring and observers such as a recorder on another host) has
   acknowledged it; the MSD node does the same after its probe came back (``await_acknowledged``). So all
   that waiting is done before sample 0, while nothing can queue up behind it.
-Stepped mode: sample times start at 0. Real-time mode: sample times are wall-clock (CLOCK_REALTIME) ns,
-so separate hosts need synchronised clocks (NTP/PTP).
+Stepped mode: sample times start at 0. Real-time mode: sample times are wall-clock (CLOCK_REALTIME) ns as the
+node reads them (``LoopNode.wall_ns``: the host's clock, plus ``fault.clock_offset_s`` and the transfer node's
+``fault.clock_jump_s`` when injected): every stamp a node writes, every deadline it waits for and every time it
+measures comes from that one reading, so an injected error acts as a host clock that is off.
 """
 
 from __future__ import annotations
@@ -102,6 +104,9 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
                   "ticks on time, fewer stale forces)", 0.0, 0.001),
     ParameterSpec("idle_timeout_s", 10.0, "finish with an error after this long without input from the peer (s)",
                   0.1, 3600.0),
+    ParameterSpec("fault.clock_offset_s", 0.0,
+                  "test option, real time: this node's wall clock reads this much ahead of the host's (s; negative: "
+                  "behind), in everything it stamps, waits for and measures: a host clock that is off", -10.0, 10.0),
     ParameterSpec("watchdog_timeout_s", 0.0,
                   "realtime: a peer whose loop messages stop for this long is gone: the test is stopped (the transfer "
                   f"node ramps the actuator to safety.safe_position) (s); 0 = {WATCHDOG_SAMPLES} sample periods",
@@ -162,6 +167,8 @@ class LoopNode(LifecycleNode):
             raise ParameterError(f"parameter mode must be 'stepped' or 'realtime', got {self.options['mode']!r}")
         self.stepped = self.options["mode"] == "stepped"
         self.sample_period_ns = round(self.setup.sample_period * NS)
+        #: the injected error of this node's wall clock (wall_ns; a clock step adds to it)
+        self.clock_error_ns = round(float(self.options["fault.clock_offset_s"]) * NS)
         self.loop = LeanLoop(self)
         self.loop.adopt(self.parameter_services)
         if not self.autostart:
@@ -183,6 +190,11 @@ class LoopNode(LifecycleNode):
         self.watchdog_ns = round((watchdog if watchdog > 0.0 else WATCHDOG_SAMPLES * self.setup.sample_period) * NS)
         self.build()
         self._fresh = True
+
+    def wall_ns(self) -> int:
+        """This node's wall clock (CLOCK_REALTIME ns) with its injected error (module doc): the one reading of the
+        time that real-time stamps, deadlines and measured delays use."""
+        return time.time_ns() + self.clock_error_ns
 
     def build(self) -> None:
         """The node's own part of a run: steppers, topics, services (the parameters are in ``options``)."""
@@ -603,7 +615,7 @@ def percentiles(values: Sequence[float] | np.ndarray, scale: float = 1.0) -> dic
 
 
 class TickTimer:
-    """Deadline-driven ticks t0 + k h on the wall clock (CLOCK_REALTIME ns): no drift accumulates.
+    """Deadline-driven ticks t0 + k h on the node's wall clock (``LoopNode.wall_ns``): no drift accumulates.
 
     ``wait(k)`` serves the node's subscriptions until the deadline of tick k, then returns the lateness
     (ns). Statistics: lateness of every tick, |period - h| between consecutive ticks, overruns (ticks
@@ -620,18 +632,20 @@ class TickTimer:
         self.periods_ns: list[int] = []
         self.overruns = 0
         self._previous: int | None = None
-        self._jump_tick: int | None = None  # fault injection: from this tick on the clock reads _jump_ns ahead
+        self._jump_tick: int | None = None  # fault injection: at this tick the node's clock steps by _jump_ns
         self._jump_ns = 0
 
     def step_clock(self, at_tick: int, jump_ns: int) -> None:
-        """Fault injection: from tick ``at_tick`` on this timer's wall clock reads ``jump_ns`` ahead (an NTP step
-        of this host's clock: every deadline from then on looks that much nearer)."""
+        """Fault injection: at tick ``at_tick`` the node's wall clock steps ``jump_ns`` ahead (an NTP step of this
+        host's clock: every deadline from then on looks that much nearer, every stamp and time measured is that
+        much later)."""
         self._jump_tick, self._jump_ns = at_tick, jump_ns
 
     def _now(self, k: int) -> int:
         if self._jump_tick is not None and k >= self._jump_tick:
-            return time.time_ns() + self._jump_ns
-        return time.time_ns()
+            self.node.clock_error_ns += self._jump_ns
+            self._jump_tick = None
+        return self.node.wall_ns()
 
     def deadline(self, k: int) -> int:
         return self.epoch_ns + k * self.period_ns

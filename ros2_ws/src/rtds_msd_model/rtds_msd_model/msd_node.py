@@ -232,7 +232,7 @@ class MsdNode(LoopNode):
         """Sample k is computed at t_k + f h (f = realtime.force_wait_fraction) with F_k if it has arrived,
         else with the newest force (held, counted as stale). Its command is stamped t_k."""
         h = self.sample_period_ns
-        epoch = (time.time_ns() // h + int(0.5 * NS) // h + 1) * h  # a sample boundary ~0.5 s ahead
+        epoch = (self.wall_ns() // h + int(0.5 * NS) // h + 1) * h  # a sample boundary ~0.5 s ahead
         self.realtime_index_offset = epoch // h
         wait_ns = round(float(self.options["realtime.force_wait_fraction"]) * h)
         self.warm_up(self._exercise_msd)
@@ -260,7 +260,7 @@ class MsdNode(LoopNode):
                     if self.latest_force_index != k:
                         self.stale += 1
                     if self.latest_force_source_ns is not None:
-                        self.loop_delays_ns.append(time.time_ns() - self.latest_force_source_ns)
+                        self.loop_delays_ns.append(self.wall_ns() - self.latest_force_source_ns)
                     command = self.msd.advance(self.latest_force)
                 self.index = k
                 self.publish_one(self.publisher, epoch + k * h, 0, command.displacement_m, command.velocity_m_per_s,

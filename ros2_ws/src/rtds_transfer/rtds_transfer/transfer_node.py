@@ -212,7 +212,7 @@ class TransferNode(LoopNode):
                 self.epoch_ns = 0 if self.stepped else point.stamp_ns
             time_ns = point.stamp_ns + point.offset_ns
             if not self.stepped:
-                self.arrival_delays_ns.append(time.time_ns() - time_ns)
+                self.arrival_delays_ns.append(self.wall_ns() - time_ns)
             force = point.effort if self.forces_in_commands else None  # (real time: the load cell's, as it comes)
             if self._push(round((time_ns - self.epoch_ns) / h), point.position, point.velocity, point.acceleration,
                           force) and self.stepped:
@@ -227,7 +227,7 @@ class TransferNode(LoopNode):
         if self.epoch_ns is None:
             self.epoch_ns = 0 if self.stepped else int(batch.stamp_ns)
         if not self.stepped:
-            self.arrival_delays_ns.append(time.time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
+            self.arrival_delays_ns.append(self.wall_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
         times = batch.sample_times_ns() - self.epoch_ns
         forces = batch.effort.tolist() if self.forces_in_commands and batch.effort is not None else [None] * batch.size
         for i in range(batch.size):
