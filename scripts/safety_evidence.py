@@ -18,7 +18,8 @@ test_safety_stop.py, test_faults.py) and writes:
    the same processes; a deactivate of the transfer node mid-run (``disarm.png``: the actuator's ramp); a beam
    node stopped and started again mid-run (the loop does not resume; the next run is refused until a reset).
 5. ``injected``: the transfer node's test options (tests/graph/test_injected_faults.py): reordered commands with
-   and without a resequencer, a clock step of 5 ms and of 100 ms in real time.
+   and without a resequencer, a clock step of 5 ms and of 100 ms in real time (with the
+   clock correction off).
 ``safety.json`` holds every number; ``safety.md`` the tables the README quotes.
 """
 
@@ -185,13 +186,15 @@ def managed_runs(scratch: Path, evidence: dict[str, Any], out: Path, steps: Any)
 def injected_faults(scratch: Path, evidence: dict[str, Any], steps: Any) -> None:
     watchdog = ["--ros-param", f"watchdog_timeout_s:={WATCHDOG_S!r}"]
     reorder = ["--ros-param", "loss.reorder_probability:=0.05", "--ros-param", "loss.seed:=5"]
+    uncorrected = ["--ros-param", "realtime.clock_correction:=false"]
     cases = {
         "5 % reordered, resequencer depth 4 (stepped)": [*reorder, "--ros-param", "loss.resequence_depth:=4"],
         "5 % reordered, strict (stepped)": [*reorder, "--ros-param", "idle_timeout_s:=1.0"],
-        "clock step 5 ms at 1 s (real time)": ["--mode", "realtime", "--ros-param", "fault.clock_jump_s:=0.005",
-                                               *watchdog],
-        "clock step 100 ms at 1 s (real time)": ["--mode", "realtime", "--ros-param", "fault.clock_jump_s:=0.1",
-                                                 *watchdog]}
+        # without the clock correction: what a step does to a loop whose nodes each keep their own clock
+        "clock step 5 ms at 1 s (real time, clock correction off)": [
+            "--mode", "realtime", "--ros-param", "fault.clock_jump_s:=0.005", *watchdog, *uncorrected],
+        "clock step 100 ms at 1 s (real time, clock correction off)": [
+            "--mode", "realtime", "--ros-param", "fault.clock_jump_s:=0.1", *watchdog, *uncorrected]}
     for index, (name, arguments) in enumerate(cases.items()):
         summary = experiment(scratch / f"injected{index}", "--preset", "paper_experiment", "--duration",
                              "5" if index < 2 else "4", *arguments)

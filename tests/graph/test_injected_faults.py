@@ -4,10 +4,13 @@
   a resequencer (``loss.resequence_depth`` > 0) they are put back in order: the stepped run equals the reference
   loop sample for sample and every swap is counted. Without one (the default, strict) the first command that
   arrives ahead is rejected and counted, nothing after the gap is integrated, and the test stops safely.
-* ``fault.clock_jump_s``: the transfer node's wall clock steps forward mid-run (an NTP step). A step within the
-  delay's margin is survived: the overdue ticks are counted as overruns, and the effective loop delay shrinks by
-  the step (measured). A step beyond it makes every later sample late: the late-sample budget
-  (safety.max_late_fraction within safety.late_window_s) stops the test, the actuator ramps to rest.
+* ``fault.clock_jump_s``: the transfer node's wall clock steps forward mid-run (an NTP step). The graph measures its
+  clock's offset to the MSD's during the run (clock_sync): the step is seen at the next exchange and the releases
+  follow the MSD's clock again, the loop delay stays the injected one (measured). Without that correction
+  (``realtime.clock_correction: false``, each node on its own clock) a step within the delay's margin is survived:
+  the overdue ticks are counted as overruns, and the effective loop delay shrinks by the step (measured). A step
+  beyond it makes every later sample late: the late-sample budget (safety.max_late_fraction within
+  safety.late_window_s) stops the test, the actuator ramps to rest.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from rtds_core.transfer_models import SampleReordering
 H_NS = 1_000_000
 SEED = 5
 WATCHDOG = f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"
+UNCORRECTED = "realtime.clock_correction:=false"  # each node on its own clock (what a clock step does without it)
 #: samples a VM stall may add (the stalls of up to 100 ms measured here, test_faults.py)
 STALL_ALLOWANCE_SAMPLES = 150
 
@@ -73,9 +77,24 @@ def test_reordered_commands_without_a_resequencer_are_rejected_and_stop_the_test
     assert actuator.value[-1] == 0.0  # ramped to the safe position
 
 
-def test_a_small_clock_step_is_counted_and_shortens_the_loop_delay(tmp_path, ros_domain_id) -> None:
+def test_a_small_clock_step_is_measured_and_the_loop_delay_stays(tmp_path, ros_domain_id) -> None:
     run = run_experiment(tmp_path / "run", ros_domain_id, "paper_experiment", 0.017, 4.0, mode="realtime",
                          ros_params=["fault.clock_jump_s:=0.005", "fault.clock_jump_at_s:=1.0", WATCHDOG])
+    run.check_completed()
+    transfer = run.summary["nodes"]["transfer_node"]
+    assert int(transfer["clock_steps.msd_node"]) >= 1, transfer  # the exchanges after the step contradict those before
+    assert abs(float(transfer["clock_offset_s.msd_node"]) - 0.005) <= float(
+        transfer["clock_offset_uncertainty_s.msd_node"]) + 1e-9, transfer
+    # the samples after the step are released on the MSD's clock again: the actuator executes at stamp + delay
+    print(f"clock step 5 ms, corrected: measured loop delay {run.summary['measured_loop_delay'] * 1e3:.3f} ms, "
+          f"{transfer['clock_steps.msd_node']} step(s) seen, overruns {transfer['overruns']}")
+    assert abs(run.summary["measured_loop_delay"] - 0.017) < H_NS / 1e9, run.summary["measured_loop_delay"]
+
+
+def test_a_small_clock_step_uncorrected_is_counted_and_shortens_the_loop_delay(tmp_path, ros_domain_id) -> None:
+    run = run_experiment(tmp_path / "run", ros_domain_id, "paper_experiment", 0.017, 4.0, mode="realtime",
+                         ros_params=["fault.clock_jump_s:=0.005", "fault.clock_jump_at_s:=1.0", WATCHDOG,
+                                     UNCORRECTED])
     run.check_completed()
     transfer = run.summary["nodes"]["transfer_node"]
     assert float(transfer["clock_jump_s"]) == 0.005
@@ -84,9 +103,9 @@ def test_a_small_clock_step_is_counted_and_shortens_the_loop_delay(tmp_path, ros
     assert run.summary["measured_loop_delay"] < 0.017 - 0.003, run.summary["measured_loop_delay"]
 
 
-def test_a_clock_step_beyond_the_delay_stops_the_test_on_the_late_budget(tmp_path, ros_domain_id) -> None:
+def test_a_clock_step_beyond_the_delay_uncorrected_stops_the_test_on_the_late_budget(tmp_path, ros_domain_id) -> None:
     run = run_experiment(tmp_path / "run", ros_domain_id, "paper_experiment", 0.017, 4.0, mode="realtime",
-                         ros_params=["fault.clock_jump_s:=0.1", "fault.clock_jump_at_s:=1.0", WATCHDOG])
+                         ros_params=["fault.clock_jump_s:=0.1", "fault.clock_jump_at_s:=1.0", WATCHDOG, UNCORRECTED])
     assert run.process.returncode == 1 and not run.process.leftovers
     transfer = run.summary["nodes"]["transfer_node"]
     message = transfer["message"]

@@ -134,3 +134,18 @@ def test_a_refused_lifecycle_transition_gives_the_nodes_reason() -> None:
     assert outcome.stop_reason == ("lifecycle activate refused by transfer_node (transfer_node: activate refused: "
                                    "the emergency stop is latched)")
     assert "safety_reset" in (outcome.next_step or "")
+
+
+def test_a_refused_clock_offset_is_the_cause_before_the_msds_failed_start() -> None:
+    refusal = ("clock offset to msd_node uncertain by 0.224 ms after 100 exchanges, more than "
+               "realtime.max_clock_uncertainty_fraction = 0.5 of the sample period (0.5 ms): synchronise the hosts' "
+               "clocks or raise realtime.max_clock_uncertainty_fraction")
+    summary = _summary(ok=False, samples=0, exit_codes={"msd_node": 1, "transfer_node": 1, "beam_node": 0})
+    summary["nodes"] = {  # in the order the statuses arrived: the MSD's first
+        "msd_node": {"level": "2", "samples_planned": "15000",
+                     "message": "a peer ended the run before its start (its reason is on /diagnostics)"},
+        "transfer_node": {"level": "2", "message": refusal}, "beam_node": dict(FINISHED)}
+    outcome = run_outcome(summary)
+    assert outcome.stop_reason == f"transfer_node: {refusal}"
+    assert outcome.next_step is not None and "realtime.max_clock_uncertainty_fraction:=" in outcome.next_step
+    assert outcome.samples_done == 0

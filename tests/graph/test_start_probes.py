@@ -18,9 +18,12 @@ from rtds_common.loop_node import PRIMING_PROBE, LoopNode
 class StandIn(SimpleNamespace):
     """What on_probe uses of a node, with a log of what it did."""
 
-    def __init__(self, forwards: bool, acknowledged: bool = True) -> None:
+    def __init__(self, forwards: bool, acknowledged: bool = True, clock_known: bool = True) -> None:
         super().__init__(probe_forward="output" if forwards else None, output_acknowledged=False,
-                         probes_returned={}, log=[], acknowledged=acknowledged)
+                         probes_returned={}, log=[], acknowledged=acknowledged, clock_known=clock_known)
+
+    def clock_settled(self) -> bool:
+        return bool(self.clock_known)
 
     def publish_probe(self, publisher: Any, number: int) -> None:
         self.log.append(("publish", publisher, number))
@@ -43,6 +46,17 @@ def test_a_forwarding_node_primes_and_waits_before_it_forwards_any_probe() -> No
     probe(node, 3)
     assert node.log[2:] == [("publish", "output", 2), ("publish", "output", 3)]  # no further wait
     assert sorted(node.probes_returned) == [2, 3]
+
+
+def test_a_forwarding_node_forwards_no_probe_before_its_offset_to_the_msd_clock_is_known() -> None:
+    node = StandIn(forwards=True, clock_known=False)
+    probe(node, 1)  # primes its output
+    probe(node, 2)  # output acknowledged, clock offset not yet known: not forwarded
+    assert node.log == [("publish", "output", PRIMING_PROBE), ("await", "output")]
+    assert node.probes_returned == {}
+    node.clock_known = True
+    probe(node, 3)
+    assert node.log[2:] == [("publish", "output", 3)] and sorted(node.probes_returned) == [3]
 
 
 def test_a_forwarding_node_whose_readers_do_not_acknowledge_primes_again() -> None:

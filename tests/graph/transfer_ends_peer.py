@@ -46,6 +46,8 @@ def main() -> int:
     deadline = time.monotonic() + args.timeout_s
     transfer = subprocess.Popen([args.transfer, "--ros-args", "--params-file", args.preset, "-p", "mode:=realtime",
                                  "-p", f"transfer.delay_s:={args.delay_s!r}", "-p", "sample_period_s:=0.001",
+                                 # this peer plays the MSD without its clock exchanges: no offset to wait for
+                                 "-p", "realtime.clock_correction:=false",
                                  # its ramp x = v t reaches 0.45 m: limits for that motion (the rig's are 20 mm)
                                  "-p", "safety.displacement_limit:=1.0", "-p", "safety.velocity_limit:=1.0"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT)

@@ -5,7 +5,9 @@ JointTrajectory: effort = load-cell force in N, positions = encoder tip displace
 the command it answers) and, when ``publish_sensor_topics`` is true, one ``load_cell``
 (geometry_msgs/WrenchStamped, force.z) and one ``encoder`` (sensor_msgs/JointState) message per sample
 stamped with the execution time. Event driven in both modes: a sample is applied when its command
-arrives. The driver interface is documented in rtds_beam_emulator/driver.py.
+arrives. Real time: reported ``execution_lag_s``, how late each sample is applied against its execution time,
+is measured on the MSD's clock (this node's clock less its measured offset to the MSD's, rtds_common.clock_sync).
+The driver interface is documented in rtds_beam_emulator/driver.py.
 
 Deflection profile (``beam_model: fe``, or a lab driver with ``profile()``; nothing with the single-mode
 beam): every ``d = round(1 / (profile_rate_hz h))`` samples (the samples whose index k, execution time / h,
@@ -229,8 +231,8 @@ class BeamNode(LoopNode):
     def _first_sample(self, first_ns: int, last_ns: int) -> int | None:
         """The sample index of a command's first point (executed at ``first_ns``); real time: note how late
         the last one (``last_ns``) is executed; stepped: None (and a failure) unless it is the next sample."""
-        if not self.stepped:  # how late the actuator executes the sample against its nominal time
-            self.execution_lags_ns.append(self.wall_ns() - last_ns)
+        if not self.stepped:  # how late the actuator executes the sample against its nominal time (MSD's clock)
+            self.execution_lags_ns.append(self.loop_time_ns() - last_ns)
         first = round(first_ns / self.sample_period_ns)
         if not self.stepped and self.applied == 0:
             self.next_index = first

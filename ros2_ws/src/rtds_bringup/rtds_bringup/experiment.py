@@ -626,6 +626,20 @@ def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, 
     return False
 
 
+def clock_offsets(statuses: dict[str, dict[str, str]]) -> dict[str, dict[str, dict[str, float]]]:
+    """Real time: per loop node and peer, the clock offset it measured (its clock minus the peer's) and the
+    uncertainty, in s, from the final statuses (``clock_offset_s.<peer>``, ``clock_offset_uncertainty_s.<peer>``)."""
+    prefix = "clock_offset_s."
+    offsets: dict[str, dict[str, dict[str, float]]] = {}
+    for node, status in statuses.items():
+        for key, value in status.items():
+            if key.startswith(prefix):
+                peer = key[len(prefix):]
+                uncertainty = float(status.get(f"clock_offset_uncertainty_s.{peer}", "nan"))
+                offsets.setdefault(node, {})[peer] = {"offset_s": float(value), "uncertainty_s": uncertainty}
+    return offsets
+
+
 def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, Path], out: Path, mode: str,
                delay: float, equation_units: bool) -> dict[str, Any]:
     commands = _decode_all(recording.commands)
@@ -672,6 +686,7 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
         "delay": delay,
         "delay_unit": "equation time unit" if equation_units else "s",
         "measured_loop_delay": measured_delay,
+        "clock_offsets": clock_offsets(recording.statuses),
         "csv": str(csv),
         "out": str(out),
         "exit_codes": {name: p.returncode for name, p in processes.items()},

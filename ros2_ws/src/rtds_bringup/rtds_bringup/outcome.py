@@ -50,6 +50,11 @@ def _planned(summary: dict[str, Any], nodes: dict[str, dict[str, str]]) -> int |
         return int(planned) if planned is not None else None
 
 
+#: the MSD node's failure (LoopNode.start_handshake) when a forwarding node ended the ring before sample 0, e.g. a
+#: refused clock offset: a consequence, never the cause
+PEER_ENDED_BEFORE_START = "a peer ended the run before its start"
+CLOCK_STEP = ("synchronise the hosts' clocks (PTP or chrony; chronyc tracking), or raise "
+              "realtime.max_clock_uncertainty_fraction (--ros-param realtime.max_clock_uncertainty_fraction:=...)")
 INTRUDER_STEP = ("another process published on a loop topic: stop it, or run on a ROS_DOMAIN_ID of your own, "
                  "and start again")
 
@@ -121,11 +126,14 @@ def run_outcome(summary: dict[str, Any], samples_planned: int | None = None) -> 
         named = f" (named at the end of the run: {transfer['intruders']})" if "intruders" in transfer else ""
         return result(f"transfer_node's {reason}{named}", _next_step_for_trip(reason))
     failed = [name for name, status in nodes.items() if status.get("level") == ERROR_LEVEL]
+    failed.sort(key=lambda name: PEER_ENDED_BEFORE_START in nodes[name].get("message", ""))  # causes first
     if failed:
         name = failed[0]
         message = nodes[name].get("message", "")
         if "intruder" in message or "more than one writer" in message:
             hint = INTRUDER_STEP
+        elif "realtime.max_clock_uncertainty_fraction" in message:
+            hint = CLOCK_STEP
         elif "not matched" in message or "did not come back" in message:
             hint = "the peers were not found: same ROS_DOMAIN_ID and discovery settings on every host"
         else:

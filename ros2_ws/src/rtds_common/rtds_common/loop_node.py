@@ -22,6 +22,13 @@ Stepped mode: sample times start at 0. Real-time mode: sample times are wall-clo
 node reads them (``LoopNode.wall_ns``: the host's clock, plus ``fault.clock_offset_s`` and the transfer node's
 ``fault.clock_jump_s`` when injected): every stamp a node writes, every deadline it waits for and every time it
 measures comes from that one reading, so an injected error acts as a host clock that is off.
+Clocks of separate hosts (real time, ``rtds_common.clock_sync``): every loop node measures its clock's offset to
+each other loop node by two-way exchanges on ``clock_sync``, before the start and during the run. The loop's time
+base is the MSD's clock: the transfer node releases sample k when the MSD's clock, as it measures it, reads the
+sample's stamp + delay, and the beam measures its execution lag on the MSD's clock (``loop_time_ns``). Before it
+forwards a start probe a forwarding node (transfer, beam) waits for its offset to the MSD; when a full filter
+CLOCK_GATE_EXCHANGES exchanges leave it less certain than ``realtime.max_clock_uncertainty_fraction`` of a sample
+period, the node refuses the run (``realtime.clock_correction: false``: no wait, no refusal, own clock as is).
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from trajectory_msgs.msg import JointTrajectory
 
+from rtds_common.clock_sync import REFERENCE_NODE, ClockSync
 from rtds_common.compiled_hop import Hop
 from rtds_common.experiment import ExperimentSetup, declare_experiment
 from rtds_common.qos import LOOP_QOS
@@ -69,6 +77,7 @@ ABORT_FRAME_ID = "rtds/abort"
 #: ... of a run that failed (module doc)
 ABORT_MARKER = bytes(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME, frame_id=ABORT_FRAME_ID))
 PROBE_INTERVAL_S = 0.02
+CLOCK_GATE_EXCHANGES = 100  # with the MSD, before a forwarding node refuses an offset beyond the bound
 PRIMING_PROBE = 0  # the probe number a forwarding node uses to prove its own output (the origin counts from 1)
 #: header.frame_id of the transfer node's safe-stop motion (after an emergency stop) and of the beam's forces
 #: answering it: the MSD stops at the first one and never integrates them
@@ -107,6 +116,15 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("fault.clock_offset_s", 0.0,
                   "test option, real time: this node's wall clock reads this much ahead of the host's (s; negative: "
                   "behind), in everything it stamps, waits for and measures: a host clock that is off", -10.0, 10.0),
+    ParameterSpec("realtime.clock_correction", True,
+                  "realtime: use the measured clock offsets (clock_sync): the transfer node releases on the MSD's "
+                  "clock, the beam measures its lag on it, the transfer and beam wait for the offset before the start "
+                  "and refuse an uncertain one; false: each node's own clock as it is (measured and reported only)"),
+    ParameterSpec("realtime.max_clock_uncertainty_fraction", 0.5,
+                  "realtime: transfer and beam refuse the run when their offset to the MSD's clock is less certain "
+                  "than this fraction of the sample period after 2 s of exchanges (0.5: each release then stays nearer "
+                  "its own tick than the neighbouring one; at 1 kHz 0.5 ms, the scale of the rcl wait's own late "
+                  "wake-ups, 0.1-0.4 ms); raise it to run anyway", 0.0, 1e6),
     ParameterSpec("watchdog_timeout_s", 0.0,
                   "realtime: a peer whose loop messages stop for this long is gone: the test is stopped (the transfer "
                   f"node ramps the actuator to safety.safe_position) (s); 0 = {WATCHDOG_SAMPLES} sample periods",
@@ -171,6 +189,11 @@ class LoopNode(LifecycleNode):
         self.clock_error_ns = round(float(self.options["fault.clock_offset_s"]) * NS)
         self.loop = LeanLoop(self)
         self.loop.adopt(self.parameter_services)
+        #: real time: the clock offset exchanges with the other loop nodes (module doc)
+        self.clock = ClockSync(self, self.loop) if not self.stepped else None
+        self.clock_correction = bool(self.options["realtime.clock_correction"]) and self.clock is not None
+        self.max_clock_uncertainty_ns = float(self.options["realtime.max_clock_uncertainty_fraction"]) * \
+            self.sample_period_ns
         if not self.autostart:
             self.loop.adopt(self.lifecycle_services)
         self.failure: str | None = None
@@ -195,6 +218,38 @@ class LoopNode(LifecycleNode):
         """This node's wall clock (CLOCK_REALTIME ns) with its injected error (module doc): the one reading of the
         time that real-time stamps, deadlines and measured delays use."""
         return time.time_ns() + self.clock_error_ns
+
+    def loop_time_ns(self) -> int:
+        """The loop's time base, the MSD's clock, as this node reads it: ``wall_ns`` less the measured offset to
+        msd_node (with ``realtime.clock_correction``; else this node's own clock)."""
+        if self.clock_correction:
+            assert self.clock is not None
+            return self.wall_ns() - self.clock.offset_to_reference_ns
+        return self.wall_ns()
+
+    def clock_settled(self) -> bool:
+        """Real time, a forwarding node before it forwards a probe: True once its offset to the MSD's clock is
+        known within the bound (module doc). False while it is not; after CLOCK_GATE_EXCHANGES exchanges (2 s at
+        the start's 20 ms: a loaded host gets quiet moments) still beyond the bound the node refuses the run
+        (``failure``)."""
+        if not self.clock_correction or self.get_name() == REFERENCE_NODE:
+            return True
+        assert self.clock is not None
+        estimate = self.clock.estimate(REFERENCE_NODE)
+        if estimate is None:
+            return False
+        if estimate.uncertainty_ns <= self.max_clock_uncertainty_ns:
+            return True
+        if self.clock.filters[REFERENCE_NODE].exchanges >= CLOCK_GATE_EXCHANGES and self.failure is None:
+            fraction = float(self.options["realtime.max_clock_uncertainty_fraction"])
+            bound_ms = self.max_clock_uncertainty_ns / 1e6
+            self.failure = (f"clock offset to {REFERENCE_NODE} uncertain by {estimate.uncertainty_ns / 1e6:.3g} ms "
+                            f"after {CLOCK_GATE_EXCHANGES} exchanges, more than "
+                            f"realtime.max_clock_uncertainty_fraction = {fraction:g} of the sample period "
+                            f"({bound_ms:.3g} ms): synchronise the hosts' clocks or raise "
+                            "realtime.max_clock_uncertainty_fraction")
+            self.get_logger().error(self.failure)
+        return False
 
     def build(self) -> None:
         """The node's own part of a run: steppers, topics, services (the parameters are in ``options``)."""
@@ -448,6 +503,8 @@ class LoopNode(LifecycleNode):
                 self.publish_probe(self.probe_forward, PRIMING_PROBE)
                 self.output_acknowledged = self.await_acknowledged(self.probe_forward)
                 return  # this probe is not forwarded: the origin sends another every PROBE_INTERVAL_S
+            if not self.clock_settled():
+                return  # (the same: the offset to the MSD's clock first)
             self.publish_probe(self.probe_forward, number)
         self.probes_returned.setdefault(number, time.monotonic_ns())
 
@@ -473,7 +530,9 @@ class LoopNode(LifecycleNode):
         set) if none came back within startup_timeout_s."""
         deadline = time.monotonic() + float(self.options["startup_timeout_s"])
         sent: dict[int, int] = {}
-        while time.monotonic() < deadline and self.stop_requested is None:
+        while time.monotonic() < deadline and self.stop_requested is None and not self.end_seen:
+            if self.clock is not None:
+                self.clock.poll()
             number = len(sent) + 1
             sent[number] = time.monotonic_ns()
             self.publish_probe(publisher, number)
@@ -487,6 +546,10 @@ class LoopNode(LifecycleNode):
                 return None
             return {"startup_probes": float(len(sent)), "startup_handshake_s": (first_back - sent[1]) / NS}
         if self.stop_requested is not None:
+            return None
+        if self.end_seen:  # a forwarding node refused the run (e.g. its clock offset) and ended it
+            self.failure = self.failure or "a peer ended the run before its start (its reason is on /diagnostics)"
+            self.get_logger().error(self.failure)
             return None
         self.failure = self.failure or "start probe did not come back through the ring within startup_timeout_s"
         self.get_logger().error(self.failure)
@@ -510,6 +573,8 @@ class LoopNode(LifecycleNode):
         last_progress, progress_ns = (progress() if progress is not None else 0), time.monotonic_ns()
         poll = min(0.1, self.watchdog_ns / NS / 4) if watchdog else 0.1
         while not self.end_seen and self.failure is None and self.stop_requested is None:
+            if self.clock is not None:
+                self.clock.poll()
             before = self.received
             if not self.loop.spin_once(poll):
                 break
@@ -595,6 +660,9 @@ class LoopNode(LifecycleNode):
         intruders = self.loop.refused_writers() if hasattr(self, "loop") else []
         if intruders:  # named now: a writer's node name may have come after the writer was refused
             values = {**values, "intruders": "; ".join(intruders)}
+        if getattr(self, "clock", None) is not None:
+            assert self.clock is not None
+            values = {**values, **self.clock.report(), "clock_correction": self.clock_correction}
         values = {**values, "run": self.runs,
                   **{f"rejected.{reason}": count for reason, count in sorted(self.rejected_reasons.items())}}
         self.diagnostics.publish(level, message, values)
@@ -628,6 +696,9 @@ class TickTimer:
         self.period_ns = node.sample_period_ns
         #: the last part of each wait is a busy poll of the subscriptions (parameter realtime.busy_poll_s)
         self.busy_tail_ns = round(float(node.options["realtime.busy_poll_s"]) * NS)
+        #: the node's clock minus the clock the epoch is on (the transfer node: its offset to the MSD's clock),
+        #: added to every deadline
+        self.offset_ns = 0
         self.lateness_ns: list[int] = []
         self.periods_ns: list[int] = []
         self.overruns = 0
@@ -648,7 +719,7 @@ class TickTimer:
         return self.node.wall_ns()
 
     def deadline(self, k: int) -> int:
-        return self.epoch_ns + k * self.period_ns
+        return self.epoch_ns + k * self.period_ns + self.offset_ns
 
     def wait(self, k: int) -> int | None:
         """Block until tick k's deadline (serving messages); None if shut down meanwhile."""

@@ -124,6 +124,7 @@ class LeanLoop:
         self._intruders: dict[tuple[str, str], str] = {}  # (topic, GID) -> who, of the writers added since
         self._named_at = 0.0  # when the graph was last asked for the intruders' node names
         self.discarded = 0  # messages taken on a refused input and not handled
+        self._unpinned: set[Any] = set()  # subscriptions that are not loop inputs (subscribe_raw_with_info)
 
     def subscribe_raw(self, msg_type: Any, topic: str, handler: RawHandler, qos: QoSProfile = LOOP_QOS,
                       wake: bool = True) -> None:
@@ -133,10 +134,13 @@ class LeanLoop:
         self._subscribe(msg_type, topic, handler, False, qos, wake)
 
     def subscribe_raw_with_info(self, msg_type: Any, topic: str, handler: RawInfoHandler,
-                                qos: QoSProfile = LOOP_QOS) -> None:
+                                qos: QoSProfile = LOOP_QOS, pinned: bool = True) -> None:
         """Like ``subscribe_raw``; ``handler`` also gets the message info (its reception time stamp does not
-        include how long the message then waited for this process to take it)."""
+        include how long the message then waited for this process to take it). ``pinned=False``: a topic with
+        many writers by design (clock_sync), left out of ``pin_writers`` and ``inputs_matched``."""
         self._subscribe(msg_type, topic, handler, True, qos)
+        if not pinned:
+            self._unpinned.add(self._subscriptions[-1][0])
 
     def _subscribe(self, msg_type: Any, topic: str, handler: Callable[..., None], with_info: bool,
                    qos: QoSProfile, wake: bool = True) -> None:
@@ -197,6 +201,8 @@ class LeanLoop:
         self._pinned, self._on_new_writer, self._refused = {}, on_new_writer, set()
         crowded = {}
         for subscription, _, _ in self._subscriptions + self._polled:
+            if subscription in self._unpinned:
+                continue
             writers, matched = self._writers(subscription), int(subscription.get_publisher_count())
             self._pinned[subscription] = (matched, set(writers))
             if max(len(writers), matched) > 1:
@@ -221,7 +227,7 @@ class LeanLoop:
     def inputs_matched(self) -> bool:
         """Every subscription has matched at least one writer (DDS reader-side match, not the graph cache)."""
         return all(subscription.get_publisher_count() >= 1
-                   for subscription, _, _ in self._subscriptions + self._polled)
+                   for subscription, _, _ in self._subscriptions + self._polled if subscription not in self._unpinned)
 
     def spin_once(self, timeout_s: float) -> bool:
         """Wait up to timeout_s; handle every available message. False once shutdown was requested."""

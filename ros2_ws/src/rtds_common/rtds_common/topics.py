@@ -10,5 +10,6 @@ ESTIMATED_LOOP_DELAY = "estimated_loop_delay"  # analysis_node: std_msgs/Float64
 RUN_STATUS = "run_status"  # every node: diagnostic_msgs/DiagnosticStatus when it finishes (latched)
 SAFETY_STATUS = "safety_status"  # transfer_node: diagnostic_msgs/DiagnosticStatus, armed or stopped and why (latched)
 SAFETY_RESET = "safety_reset"  # transfer_node: std_srvs/Trigger, clears the latched stop (refused while it holds)
+CLOCK_SYNC = "clock_sync"  # every loop node in real time: sensor_msgs/TimeReference, clock offset exchanges
 DIAGNOSTICS = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
 JOINT_NAME = "interface"

@@ -239,6 +239,8 @@ class MsdNode(LoopNode):
         scheduling = self.enter_realtime_scheduling()
         timer = TickTimer(self, epoch + wait_ns)
         watchdog_ticks = max(1, round(self.watchdog_ns / h))
+        clock = self.clock
+        assert clock is not None
         first_force_due = self.lookahead + 1  # F_k for k <= lookahead is the beam at rest: none comes before
         gc.disable()  # no collector pauses inside the deadline loop
         try:
@@ -265,6 +267,7 @@ class MsdNode(LoopNode):
                 self.index = k
                 self.publish_one(self.publisher, epoch + k * h, 0, command.displacement_m, command.velocity_m_per_s,
                                  command.acceleration_m_per_s2, self.latest_force)
+                clock.poll()  # (after the sample went out)
         finally:
             gc.enable()
         self.publish_end(self.publisher, aborted=self.failure is not None)

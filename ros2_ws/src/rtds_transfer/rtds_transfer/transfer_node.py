@@ -7,17 +7,18 @@ velocity and acceleration at both ends (exact for polynomials of degree <= 5).
 
 * stepped: as soon as the commands up to k - floor(tau/h) are in, samples up to k are released, in one
   batch (the lookahead the delay allows).
-* realtime: each sample k is released at its wall-clock deadline t0 + k h (t0 = the stamp of the MSD's
-  sample 0); a command that has not arrived by then is late: the previous position is held, at rest (zero
-  velocity and acceleration), and counted.
+* realtime: each sample k is released at its deadline t0 + k h on the MSD's clock (t0 = the stamp of the MSD's
+  sample 0): on this node's clock, that plus its measured offset to the MSD's (rtds_common.clock_sync, refreshed
+  during the run; ``realtime.clock_correction: false``: its own clock as it is); a command that has not arrived
+  by then is late: the previous position is held, at rest (zero velocity and acceleration), and counted.
   At the end marker, samples up to the MSD's last one that are still due are released before stopping.
 Optional (parameters ``compensation.*``, ``actuator.*``, ``delay.*``, ``loss.*``): injected loss, a forward
 prediction before the delay line (the lab's compensator), a changing delay, the actuator's dynamics and limits
 after it; the published actuator command is then the actuator's motion. The chain is
 ``rtds_core.transfer_system.TransferSystem``, the one ``run_closed_loop`` runs.
-Measured and reported: the injected delay, the middleware delay of the incoming commands (arrival time
-minus stamp), late samples, and rejected commands: malformed, non-finite, for another joint, repeated or older
-than the newest (``out_of_order``) or ahead of the next one expected (``missing``: the expected one had not come).
+Measured and reported: the injected delay, the middleware delay of the incoming commands (arrival time on the
+MSD's clock minus stamp), late samples, and rejected commands: malformed, non-finite, for another joint, repeated or
+older than the newest (``out_of_order``) or ahead of the next one expected (``missing``: the expected one had not come).
 
 Safety (``safety.*``, rtds_core.safety; on by default): every MSD command, every command about to go to the
 actuator and every measured force is checked against the limits, the
@@ -212,7 +213,7 @@ class TransferNode(LoopNode):
                 self.epoch_ns = 0 if self.stepped else point.stamp_ns
             time_ns = point.stamp_ns + point.offset_ns
             if not self.stepped:
-                self.arrival_delays_ns.append(self.wall_ns() - time_ns)
+                self.arrival_delays_ns.append(self.loop_time_ns() - time_ns)
             force = point.effort if self.forces_in_commands else None  # (real time: the load cell's, as it comes)
             if self._push(round((time_ns - self.epoch_ns) / h), point.position, point.velocity, point.acceleration,
                           force) and self.stepped:
@@ -227,7 +228,7 @@ class TransferNode(LoopNode):
         if self.epoch_ns is None:
             self.epoch_ns = 0 if self.stepped else int(batch.stamp_ns)
         if not self.stepped:
-            self.arrival_delays_ns.append(self.wall_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
+            self.arrival_delays_ns.append(self.loop_time_ns() - int(batch.stamp_ns + batch.offsets_ns[-1]))
         times = batch.sample_times_ns() - self.epoch_ns
         forces = batch.effort.tolist() if self.forces_in_commands and batch.effort is not None else [None] * batch.size
         for i in range(batch.size):
@@ -564,10 +565,17 @@ class TransferNode(LoopNode):
         never started."""
         self.warm_up(self._exercise_delay_line)
         scheduling = self.enter_realtime_scheduling()
+        clock = self.clock
+        assert clock is not None
         while self.epoch_ns is None:
-            if not self.loop.spin_once(0.1) or (self.end_seen and self.epoch_ns is None) or self.stop_requested:
-                return None  # shut down, or the run ended before its first command
+            clock.poll()
+            if not self.loop.spin_once(0.02) or (self.end_seen and self.epoch_ns is None) or self.stop_requested \
+                    or self.failure is not None:
+                return None  # shut down, the run ended before its first command, or it was refused (clock)
         timer = TickTimer(self, self.epoch_ns)
+        correcting = self.clock_correction
+        if correcting:  # sample k at the MSD's stamp + delay on the MSD's clock: on ours, that + our offset to it
+            timer.offset_ns = clock.offset_to_reference_ns
         if self.clock_jump_ns:
             timer.step_clock(self.clock_jump_at_tick, self.clock_jump_ns)
         held = Command(0.0, 0.0, 0.0, 0.0)
@@ -588,6 +596,9 @@ class TransferNode(LoopNode):
                     self._stop_or_fail(FAULT, k, ABORTED)
                     continue
                 break
+            clock.poll()  # (after the previous sample went out: off the path from deadline to release)
+            if correcting:
+                timer.offset_ns = clock.offset_to_reference_ns  # refreshed during the run
             if timer.wait(k) is None:
                 break
             if self.ramp is not None:
