@@ -297,7 +297,8 @@ def test_nodes_on_separate_hosts_realtime_completes(
     500 Hz, as in test_graph_realtime.py: at the preset's 1 kHz, with normal scheduling and UDP over the bridge, a
     slow day's CI run had the beam 1 s behind (input queue overflowed: 289 commands never applied); that the
     recording is complete is asserted, so the rate must leave this machine a margin. The virtual hosts share this
-    machine's clock, which real-time mode needs (CLOCK_REALTIME stamps).
+    machine's clock: every clock offset the nodes measured between them (clock_sync, over the bridge) must be 0
+    within its uncertainty.
     """
     commands = walkthrough_commands()
     assert "-p watchdog_timeout_s:=0.25" in commands[0] and TEST_WATCHDOG_TIMEOUT_S == 0.25
@@ -329,3 +330,11 @@ def test_nodes_on_separate_hosts_realtime_completes(
     assert measured >= summary["delay"]  # injected delay + how late the actuator executed (p50 >= 0)
     assert msd["samples"] == str(samples)
     assert transfer["missing"] == "0"
+    offsets = summary["clock_offsets"]
+    print(f"clock offsets (s): {offsets}")
+    assert {node: sorted(peers) for node, peers in offsets.items()} == {
+        "msd_node": ["beam_node", "transfer_node"], "transfer_node": ["beam_node", "msd_node"],
+        "beam_node": ["msd_node", "transfer_node"]}
+    for node, peers in offsets.items():
+        for peer, figures in peers.items():
+            assert abs(figures["offset_s"]) <= figures["uncertainty_s"] + 1e-9, (node, peer, figures)
