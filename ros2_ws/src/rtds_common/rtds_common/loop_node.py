@@ -26,7 +26,7 @@ Clocks of separate hosts (real time, ``rtds_common.clock_sync``): every loop nod
 each other loop node by two-way exchanges on ``clock_sync``, before the start and during the run. The loop's time
 base is the MSD's clock: the transfer node releases sample k when the MSD's clock, as it measures it, reads the
 sample's stamp + delay, and the beam measures its execution lag on the MSD's clock (``loop_time_ns``). Before it
-forwards a start probe a forwarding node (transfer, beam) waits for its offset to the MSD; when a full filter
+forwards a start probe a forwarding node (transfer, beam) waits for its offset to the MSD; when
 CLOCK_GATE_EXCHANGES exchanges leave it less certain than ``realtime.max_clock_uncertainty_fraction`` of a sample
 period, the node refuses the run (``realtime.clock_correction: false``: no wait, no refusal, own clock as is).
 """
