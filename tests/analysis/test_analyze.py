@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -125,7 +126,8 @@ def test_an_untrustworthy_root_fit_prints_no_root(tmp_path: Path, capsys: pytest
     synthetic_bag(tmp_path / "bag", seconds=12.0, noise=2e-4)  # noise RMS 2e-4, the transient's ~1e-4
     assert main([str(tmp_path / "bag"), "--out", str(tmp_path / "out")]) == 0
     line = capsys.readouterr().out
-    assert "identified roots: not trustworthy" in line and "1/s" in line
+    assert "identified roots: not trustworthy" in line and "1/s" in line  # rates
+    assert re.search(r"forcing [0-9.]+ Hz, ", line), line  # frequencies in Hz for an SI run
     summary = json.loads((tmp_path / "out" / "analysis.json").read_text())
     assert summary["identified_roots"] is None and summary["identified_root"] is None
     assert summary["fit_quality"]["trustworthy"] is False and "unexplained" in summary["fit_quality"]["reason"]

@@ -782,6 +782,11 @@ def public(result: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in result.items() if not k.startswith("_")}
 
 
+def frequency_unit(time_unit: str) -> str:
+    """Hz for SI runs (time unit s), else cycles per equation time unit."""
+    return "Hz" if time_unit == "s" else f"cycles per {time_unit}"
+
+
 def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Path], time_unit: str) -> Path:
     def fmt(value: Any) -> str:
         if value is None:
@@ -793,11 +798,12 @@ def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Pat
     free = result["free_oscillation"]
     hopf = result["hopf_frequency"]
     length_unit = "m" if time_unit == "s" else "equation units"  # the interface displacement
-    rows = [("regime", result["regime"]), (f"forcing frequency (1/{time_unit})", result["forcing_frequency"]),
-            (f"Hopf frequency (1/{time_unit})",
+    hz = frequency_unit(time_unit)
+    rows = [("regime", result["regime"]), (f"forcing frequency ({hz})", result["forcing_frequency"]),
+            (f"Hopf frequency ({hz})",
              f"{fmt(hopf)} (from the {result['hopf_frequency_source']})" if hopf is not None else
              "none (no sustained or growing free oscillation)"),
-            (f"free oscillation: frequency (1/{time_unit}), growth rate (1/{time_unit}), amplitude, state",
+            (f"free oscillation: frequency ({hz}), growth rate (1/{time_unit}), amplitude, state",
              "none" if free is None else f"{fmt(free['frequency'])}, {fmt(free['growth_rate'])}, "
              f"{fmt(free['amplitude'])}, {free['state']}"),
             (f"envelope growth rate (1/{time_unit})", result["growth_rate"]),
@@ -898,13 +904,15 @@ def summary_line(result: dict[str, Any], unit: str) -> str:
     free = result["free_oscillation"]
     hopf = result["hopf_frequency"]
     hopf_text = "Hopf none" if hopf is None else \
-        f"Hopf {number(hopf)} 1/{unit} (from the {result['hopf_frequency_source']})"
+        f"Hopf {number(hopf)} {frequency_unit(unit)} (from the {result['hopf_frequency_source']})"
     free_text = "no free oscillation" if free is None else (
-        f"{free['state']} free oscillation {number(free['frequency'])} 1/{unit} (rate {number(free['growth_rate'])} "
+        f"{free['state']} free oscillation {number(free['frequency'])} {frequency_unit(unit)} (rate "
+        f"{number(free['growth_rate'])} "
         f"1/{unit})")
     roots = result["identified_roots"]
     root_text = "identified roots: not trustworthy" if roots is None else f"{len(roots)} identified root(s)"
-    return (f"{result['regime']}; forcing {number(result['forcing_frequency'])} 1/{unit}, {hopf_text}, {free_text}, "
+    return (f"{result['regime']}; forcing {number(result['forcing_frequency'])} {frequency_unit(unit)}, {hopf_text}, "
+            f"{free_text}, "
             f"growth {number(result['growth_rate'])} 1/{unit}, loop delay {number(result['loop_delay'], 5)} {unit}; "
             f"{root_text}")
 
