@@ -135,7 +135,7 @@ def run_outcome(summary: dict[str, Any], samples_planned: int | None = None) -> 
     if failed:
         name = failed[0]
         message = nodes[name].get("message", "")
-        if "intruder" in message or "more than one writer" in message:
+        if "intruder" in message:
             hint = INTRUDER_STEP
         elif "realtime.max_clock_uncertainty_fraction" in message:
             hint = CLOCK_STEP
