@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import faulthandler
 import math
 import os
 import sys
@@ -395,6 +396,7 @@ def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | Non
     if problem is not None:  # before rclpy.init, which would print rcl's own multi-line error
         print(f"{program}: error: {problem}", file=sys.stderr, flush=True)
         return 2
+    faulthandler.enable(all_threads=True)  # a crash in the middleware still leaves the Python stacks in the log
     rclpy.init(args=arguments)
     node = None
     try:
@@ -420,7 +422,11 @@ def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | Non
     except KeyboardInterrupt:
         return 0
     finally:
+        context = node.context if node is not None else None
         if node is not None:
             node.close()
             node.destroy_node()
         try_shutdown()
+        if context is not None:
+            # the DDS participant and its threads end here, in this order, not in the interpreter's teardown
+            context.destroy()
