@@ -12,6 +12,8 @@
 * Stops on SIGINT/SIGTERM (bag closed and complete), after ``duration_s`` (0 = until a signal), or when
   ``stop_on_end_marker`` and every recorded loop topic carried the rtds end-of-run marker. A killed
   recorder (SIGKILL) loses at most the last ``flush_period_s`` (see rtds_analysis.bag).
+* The monitor stream (``monitor_rate_hz``, rtds_common.monitor): each recorded topic again on
+  ``monitor/<topic>``, at most that many messages a second, for plots and ``ros2 topic echo``.
 * An existing ``bag_path`` is refused (exit 2, one line): nothing is ever overwritten.
 * Final counts per topic on /diagnostics ("finished", key ``count.<topic>``).
 """
@@ -29,6 +31,7 @@ from rclpy.qos import QoSProfile
 
 from rtds_analysis.bag import STORAGES, BagError, BagWriter, reliable_keep_last_qos
 from rtds_common.loop_node import ABORT_MARKER, END_MARKER
+from rtds_common.monitor import DEFAULT_MONITOR_RATE_HZ, MonitorRelay
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
 from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
@@ -46,6 +49,9 @@ SPECS = (
                   0.0, 1e7),
     ParameterSpec("stop_on_end_marker", True, "stop once every recorded loop topic carried the end-of-run marker"),
     ParameterSpec("startup_timeout_s", 30.0, "give up if a topic has no publisher within this time (s)", 0.1, 3600.0),
+    ParameterSpec("monitor_rate_hz", DEFAULT_MONITOR_RATE_HZ,
+                  "republish each recorded topic at most this often on monitor/<topic> (Hz; 0: off): what plots and "
+                  "ros2 topic echo should read instead of the loop topics (rtds_common.monitor)", 0.0, 1e6),
     ParameterSpec("queue_depth", 10000,
                   "subscription history per topic (messages): absorbs the recorder's stalls (a chunk written, "
                   "the GC); the loop's own QoS is unchanged (reliable, volatile)", 1, 1000000),
@@ -70,6 +76,7 @@ class RecorderNode(Node):
         except BagError as error:
             raise ParameterError(f"parameter bag_path: {error}") from None
         self.loop = LeanLoop(self)
+        self.monitor = MonitorRelay(self, float(self.options["monitor_rate_hz"]))
         self.diagnostics = DiagnosticsPublisher(self, "recorder_node")
         self.loop_topics = {self.resolve_topic_name(t) for t in LOOP_TOPICS} & set(self.topics)
         self.ended: set[str] = set()
@@ -105,16 +112,21 @@ class RecorderNode(Node):
         self.bag.add_topic(topic, msgtype, reliable_keep_last_qos(LOOP_QOS.depth))
         is_loop = topic in self.loop_topics
         write = self.bag.write
+        package, _, name = msgtype.split("/")  # e.g. trajectory_msgs/msg/JointTrajectory
+        msg_type = getattr(importlib.import_module(f"{package}.msg"), name)
+        forward = self.monitor.forwarder(msg_type, topic)
 
         def on_message(data: bytes) -> None:
-            write(topic, time.time_ns(), data)
+            now_ns = time.time_ns()
+            write(topic, now_ns, data)
             if is_loop and len(data) in (len(END_MARKER), len(ABORT_MARKER)) and data in (END_MARKER, ABORT_MARKER):
                 self.ended.add(topic)
+            if forward is not None:
+                forward(data, now_ns)
 
-        package, _, name = msgtype.split("/")  # e.g. trajectory_msgs/msg/JointTrajectory
         qos = QoSProfile(reliability=LOOP_QOS.reliability, durability=LOOP_QOS.durability,
                          history=LOOP_QOS.history, depth=int(self.options["queue_depth"]))
-        self.loop.subscribe_raw(getattr(importlib.import_module(f"{package}.msg"), name), topic, on_message, qos)
+        self.loop.subscribe_raw(msg_type, topic, on_message, qos)
 
     def _record(self) -> None:
         duration = float(self.options["duration_s"])

@@ -32,6 +32,7 @@ import numpy as np
 
 from rtds_bringup.node_parameters import running_parameters
 from rtds_bringup.outcome import outcome_line, run_outcome
+from rtds_common.monitor import DEFAULT_MONITOR_RATE_HZ
 from rtds_core.cli import parse_range
 from rtds_core.parameters import (
     EquationParameters,
@@ -226,7 +227,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
               parameters: dict[str, float | int | bool] | None = None,
               inject_kill: tuple[str, float] | None = None, managed: bool = False, runs: int = 1,
               deactivate: tuple[str, float] | None = None, restart_after: float | None = None,
-              reset_between_runs: bool = False) -> dict[str, Any]:
+              reset_between_runs: bool = False, monitor_rate_hz: float = DEFAULT_MONITOR_RATE_HZ) -> dict[str, Any]:
     """Run the three nodes as processes, record, and return the summary (also written to out/).
 
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
@@ -244,6 +245,8 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     must not resume by itself).
     ``reset_between_runs`` (managed): call the transfer node's safety_reset before each later run (what an
     operator does after an emergency stop, once the rig is checked); without it a latched stop refuses the next run.
+    ``monitor_rate_hz``: republish each recorded topic at most this often on ``monitor/<topic>`` (rtds_common.monitor;
+    0: no monitor topics).
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -255,6 +258,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
 
     from rtds_analysis.bag import BagWriter, reliable_keep_last_qos
     from rtds_common.loop_node import ABORT_MARKER, END_MARKER
+    from rtds_common.monitor import MonitorRelay
     from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS, SENSOR_QOS
     from rtds_common.runtime import LeanLoop, enter_fifo_scheduling
     from rtds_common.topics import (
@@ -324,25 +328,31 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
 
     current: list[_Run] = []  # the run being recorded (what the handlers write to)
 
-    def recorded(topic: str, msgtype: str, keep: str | None, depth: int) -> Callable[[bytes], None]:
+    def recorded(topic: str, msgtype: str, keep: str | None, depth: int,
+                 forward: Callable[[bytes, int], None] | None = None) -> Callable[[bytes], None]:
         name = "/" + topic.lstrip("/")
         topics.append((name, msgtype, depth))
 
         def handler(data: bytes) -> None:
             run = current[0]
             run.received += 1
+            now_ns = time.time_ns()
             if keep is not None:
                 getattr(run.recording, keep).append(data)
                 if len(data) in (len(END_MARKER), len(ABORT_MARKER)) and data in (END_MARKER, ABORT_MARKER):
                     run.ended.add(name)
             if run.writer is not None:
-                run.writer.write(name, time.time_ns(), data)
+                run.writer.write(name, now_ns, data)
+            if forward is not None:
+                forward(data, now_ns)
         return handler
 
     trajectory = "trajectory_msgs/msg/JointTrajectory"
+    monitor = MonitorRelay(node, monitor_rate_hz)
 
     def record(msg_type: Any, topic: str, msgtype: str, keep: str | None, qos: Any = LOOP_QOS) -> None:
-        loop.subscribe_raw(msg_type, topic, recorded(topic, msgtype, keep, qos.depth), qos)  # the writer's QoS
+        handler = recorded(topic, msgtype, keep, qos.depth, monitor.forwarder(msg_type, topic))
+        loop.subscribe_raw(msg_type, topic, handler, qos)  # the writer's QoS
 
     record(JointTrajectory, INTERFACE_COMMAND, trajectory, "commands")
     record(JointTrajectory, ACTUATOR_COMMAND, trajectory, "actuator")
@@ -525,6 +535,8 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             summary["bag_counts"] = dict(run.writer.counts)
         summary["domain_id"] = int(os.environ.get("ROS_DOMAIN_ID", "0")) if attach else domain
         summary["parameters_from"] = parameters_from[0]
+        # the monitor stream's copies (rtds_common.monitor), counted since this recorder started
+        summary["monitor"] = {"rate_hz": monitor.rate_hz, "published": dict(monitor.published)}
         outcome = run_outcome(summary, None if attach else run_sample_count(duration, flat["sample_period_s"]))
         summary.update(outcome.as_dict())  # ok, stop_reason, next_step, samples_done, samples_planned
         (run.out / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -844,6 +856,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reset-between-runs", action="store_true",
                         help="with --runs: call transfer_node's safety_reset before each later run (after an emergency "
                              "stop the next run is refused without it)")
+    parser.add_argument("--monitor-rate", type=float, default=DEFAULT_MONITOR_RATE_HZ, metavar="HZ",
+                        help="republish each recorded topic at most HZ times a second on monitor/<topic>, for plots "
+                             "and ros2 topic echo (docs/observing.md); 0: off (default %(default)g)")
     parser.add_argument("--json", action="store_true")
     try:
         args = parser.parse_args(argv)
@@ -881,6 +896,8 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError("--delay must be > 0")
         if not 0 <= args.rt_priority <= 98:
             raise UsageError("--rt-priority must be in 0..98")
+        if not (0 <= args.monitor_rate <= 1e6):
+            raise UsageError(f"--monitor-rate must be in 0..1e6 Hz, got {args.monitor_rate!r}")
         root = install_root()
         preset = resolve_preset(root, args.preset)
         sweep = args.sweep_frequency or args.sweep_delay
@@ -891,7 +908,8 @@ def main(argv: list[str] | None = None) -> int:
                 echo=None if args.json else (lambda line: print(line, flush=True)), mode=args.mode,
                 duration=args.duration, beam=args.beam, domain_id=args.domain_id, sample_period=args.sample_period,
                 timeout_s=args.timeout, rt_priority=args.rt_priority, bag=not args.no_bag,
-                online_analysis=args.online_analysis, parameters=transfer, extra=extra)
+                online_analysis=args.online_analysis, parameters=transfer, extra=extra,
+                monitor_rate_hz=args.monitor_rate)
             failed_points = [point for point in manifest["points"] if not point["ok"]]
             if args.json:
                 print(json.dumps(manifest))
@@ -910,7 +928,7 @@ def main(argv: list[str] | None = None) -> int:
                             online_analysis=args.online_analysis, parameters=transfer, extra=extra,
                             inject_kill=inject_kill, managed=args.managed, runs=args.runs,
                             deactivate=deactivate, restart_after=args.restart_after,
-                            reset_between_runs=args.reset_between_runs)
+                            reset_between_runs=args.reset_between_runs, monitor_rate_hz=args.monitor_rate)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2

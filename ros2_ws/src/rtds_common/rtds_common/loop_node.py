@@ -654,8 +654,8 @@ class LoopNode(LifecycleNode):
         if first:
             self.get_logger().warning(
                 f"more readers than the loop and its observers on {self.extra_readers} ({when}): a full-rate observer "
-                "of a loop topic takes CPU and DDS delivery from the test; watch analysis_node's outputs or the bag "
-                "instead, or count it in -p observers:=N")
+                "of a loop topic takes CPU and DDS delivery from the test; read the recorder's monitor/<topic> "
+                "instead (docs/observing.md), or count it in -p observers:=N")
 
     def _extra_readers(self, allowances: Sequence[tuple[Any, int]]) -> str:
         """The outputs read by more processes besides the loop nodes than the observers they wait for, with those
