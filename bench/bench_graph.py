@@ -3,7 +3,7 @@
 Usage (from the repository root; the workspace must be built, ``scripts/setup.sh``)::
 
     .venv/bin/python bench/bench_graph.py [--quick] [--json FILE] [--markdown FILE]
-                                          [--parts ratio,throughput,reference,realtime]
+                                          [--parts ratio,throughput,reference,realtime,observers]
 
 Figures:
 
@@ -23,6 +23,11 @@ Figures:
   p50 <= 1 ms) and the MSD's information age, with the machine load during the run; then the machine's own
   floor: ``bench/cyclic_floor.c`` (a cyclictest-like C loop, no ROS, no Python, no work, same SCHED_FIFO 20,
   memory locked) for as long, on the same definition of on time. What it misses no node can catch.
+* **observers** (paper_experiment, 17 ms, 1 kHz, 10 s, watchdog 0.25 s unless ``--observer-watchdog``): runner
+  runs with an observer beside them (``bench/observer_peer.py``: a full-rate typed subscriber on the six recorded
+  topics, reliable, best effort, without shared memory, subscribed but never read, a busy loop with no ROS, the
+  same subscriber on the recorder's ``monitor/<topic>`` copies, parameter queries at 10 Hz) against runs without
+  one, the set-ups rotated each round: runs complete, samples lost, on time, what the observer got and cost.
 
 Every process gets a hard timeout (SIGKILL) and its own ROS_DOMAIN_ID from DOMAINS (Fast DDS refuses ids
 above 232), discovery limited to this host; the three nodes started here run in a private namespace and the
@@ -36,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -80,13 +86,19 @@ class Settings:
     throughput_repeats: int
     throughput_samples: dict[int, int]
     realtime_s: float
+    observer_rounds: int
+    observer_s: float
+    #: the observers part's watchdog (s): long enough that a run ends early only for a stall the observer caused or
+    #: worsened beyond a quarter second, so that lost and late samples can be compared (``--observer-watchdog``)
+    observer_watchdog_s: float = 0.25
 
     @classmethod
     def make(cls, quick: bool) -> Settings:
         if quick:
-            return cls(True, 2, 2000, 2000, 1, {1: 2000, 10: 5000, 100: 20000, 200: 20000, 1000: 40000}, 10.0)
+            return cls(True, 2, 2000, 2000, 1, {1: 2000, 10: 5000, 100: 20000, 200: 20000, 1000: 40000}, 10.0, 1, 5.0)
         # 9 ratio pairs: single pairs scatter widely on this shared machine (1.14-1.42 in one 5-pair run)
-        return cls(False, 9, 5000, 5000, 3, {1: 5000, 10: 20000, 100: 60000, 200: 60000, 1000: 100000}, 60.0)
+        return cls(False, 9, 5000, 5000, 3, {1: 5000, 10: 20000, 100: 60000, 200: 60000, 1000: 100000}, 60.0,
+                   3, 10.0)
 
 
 # --- processes, domains, shared memory ---------------------------------------------------------------
@@ -417,9 +429,11 @@ def nodes_stepped(delay_samples: int, samples: int, sensors: bool, logdir: Path,
 
 
 def run_runner(preset: str, delay: float, mode: str, duration: float, out: Path, timeout_s: float,
-               extra: Sequence[str] = (), profile: Path | None = None) -> dict[str, Any]:
+               extra: Sequence[str] = (), profile: Path | None = None,
+               companion: Sequence[str] = ()) -> dict[str, Any]:
     """One rtds_experiment run (``profile``: this Fast DDS profile file instead of the rtds one); its summary, with
-    ``wall_s`` (the whole command) added."""
+    ``wall_s`` (the whole command) added. ``companion``: a program started first on the same domain (an observer),
+    stopped with SIGINT after the run; the last JSON line it printed is the summary's ``companion``."""
     domain = next_domain()
     env = ros_env(domain)
     if profile is not None:
@@ -429,7 +443,14 @@ def run_runner(preset: str, delay: float, mode: str, duration: float, out: Path,
     argv = [str(runner), "--preset", preset, "--delay", repr(delay), "--mode", mode, "--duration", repr(duration),
             "--domain-id", str(domain), "--out", str(out), "--timeout", str(timeout_s), "--json", *extra]
     load = Load()
+    companion_log = out.parent / f"{out.name}_companion.txt"
     with shm_cleanup(), Processes() as procs:
+        if companion:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            procs.start("companion", list(companion), env, log=companion_log)
+            deadline = time.monotonic() + 30.0
+            while time.monotonic() < deadline and "ready" not in companion_log.read_text(errors="replace"):
+                time.sleep(0.05)
         process = procs.start("runner", argv, env, stdout_pipe=True)
         try:
             stdout, _ = process.communicate(timeout=timeout_s + 30.0)
@@ -439,6 +460,9 @@ def run_runner(preset: str, delay: float, mode: str, duration: float, out: Path,
     if not lines:
         return {"error": f"runner printed no summary (exit {process.returncode})", "domain": domain}
     summary: dict[str, Any] = json.loads(lines[-1])
+    if companion:
+        reports = [line for line in companion_log.read_text(errors="replace").splitlines() if line.startswith("{")]
+        summary["companion"] = json.loads(reports[-1]) if reports else {"error": "printed no report"}
     summary["domain"] = domain
     summary["wall_s"] = time.perf_counter() - started
     summary["load"] = load.finish()
@@ -681,6 +705,51 @@ def part_realtime(settings: Settings, work: Path) -> dict[str, Any]:
     return results
 
 
+OBSERVER_PEER = Path(__file__).resolve().parent / "observer_peer.py"
+#: the observer part's set-ups: key -> (label, observer_peer.py kind or None)
+OBSERVER_SETUPS: dict[str, tuple[str, str | None]] = {
+    "none": ("no observer", None),
+    "full": ("typed subscriber on the 6 recorded topics, reliable", "full"),
+    "best_effort": ("the same, best effort", "best_effort"),
+    "full_udp": ("the reliable one without shared memory (UDP loopback)", "full_udp"),
+    "unread": ("the reliable subscriptions, never read (DDS delivery only)", "unread"),
+    "cpu": ("a busy loop at normal priority, no ROS (CPU only)", "cpu"),
+    "monitor": ("the same on monitor/<topic> (25 Hz)", "monitor"),
+    "parameters": ("get_parameters of each loop node at 10 Hz", "parameters"),
+}
+
+
+def part_observers(settings: Settings, work: Path) -> dict[str, Any]:
+    """Real-time runner runs (paper_experiment, 17 ms, 1 kHz) with an observer beside them (bench/observer_peer.py)
+    and without, the set-ups in an order rotated each round: does watching cost the run its margin or the bag a
+    sample, and what does the observer itself cost."""
+    duration = settings.observer_s
+    results: dict[str, Any] = {"duration_s": duration, "rounds": settings.observer_rounds,
+                               "watchdog_s": settings.observer_watchdog_s,
+                               "setups": {key: [] for key in OBSERVER_SETUPS}}
+    keys = list(OBSERVER_SETUPS)
+    for round_index in range(settings.observer_rounds):
+        order = keys[round_index % len(keys):] + keys[:round_index % len(keys)]
+        for key in order:
+            kind = OBSERVER_SETUPS[key][1]
+            companion = [PYTHON, str(OBSERVER_PEER), kind] if kind else []
+            runner = run_runner("paper_experiment", 0.017, "realtime", duration,
+                                work / f"observers_{key}_{round_index}", timeout_s=90.0 + 2.0 * duration,
+                                extra=["--ros-param", f"watchdog_timeout_s:={settings.observer_watchdog_s!r}"],
+                                companion=companion)
+            figures = _realtime_figures(runner)
+            recording = runner.get("recording", {})
+            figures["lost"] = sum(int(recording.get(k, 0)) for k in
+                                  ("missing_commands", "missing_actuator_commands", "missing_forces"))
+            figures["stop_reason"] = runner.get("stop_reason")
+            figures["extra_readers"] = sorted({status["extra_readers"] for status in
+                                               (runner.get("nodes") or {}).values() if status.get("extra_readers")})
+            if kind:
+                figures["observer"] = runner.get("companion", {})
+            results["setups"][key].append(figures)
+    return results
+
+
 FLOOR_SOURCE = Path(__file__).with_name("cyclic_floor.c")
 
 
@@ -749,7 +818,7 @@ def part_codec(settings: Settings, work: Path) -> dict[str, Any]:
     return {"per_call_us": rows, "has_general_path": general}
 
 
-PARTS = ("codec", "startup", "ratio", "throughput", "reference", "compensation", "realtime")
+PARTS = ("codec", "startup", "ratio", "throughput", "reference", "compensation", "realtime", "observers")
 #: --baseline: a folder put first on the nodes' PYTHONPATH for an extra graph variant in the ratio part
 BASELINE: Path | None = None
 
@@ -761,7 +830,7 @@ def run(settings: Settings, parts: Sequence[str], work: Path) -> dict[str, Any]:
         print(f"[bench_graph] {part} ...", file=sys.stderr, flush=True)
         function = {"codec": part_codec, "startup": part_startup, "ratio": part_ratio, "throughput": part_throughput,
                     "reference": part_reference, "compensation": part_compensation,
-                    "realtime": part_realtime}[part]
+                    "realtime": part_realtime, "observers": part_observers}[part]
         result[part] = function(settings, work)
     result["elapsed_s"] = time.perf_counter() - started
     result["lost_messages"] = dict(LOST)
@@ -1053,6 +1122,11 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         rows.append((number + "f", "real time: added loop delay over the injected 17 ms (beam execution lag) "
                      "p50 / p99 (runner)", f"{_ms(lag50)} / {_ms(lag99)}", "p50 <= 1 ms",
                      _status(lag50 <= ADDED_DELAY_GOAL_S)))
+    observers = result.get("observers")
+    if observers:
+        rows_o, lines_o = _render_observers(observers, number)
+        rows += rows_o
+        lines += lines_o
     lost = result.get("lost_messages", {})
     if lost.get("runs"):
         lines.append(f"Runs of the nodes alone: {lost['runs']}; repeated because msd_node's final status did not "
@@ -1065,6 +1139,60 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
     return rows, "\n".join(lines)
 
 
+#: on-time fraction a harmless observer may cost against the runs without one (medians; the machine is noisy)
+OBSERVER_ON_TIME_MARGIN = 0.001
+
+
+def _on_time(figures: dict[str, Any]) -> float:
+    return min(figures.get("msd_node", {}).get("on_time_fraction", math.nan),
+               figures.get("transfer_node", {}).get("on_time_fraction", math.nan))
+
+
+def _render_observers(observers: dict[str, Any], number: str) -> tuple[list[tuple[str, str, str, str, str]], list[str]]:
+    """Summary row and detail table of the observers part."""
+    duration = observers["duration_s"]
+    lines = [f"**Watching a run** ({observers['rounds']} rounds of {duration:g} s real-time runner runs, "
+             f"paper_experiment at 1 kHz, watchdog {observers.get('watchdog_s', math.nan) * 1e3:g} ms, the set-ups in "
+             "an order rotated each round; the observer is "
+             "`bench/observer_peer.py`, started on the run's domain before it and stopped after it). A run "
+             "counts as complete when it finished cleanly; lost samples are the commands, actuator commands and "
+             "forces missing from the recording; on time is the worst of msd_node and transfer_node (median "
+             "over the runs).", "",
+             "| set-up | runs complete | samples lost | on time (median) | observer: messages/s | observer CPU "
+             "(% of one core) | undeclared readers named | failures |", "|---|---|---|---|---|---|---|---|"]
+    summary: dict[str, tuple[int, int, int, float]] = {}
+    for key, runs in observers["setups"].items():
+        label = OBSERVER_SETUPS[key][0]
+        complete = sum(1 for run in runs if run.get("ok"))
+        lost = sum(int(run.get("lost", 0)) for run in runs)
+        on_time = median([_on_time(run) for run in runs])
+        summary[key] = (complete, len(runs), lost, on_time)
+        observed = [run.get("observer", {}) for run in runs if run.get("observer")]
+        rates = [(sum(o.get("counts", {}).values()) + o.get("answers", 0)) / o["wall_s"]
+                 for o in observed if o.get("wall_s")]
+        cpu = [o["cpu_s"] / o["wall_s"] * 100 for o in observed if o.get("wall_s")]
+        named = sum(1 for run in runs if run.get("extra_readers"))
+        # the reason up to the observers it quotes (the next column counts those)
+        failures = "; ".join(sorted({str(run.get("stop_reason")).split(" (observers beyond")[0]
+                                     for run in runs if not run.get("ok")})) or "-"
+        rate, share = (_f(median(rates), ".0f"), _f(median(cpu), ".0f")) if observed else ("-", "-")
+        lines.append(f"| {label} | {complete} of {len(runs)} | {lost} | {_f(on_time * 100, '.3f')} % | {rate} | "
+                     f"{share} | {named} of {len(runs)} | {failures} |")
+    lines.append("")
+    baseline = summary["none"][3]
+    harmless = all(summary[key][0] == summary[key][1] and summary[key][2] == 0
+                   and summary[key][3] >= baseline - OBSERVER_ON_TIME_MARGIN for key in ("monitor", "parameters"))
+    measured = "; ".join(f"{key} {c}/{n}, {lost} lost, {_f(on_time * 100, '.2f')} %"
+                         for key, (c, n, lost, on_time) in summary.items())
+    rows = [(number + "o", f"real time with an observer beside the run ({duration:g} s, runner, watchdog "
+             f"{observers.get('watchdog_s', math.nan) * 1e3:g} ms): runs complete, "
+             "samples lost, on time; none / full-rate typed (reliable, best effort) / monitor/<topic> / "
+             "get_parameters at 10 Hz", measured,
+             "monitor and get_parameters: every run complete, 0 lost, on time within "
+             f"{OBSERVER_ON_TIME_MARGIN * 100:g} % of none", _status(harmless))]
+    return rows, lines
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--quick", action="store_true", help="short runs (indicative only)")
@@ -1072,6 +1200,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write the result as JSON")
     parser.add_argument("--markdown", type=Path, help="write the rendered section as Markdown")
     parser.add_argument("--work", type=Path, help="folder for logs and recordings (default: a temporary one)")
+    parser.add_argument("--observer-watchdog", type=float, metavar="S",
+                        help="observers part: the nodes' watchdog_timeout_s (default 0.25; the nodes' own default "
+                             "is 0.01)")
     parser.add_argument("--baseline", type=Path, help="ratio part: also run the graph with this folder first on "
                         "PYTHONPATH (e.g. a copy of rtds_common with the previous codec), interleaved")
     args = parser.parse_args(argv)
@@ -1083,6 +1214,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("bench_graph: error: ros2_ws/install missing; run scripts/setup.sh", file=sys.stderr)
         return 2
     settings = Settings.make(args.quick)
+    if args.observer_watchdog is not None:
+        settings = dataclasses.replace(settings, observer_watchdog_s=args.observer_watchdog)
     global BASELINE
     BASELINE = args.baseline
     with contextlib.ExitStack() as stack:

@@ -14,7 +14,8 @@ Figures (goals from the issue):
 6. the node graph (three processes on this host, ``bench/bench_graph.py`` in a subprocess; ``--no-graph`` skips
    it): stepped sample period at a one-sample delay against a bare three-process ring (<= 1.25x), samples/s
    against the delay (>= 20000/s for d >= 100), equality with the reference loop, real time at 1 kHz for 60 s
-   (on time >= 99.9 %, jitter, added loop delay p50 <= 1 ms), and the one-point codec;
+   (on time >= 99.9 %, jitter, added loop delay p50 <= 1 ms), the one-point codec, and real-time runs with an
+   observer beside them (a full-rate subscriber, the monitor topics, parameter queries) against runs without;
 7. recording and offline analysis (``bench/bench_analysis.py``, also skipped by ``--no-graph``): recorder_node
    messages/s with zero loss (>= 30000/s), rtds_analyze on a 1-hour 1 kHz three-topic bag (<= 30 s, peak RSS).
 

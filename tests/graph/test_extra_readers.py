@@ -32,7 +32,9 @@ def test_an_undeclared_reader_of_the_actuator_command_is_named(tmp_path: Path, r
     result = run_isolated(["bash", "-c", script], 150.0, listing=tmp_path / "shm_after.txt")
     assert not result.leftovers, result.leftovers
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["ok"], summary["stop_reason"]  # this one did not cost the run its margin; it is named all the same
+    # a full-rate observer can cost the run its margin (docs/observing.md measures it): then the stop quotes it
+    assert summary["ok"] or "(observers beyond the declared ones: transfer_node: /actuator_command" in \
+        summary["stop_reason"], summary["stop_reason"]
     assert observed.read_text().split() == ["ready"]  # it was there before the run (it may match after the start)
     transfer = summary["nodes"]["transfer_node"]
     assert transfer["extra_readers"] == "/actuator_command (2 observers for 1: /plotter, /rtds_experiment_recorder)", \
