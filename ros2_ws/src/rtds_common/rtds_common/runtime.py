@@ -6,8 +6,9 @@
 * ``LeanLoop``: waits on the node's raw (serialized) subscriptions and the SIGINT/SIGTERM guard condition
   with one rcl wait set and drains every ready subscription before waiting again. rclpy's
   SingleThreadedExecutor costs ~0.8 ms per 3-hop round trip here against ~0.35-0.45 ms for this loop
-  (BENCHMARKS.md, bare ring), which is why the loop topics use it. Parameters are read at start-up; the
-  node's parameter services are not served while the loop runs (change a parameter by restarting).
+  (BENCHMARKS.md, bare ring), which is why the loop topics use it. Parameters are read at start-up. The
+  node's services (parameters, lifecycle) are answered by the same loop, which waits on them at least every
+  ``SERVICE_WAIT_PERIOD_S``, not at every wait: each entity in a wait set costs every wait.
 * ``enter_fifo_scheduling``: SCHED_FIFO for every thread of the process (the real-time nodes, the recorder).
 * ``run_node``: rclpy init, construction, then either (``autostart``, the default) configure, one run and a clean
   exit (refusal on bad parameters: exit 2), or (managed) the node waits for lifecycle transitions
@@ -106,6 +107,10 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, 
     return values
 
 
+#: the longest a service request waits for the loop (s): the loop's waits include its services this often
+SERVICE_WAIT_PERIOD_S = 0.01
+
+
 class LeanLoop:
     """Receive loop over raw subscriptions: wait once, drain all ready subscriptions, repeat."""
 
@@ -115,7 +120,9 @@ class LeanLoop:
         self._subscriptions: list[tuple[Any, Callable[..., None], bool]] = []
         self._polled: list[tuple[Any, Callable[..., None], bool]] = []  # subscriptions that do not wake the loop
         self._guard = SignalHandlerGuardCondition(context=node.context)
-        self._wait_set: Any = None
+        self._wait_set: Any = None  # subscriptions and the guard
+        self._service_wait_set: Any = None  # the same and the services
+        self._services_due = 0.0  # monotonic time from which the next wait includes the services
         self._services: list[tuple[Any, Callable[[Any, Any], Any]]] = []  # (rclpy Service, handler)
         self._closed = False
         # pin_writers: subscription -> (writers matched then, their GIDs); inputs refused since a writer was added
@@ -147,20 +154,20 @@ class LeanLoop:
                    qos: QoSProfile, wake: bool = True) -> None:
         subscription = self._node.create_subscription(msg_type, topic, lambda _msg: None, qos, raw=True)
         (self._subscriptions if wake else self._polled).append((subscription, handler, with_info))
-        self._wait_set = None
+        self._wait_set = self._service_wait_set = None
 
     def serve(self, srv_type: Any, name: str, handler: Callable[[Any, Any], Any]) -> None:
         """A service answered from this loop (rclpy's executor does not run here): ``handler(request,
         response)`` fills and returns the response."""
         service = self._node.create_service(srv_type, name, handler)
         self._services.append((service, handler))
-        self._wait_set = None
+        self._wait_set = self._service_wait_set = None
 
     def adopt(self, services: Sequence[Any]) -> None:
         """Also answer these existing rclpy services (e.g. a managed node's lifecycle services) with their own
         callbacks."""
         self._services.extend((service, service.callback) for service in services)
-        self._wait_set = None
+        self._wait_set = self._service_wait_set = None
 
     def _writers(self, subscription: Any) -> dict[str, str]:
         """{GID: "node NAMESPACE/NAME (DDS gid GID)"} of the writers the graph knows on the subscription's topic."""
@@ -230,26 +237,38 @@ class LeanLoop:
                    for subscription, _, _ in self._subscriptions + self._polled if subscription not in self._unpinned)
 
     def spin_once(self, timeout_s: float) -> bool:
-        """Wait up to timeout_s; handle every available message. False once shutdown was requested."""
+        """Wait up to timeout_s; handle every available message (and, at least every SERVICE_WAIT_PERIOD_S,
+        every service request). False once shutdown was requested."""
         if not self._node.context.ok():
             return False
-        if self._wait_set is None:
-            self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, len(self._services), 0,
-                                            self._node.context.handle)
-        wait_set = self._wait_set
+        now = time.monotonic()
+        with_services = bool(self._services) and now >= self._services_due
+        if with_services:
+            self._services_due = now + SERVICE_WAIT_PERIOD_S
+            if self._service_wait_set is None:
+                self._service_wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, len(self._services), 0,
+                                                        self._node.context.handle)
+            wait_set = self._service_wait_set
+        else:
+            if self._wait_set is None:
+                self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, self._node.context.handle)
+            wait_set = self._wait_set
+            if self._services:  # a wait without them ends by the time they are due
+                timeout_s = min(timeout_s, self._services_due - now)
         wait_set.clear_entities()
         # entity i of a kind is the i-th one added: readiness is asked by index (no lists of pointers per wait)
         for subscription, _, _ in self._subscriptions:
             wait_set.add_subscription(subscription.handle)
-        for service, _ in self._services:
-            wait_set.add_service(service.handle)
+        if with_services:
+            for service, _ in self._services:
+                wait_set.add_service(service.handle)
         wait_set.add_guard_condition(self._guard.handle)
         wait_set.wait(max(0, int(timeout_s * 1e9)))
         if wait_set.is_ready("guard_condition", 0):
             return False
         for subscription, handler, with_info in self._polled:
             self._take_all(subscription, handler, with_info)
-        if self._services:
+        if with_services:
             ready = [i for i in range(len(self._services)) if wait_set.is_ready("service", i)]
             if ready:
                 self._answer(ready)
@@ -309,7 +328,7 @@ class LeanLoop:
         """Release the wait set (it holds every subscription and service it waited on) before the node destroys
         them: left to the interpreter's exit, after the node and the context were gone, a transfer node with
         a service hung at exit now and then (2 in ~60 runs, killed 15 s after its final status)."""
-        self._wait_set = None
+        self._wait_set = self._service_wait_set = None
         if not self._closed:  # once (a managed node closes a run's loop when it destroys the run)
             self._closed = True
             self._guard.destroy()
