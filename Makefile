@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 OUT ?= out/demo
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test test-unit lint bench clean
 
 setup:
 	bash scripts/setup.sh
@@ -15,9 +15,12 @@ demo: setup
 test: setup
 	bash scripts/test.sh
 
+# the unit tier only (no process, namespace or ROS graph: tests/conftest.py), without the lint
+test-unit: setup
+	$(PY) -m pytest tests -m unit -q
+
 lint: setup
-	$(VENV)/bin/ruff check .
-	cd ros2_ws/src/rtds_core && MYPYPATH=. ../../../$(VENV)/bin/mypy --strict -p rtds_core
+	bash scripts/lint.sh
 
 bench:
 	bash scripts/setup.sh --bench

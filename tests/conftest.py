@@ -1,5 +1,12 @@
-"""Figure checks shared by the tests of every package: the figures a lab engineer reads must have units on
-every axis, a legend that covers no data and tick labels that do not overlap.
+"""Test tiers, and the figure checks shared by the tests of every package.
+
+Tiers (markers): ``unit`` runs no process, no network namespace and no ROS graph (core, analysis, codecs;
+``make test-unit``); ``graph`` starts nodes, processes or namespaces (``make test`` runs both). A test without
+either marker is ``graph`` under tests/graph and ``unit`` elsewhere; a module or test says otherwise with the
+marker.
+
+Figures: the figures a lab engineer reads must have units on every axis, a legend that covers no data and tick
+labels that do not overlap.
 
 ``saved_figures`` records every matplotlib Figure saved during a test (the code under test saves and closes
 them; an Agg figure can still be drawn after that); ``readability_problems`` lists what is wrong with one.
@@ -15,6 +22,18 @@ import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
+TIERS = ("unit", "graph")
+GRAPH_FOLDER = Path(__file__).resolve().parent / "graph"
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Give every test its tier (module doc)."""
+    for item in items:
+        if not any(item.get_closest_marker(tier) for tier in TIERS):
+            tier = "graph" if GRAPH_FOLDER in Path(str(item.path)).resolve().parents else "unit"
+            item.add_marker(getattr(pytest.mark, tier))
+
 
 #: the last parenthesised group of an axis label names its unit with one of these words
 UNIT_WORDS = {"s", "ms", "mm", "m", "N", "Hz", "kg", "%", "rad/s", "1/s", "dimensionless", "equation", "samples"}

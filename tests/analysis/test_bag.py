@@ -285,6 +285,7 @@ CHILD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.graph  # starts a child process
 def test_a_killed_writer_loses_at_most_the_flush_period(tmp_path: Path) -> None:
     flush, kill_after = 0.2, 1.5
     result = subprocess.run([sys.executable, "-c", CHILD, str(tmp_path / "bag"), repr(flush), repr(kill_after)],

@@ -9,9 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_analyze import FORCING_HZ, synthetic_bag
-from test_profile import write_bag
-from test_sweep import synthetic_sweep
+from synthetic import FORCING_HZ, synthetic_bag, synthetic_sweep, write_bag
 
 from rtds_analysis.analyze import MAX_PLOT_POINTS, RunData, analyse, main, write_figures
 from rtds_core.parameters import load_parameters

@@ -9,85 +9,15 @@ w(x, t) = A sin(omega t) s(x) + B cos(3 omega t) x, sampled at known times. No R
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from rosbags.typesys import Stores, get_typestore
-from test_analyze import FORCING_HZ, PARAMETERS
+from synthetic import EVERY, H_NS, NODES, ORIGIN_NS, names_of, write_bag
 
 from rtds_analysis.analyze import main
-from rtds_analysis.bag import BagWriter
 from rtds_analysis.profile import ProfileError, parse_names, read_profile
-from rtds_common.topics import JOINT_NAME
-from rtds_common.trajectory_codec import encode_trajectory
-
-TYPES = get_typestore(Stores.ROS2_JAZZY)
-H_NS = 1_000_000  # 1 ms
-ORIGIN_NS = 1_700_000_000 * 1_000_000_000 + 250_000  # a wall-clock sample 0, like a real-time run
-EVERY = 20  # a profile every 20 samples (50 Hz)
-NODES = np.arange(1, 11) / 10.0  # 10 elements on a 1 m beam
-
-
-def deflection(t: np.ndarray, x: np.ndarray) -> np.ndarray:
-    omega = 2 * math.pi * FORCING_HZ
-    shape = x**2 * (3.0 - x) / 2.0
-    return 2e-3 * np.sin(omega * t)[:, None] * shape[None, :] + 3e-4 * np.cos(3 * omega * t)[:, None] * x[None, :]
-
-
-def joint_state(stamp_ns: int, names: list[str], position: np.ndarray, velocity: np.ndarray) -> bytes:
-    T = TYPES.types
-    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-    message = T["sensor_msgs/msg/JointState"](
-        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
-                                        frame_id=""),
-        name=names, position=np.asarray(position, np.float64), velocity=np.asarray(velocity, np.float64),
-        effort=np.zeros(0))
-    return bytes(TYPES.serialize_cdr(message, "sensor_msgs/msg/JointState"))
-
-
-def names_of(x: np.ndarray, unit: str = "m") -> list[str]:
-    return [f"x={value:.4f}{unit}" for value in x]
-
-
-def write_bag(path: Path, seconds: float = 12.0, profile: bool = True, mutate: Any = None,
-              register_profile: bool = True) -> dict[str, np.ndarray]:
-    """A run of ``seconds`` at 1 kHz: interface_command, interface_force (tip = command 17 samples later),
-    and (``profile``) beam_profile every EVERY samples; ``mutate(k, names, w, v)`` may alter message k."""
-    n = round(seconds * 1000)
-    t = np.arange(n) * 1e-3
-    u = 1e-3 * np.sin(2 * math.pi * FORCING_HZ * t + 0.3)
-    bag = BagWriter(path)
-    bag.add_topic("/interface_command", "trajectory_msgs/msg/JointTrajectory")
-    bag.add_topic("/interface_force", "trajectory_msgs/msg/JointTrajectory")
-    if register_profile:
-        bag.add_topic("/beam_profile", "sensor_msgs/msg/JointState")
-    bag.set_custom_data("rtds.parameters", json.dumps(PARAMETERS))
-    bag.set_custom_data("rtds.mode", "realtime")
-    one = np.zeros(1, np.int64)
-    # a start probe first (empty, stamp = probe number): not sample 0
-    probe = encode_trajectory(1, np.zeros(0, np.int64), JOINT_NAME, frame_id="rtds/start_probe")
-    bag.write("/interface_command", 0, probe)
-    sample_times = np.arange(EVERY, n, EVERY)
-    w = deflection(sample_times * 1e-3, NODES)
-    v = np.gradient(w, axis=0)
-    for k in range(n):
-        stamp = ORIGIN_NS + k * H_NS
-        bag.write("/interface_command", stamp, encode_trajectory(stamp, one, JOINT_NAME, positions=u[k:k + 1],
-                                                                 velocities=u[k:k + 1], accelerations=u[k:k + 1]))
-        y = u[k - 17:k - 16] if k >= 17 else np.zeros(1)
-        bag.write("/interface_force", stamp, encode_trajectory(stamp - 17 * H_NS, one + 17 * H_NS, JOINT_NAME,
-                                                               positions=y, effort=y))
-        if profile and k and k % EVERY == 0:
-            row = k // EVERY - 1
-            names, position, velocity = names_of(NODES), w[row], v[row]
-            if mutate is not None:
-                names, position, velocity = mutate(row, names, position, velocity)
-            bag.write("/beam_profile", stamp + 1000, joint_state(stamp, names, position, velocity))
-    bag.close()
-    return {"time": sample_times * 1e-3, "w": w, "v": v}
 
 
 def test_profile_arrays_equal_the_written_messages(tmp_path: Path) -> None:

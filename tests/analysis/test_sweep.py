@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_analyze import PARAMETERS, one_line_error, run_cli, synthetic_bag
+from synthetic import PARAMETERS, one_line_error, run_cli, synthetic_sweep
 
 from rtds_analysis.analyze import theory_amplitudes
 from rtds_analysis.signals import AnalysisError
@@ -43,14 +43,6 @@ def test_theory_amplitudes_of_an_si_run_convert_hz_seconds_and_the_tip_displacem
         assert float(theory_amplitudes(params, frequency, delay)[0]) == pytest.approx(expected, rel=1e-13)
 
 
-def synthetic_sweep(folder: Path, frequencies: list[float]) -> None:
-    points = []
-    for index, frequency in enumerate(frequencies):
-        bag = folder / f"point_{index:02d}" / "bag"
-        bag.parent.mkdir(parents=True)
-        synthetic_bag(bag, seconds=20.0)  # 1 mm at 2 Hz: the measured amplitude whatever the point says
-        points.append({"index": index, "frequency": frequency, "delay": 0.017, "bag": str(bag)})
-    (folder / "sweep.json").write_text(json.dumps({"kind": "frequency", "points": points}))
 
 
 def test_a_sweep_is_analysed_point_by_point_against_the_theory(tmp_path: Path) -> None:
@@ -73,6 +65,7 @@ def test_a_sweep_is_analysed_point_by_point_against_the_theory(tmp_path: Path) -
     assert figure.stat().st_size > 10_000 and "| 1 | 2 | 0.017 |" in report.read_text()
 
 
+@pytest.mark.graph  # starts a child process
 def test_bad_manifests_are_refused(tmp_path: Path) -> None:
     with pytest.raises(AnalysisError, match="not a sweep manifest"):
         read_manifest(tmp_path)

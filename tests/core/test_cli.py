@@ -24,7 +24,7 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([str(EXECUTABLE), *args], capture_output=True, text=True, timeout=120, check=False)
 
 
-@pytest.mark.skipif(not EXECUTABLE.exists(), reason="workspace not built: run scripts/setup.sh")
+@pytest.mark.graph  # the installed executable (make setup builds it)
 def test_installed_executable_prints_crossings_json() -> None:
     result = _run("crossings", *SECTION5_ARGS, "--max-delay", "3", "--json")
     assert result.returncode == 0, result.stderr
@@ -37,7 +37,7 @@ def test_installed_executable_prints_crossings_json() -> None:
         assert abs(complex(loop.characteristic(1j * c["angular_frequency"], c["delay"]))) < 1e-10
 
 
-@pytest.mark.skipif(not EXECUTABLE.exists(), reason="workspace not built: run scripts/setup.sh")
+@pytest.mark.graph  # the installed executable (make setup builds it)
 def test_installed_executable_bad_argument_is_one_line_exit_2() -> None:
     result = _run("roots", *SECTION5_ARGS, "--delay", "minus-one")
     assert result.returncode == 2

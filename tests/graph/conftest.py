@@ -6,6 +6,9 @@
   by the factory is closed after the test, whatever happened.
 * ``ros_domain_id``: a test-only ROS_DOMAIN_ID, random in 150..200.
 * ``ping_peer``: argv prefix that runs ``ping_peer.py`` with the venv's Python.
+* ``skip_under_load(reason)``: a real-time test whose run this machine could not keep in real time skips, with
+  the figures; the session counts those skips in its summary and fails when there are more than
+  ``MAX_LOAD_SKIPS`` (a suite must not pass by skipping).
 """
 
 from __future__ import annotations
@@ -32,6 +35,33 @@ DOMAIN_ID_RANGE = (150, 200)
 #: BENCHMARKS 6d) shows every process stalled for up to 100 ms at times, and the default (10 sample periods)
 #: stopped a separate-hosts run here once without any fault; on a real-time host the default is the right one
 TEST_WATCHDOG_TIMEOUT_S = 0.25
+
+
+#: how many real-time tests may skip for a loaded machine in one session before the session fails
+MAX_LOAD_SKIPS = 1
+LOAD_SKIP_PREFIX = "machine too loaded for real time: "
+_load_skips: list[str] = []
+
+
+def skip_under_load(reason: str) -> None:
+    """Skip this real-time test: this machine did not keep the run in real time (``reason``: the figures)."""
+    pytest.skip(LOAD_SKIP_PREFIX + reason)
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.skipped and LOAD_SKIP_PREFIX in str(report.longrepr):
+        _load_skips.append(report.nodeid)
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    if _load_skips:
+        terminalreporter.write_line(f"real-time tests skipped for a loaded machine: {len(_load_skips)} (at most "
+                                    f"{MAX_LOAD_SKIPS} allowed): {', '.join(_load_skips)}")
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    if len(_load_skips) > MAX_LOAD_SKIPS and session.exitstatus == 0:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 @functools.cache

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import TEST_WATCHDOG_TIMEOUT_S
+from conftest import TEST_WATCHDOG_TIMEOUT_S, skip_under_load
+from harness import CONFIG, EXPERIMENT, INSTALL, run_isolated
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
-from test_graph_stepped import CONFIG, EXPERIMENT, INSTALL, run_isolated
 
 from rtds_analysis.analyze import theory
 from rtds_core.parameters import load_parameters
@@ -59,8 +59,8 @@ def test_online_analysis_of_a_realtime_run(tmp_path: Path, ros_domain_id: int) -
     # like test_graph_realtime.py): when the MSD used a force older than delay + 50 samples, say so and stop.
     oldest_s = float(summary["nodes"]["msd_node"]["information_age_s.max"])
     if oldest_s > delay + MAX_AGE_SAMPLES * SAMPLE_PERIOD_S:
-        pytest.skip(f"not a constant-delay loop: the MSD used a force {oldest_s * 1e3:.0f} ms old (loop delay "
-                    f"{delay * 1e3:.1f} ms); online amplitude {status['tip_peak_0.amplitude']} not compared")
+        skip_under_load(f"not a constant-delay loop: the MSD used a force {oldest_s * 1e3:.0f} ms old (loop "
+                        f"delay {delay * 1e3:.1f} ms); online amplitude {status['tip_peak_0.amplitude']} not compared")
     expected = theory(load_parameters(CONFIG / "paper_experiment.yaml"), delay)
     assert float(status["tip_peak_0.amplitude"]) == pytest.approx(expected["steady_amplitude"], rel=0.01)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_graph_stepped import INSTALL, preset_parameters, run_experiment, single_mode_loop
+from harness import INSTALL, preset_parameters, run_experiment, single_mode_loop
 
 from rtds_analysis.analyze import read_run
 from rtds_core.parameters import EquationParameters

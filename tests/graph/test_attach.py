@@ -8,11 +8,10 @@ import shlex
 from pathlib import Path
 
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_stepped import CONFIG, INSTALL, run_isolated
+from harness import CONFIG, EXPERIMENT, INSTALL, run_isolated
 
 from rtds_analysis.bag import custom_data
 
-EXPERIMENT = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
 PRESET = CONFIG / "paper_experiment.yaml"  # transfer.delay_s 0.017, forcing 2 Hz
 NODE_DELAY_S = 0.02

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from harness import CONFIG, INSTALL, PYTHON, run_isolated
 from ring_peer import FORCE_PER_M, FUZZ_KINDS, motion
-from test_graph_stepped import CONFIG, INSTALL, PYTHON, run_isolated
 
 from rtds_core.closed_loop import build_loop
 from rtds_core.parameters import load_parameters

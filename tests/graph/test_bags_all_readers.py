@@ -22,12 +22,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from harness import run_experiment
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import deserialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
-from test_graph_stepped import run_experiment
 
 DELAY_S = 0.017
 LOOP_TOPICS = ("/interface_command", "/actuator_command", "/interface_force")

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_graph_stepped import CONFIG, INSTALL, preset_parameters, run_graph_subprocess, run_isolated
+from harness import CONFIG, INSTALL, preset_parameters, run_graph_subprocess, run_isolated
 
 from rtds_core.closed_loop import build_loop, run_closed_loop
 from rtds_core.steppers import Command

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from harness import INSTALL, SAMPLE_PERIOD, preset_parameters, run_experiment
 from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
-from test_graph_stepped import INSTALL, SAMPLE_PERIOD, preset_parameters, run_experiment
 
 from rtds_analysis.bag import open_reader
 from rtds_beam_emulator.beam_node import profile_joint_names

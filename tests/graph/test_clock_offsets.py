@@ -24,8 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_realtime import skip_if_starved
-from test_graph_stepped import GraphRun, run_experiment
+from harness import GraphRun, run_experiment, skip_if_starved
 
 from rtds_analysis.bag import iter_raw_mcap
 from rtds_common.trajectory_codec import decode_trajectory

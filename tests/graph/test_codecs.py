@@ -48,6 +48,8 @@ from rtds_common.trajectory_codec import (
     message_length,
 )
 
+pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
+
 NS = 1_000_000_000
 PRESENCE = list(itertools.product((False, True), repeat=4))
 JOINT_NAMES = ("interface", "a", "ab", "abc", "abcd", "joint_7")

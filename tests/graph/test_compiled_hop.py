@@ -16,6 +16,8 @@ from rtds_common.trajectory_codec import decode_trajectory, encode_one_point, en
 from rtds_core.safety import SafetyLimits, SafetyMonitor
 from rtds_core.steppers import DelayLine, MsdStepper, SingleModeBeamStepper
 
+pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
+
 H_NS = 1_000_000
 DELAY_NS = 17_000_000
 

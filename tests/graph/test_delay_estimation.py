@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 import pytest
-from test_graph_stepped import CONFIG, EXPERIMENT, run_isolated
+from harness import CONFIG, EXPERIMENT, run_isolated
 
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.compensation import TransferDynamics

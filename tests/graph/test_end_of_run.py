@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 
 import pytest
-from test_graph_stepped import CONFIG, PYTHON, run_isolated
+from harness import CONFIG, PYTHON, run_isolated
 
 _ORDER_CODE = """
 import json, sys, time

@@ -10,6 +10,8 @@ import pytest
 
 from rtds_bringup.experiment import UsageError, observer_overrides, safety_parameters
 
+pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
+
 
 def _values(name: str, online_analysis: bool, bag: bool) -> dict[str, int]:
     overrides = observer_overrides(name, online_analysis, bag)

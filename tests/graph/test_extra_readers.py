@@ -10,9 +10,8 @@ import shlex
 from pathlib import Path
 
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_stepped import CONFIG, INSTALL, PYTHON, run_isolated
+from harness import CONFIG, EXPERIMENT, PYTHON, run_isolated
 
-EXPERIMENT = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
 HERE = Path(__file__).resolve().parent
 #: a full-rate observer of actuator_command, as a plotting tool would be: it reads until it is stopped (after the run)
 OBSERVER = (f"import sys; sys.path.insert(0, {str(HERE)!r}); import rclpy; from peer_exit import wait_for_samples; "

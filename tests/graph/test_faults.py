@@ -17,11 +17,10 @@ from typing import Any
 
 import numpy as np
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_stepped import CONFIG, INSTALL, run_isolated
+from harness import CONFIG, EXPERIMENT, run_isolated
 
 from rtds_analysis.bag import RecordedSamples, recorded_samples
 
-EXPERIMENT = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
 H_NS = 1_000_000
 WATCHDOG_SAMPLES = round(TEST_WATCHDOG_TIMEOUT_S * 1e9 / H_NS)
 #: samples a VM stall may add to the detection (measured here: stalls of up to 100 ms hit every process)

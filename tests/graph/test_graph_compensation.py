@@ -13,17 +13,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_graph_stepped import (
+from harness import (
     EXPERIMENT,
     SAMPLE_PERIOD,
     STEPPED_TIMEOUT_S,
     GraphRun,
-    _summary_from,
     envelope_residual,
     log_peak_growth_rate,
     preset_parameters,
     run_isolated,
     single_mode_loop,
+    summary_from,
 )
 
 from rtds_core.closed_loop import LoopTrajectory, build_loop, run_closed_loop
@@ -86,7 +86,7 @@ def run_case(case: Case, out: Path, domain_id: int) -> GraphRun:
         argv += ["--ros-param", f"actuator.servo_natural_frequency_rad_per_s:={case.servo[0]!r}",
                  "--ros-param", f"actuator.servo_damping_ratio:={case.servo[1]!r}"]
     result = run_isolated(argv, STEPPED_TIMEOUT_S, listing=out / "shm_after.txt")
-    graph = GraphRun(_summary_from(result, out), result, out)
+    graph = GraphRun(summary_from(result, out), result, out)
     graph.check_completed()
     return graph
 

@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import DOMAIN_ID_RANGE
-from test_graph_stepped import (
+from harness import (
     EXPERIMENT,
     SAMPLE_PERIOD,
     STEPPED_TIMEOUT_S,
     GraphRun,
-    _summary_from,
     envelope_residual,
     preset_parameters,
     run_isolated,
     single_mode_loop,
+    summary_from,
 )
 
 from rtds_analysis.analyze import spectral_summary
@@ -43,7 +43,7 @@ def nonlinear_run(tmp_path_factory: pytest.TempPathFactory) -> GraphRun:
             "--timeout", repr(STEPPED_TIMEOUT_S - 30.0), "--ros-param", f"nonlinearity.cubic_stiffness:={CUBIC!r}",
             "--no-safety"]  # the study of the Hopf limit cycle itself: it grows to 5x the linear steady amplitude
     result = run_isolated(argv, STEPPED_TIMEOUT_S, listing=out / "shm_after.txt")
-    run = GraphRun(_summary_from(result, out), result, out)
+    run = GraphRun(summary_from(result, out), result, out)
     run.check_completed()
     return run
 

@@ -52,13 +52,14 @@ import os
 
 import numpy as np
 import pytest
-from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_stepped import (
+from conftest import TEST_WATCHDOG_TIMEOUT_S, skip_under_load
+from harness import (
     GraphRun,
     preset_parameters,
     reference,
     run_experiment,
     single_mode_loop,
+    skip_if_starved,
 )
 
 from rtds_core.closed_loop import build_loop
@@ -72,7 +73,6 @@ DURATION_S = 8.0
 SAMPLE_PERIOD_S = 0.002  # 500 Hz: see the module docstring
 SAMPLES = 4000
 REALTIME_TIMEOUT_S = 120.0
-STARVED_MS = 200.0
 SEARCH_SAMPLES = 3000  # how far from k the force used at sample k is looked for
 MAX_AGE_SAMPLES = 50  # response test: larger timing excursions in the fit window void the comparison
 
@@ -98,20 +98,6 @@ def realtime_run(_holder: _OneRun, ros_domain_id: int, tmp_path_factory: pytest.
     skip_if_starved(run)
     run.check_completed()
     return run
-
-
-def skip_if_starved(run: GraphRun) -> None:
-    """A failed run whose nodes all reported, while the MSD's own deadline loop was stalled for more than
-    STARVED_MS (hundreds of samples), says nothing about the graph: this machine could not run it in real
-    time. Skip, with the figures. Crashes (a node without a final status) and completed runs are judged."""
-    summary = run.summary
-    nodes = summary.get("nodes", {})
-    if summary.get("ok") or set(nodes) != {"msd_node", "transfer_node", "beam_node"}:
-        return
-    stall = float(nodes["msd_node"].get("lateness_ms.max", "nan"))
-    if stall > STARVED_MS:
-        pytest.skip(f"machine too loaded for a real-time run: msd_node deadline loop stalled {stall:.0f} ms; "
-                    f"failures: {[(n, s['message']) for n, s in nodes.items() if s.get('level') != '0']}")
 
 
 def test_realtime_run_completes_with_every_sample(realtime_run: GraphRun) -> None:
@@ -233,8 +219,8 @@ def test_realtime_response_matches_rtds_core_at_measured_delay(realtime_run: Gra
     # MAX_AGE_SAMPLES older or newer than F_k (a stall of this machine), the realised loop was not that loop.
     age = np.abs(np.arange(SAMPLES + 1) - forces_used(realtime_run))[window]
     if age.max() > MAX_AGE_SAMPLES:
-        pytest.skip(f"real time not kept in the fit window: forces up to {age.max()} samples old were used "
-                    f"({np.mean(age > MAX_AGE_SAMPLES):.1%} of its samples beyond {MAX_AGE_SAMPLES})")
+        skip_under_load(f"real time not kept in the fit window: forces up to {age.max()} samples old were used "
+                        f"({np.mean(age > MAX_AGE_SAMPLES):.1%} of its samples beyond {MAX_AGE_SAMPLES})")
     forcing = 2.0 * np.pi * params.forcing_frequency_hz
     s1 = roots[0]
 

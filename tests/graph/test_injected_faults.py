@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_stepped import compare_with_reference, envelope_residual, reference, run_experiment
+from harness import compare_with_reference, envelope_residual, reference, run_experiment
 
 from rtds_analysis.bag import recorded_samples
 from rtds_core.transfer_models import SampleReordering

@@ -16,11 +16,10 @@ from pathlib import Path
 
 import numpy as np
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_stepped import CONFIG, INSTALL, PYTHON, run_isolated
+from harness import CONFIG, EXPERIMENT, PYTHON, run_isolated
 
 from rtds_analysis.bag import recorded_samples
 
-EXPERIMENT = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
 INTRUDER = Path(__file__).resolve().parent / "intruder.py"
 INTRUDER_POSITION_M = 0.0015  # inside every safety limit: only the writer check can stop it
 H_NS = 1_000_000

@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from test_graph_stepped import compare_with_reference, run_experiment
+from harness import compare_with_reference, run_experiment
 
 INTRUDER = """
 import json, os, sys, time

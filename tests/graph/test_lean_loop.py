@@ -13,7 +13,7 @@ import json
 import os
 from pathlib import Path
 
-from test_graph_stepped import PYTHON, run_isolated
+from harness import PYTHON, run_isolated
 
 _LOOP_CODE = """
 import json, time

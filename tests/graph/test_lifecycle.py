@@ -22,17 +22,17 @@ from typing import Any
 
 import numpy as np
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_stepped import (
+from harness import (
     CONFIG,
     EXPERIMENT,
     GraphRun,
-    _summary_from,
     compare_with_reference,
     envelope_residual,
     reference,
+    reference_trip,
     run_isolated,
+    summary_from,
 )
-from test_safety_stop import _core_trip
 
 from rtds_analysis.bag import recorded_samples
 
@@ -48,7 +48,7 @@ def _managed(tmp_path: Path, domain: int, preset: str, *options: str, timeout_s:
     assert not result.leftovers, result.leftovers
     if result.shm_left is not None:
         assert not result.shm_left, result.shm_left
-    return GraphRun(_summary_from(result, out), result, out)
+    return GraphRun(summary_from(result, out), result, out)
 
 
 def _runs(run: GraphRun) -> list[dict[str, Any]]:
@@ -80,7 +80,7 @@ def test_two_runs_in_the_same_processes_each_equal_the_reference(tmp_path: Path,
 
 
 def test_a_latched_stop_refuses_the_next_run_until_a_reset(tmp_path: Path, ros_domain_id: int) -> None:
-    limits, trip, kind = _core_trip("paper_experiment", 0.017, 2_000, displacement=0.0015)
+    limits, trip, kind = reference_trip("paper_experiment", 0.017, 2_000, displacement=0.0015)
     assert kind == "displacement"
     limit = ["--ros-param", "safety.displacement_limit:=0.0015"]
     common = ("--delay", "0.017", "--duration", "2", "--runs", "2", *limit)

@@ -11,11 +11,10 @@ from pathlib import Path
 
 import pytest
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from test_graph_stepped import CONFIG, INSTALL, PYTHON, run_isolated
+from harness import CONFIG, EXPERIMENT, PYTHON, run_isolated
 
 from rtds_common.monitor import Decimator, monitor_topic
 
-EXPERIMENT = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
 DURATION_S = 3.0
 RATE_HZ = 20.0
 #: a plotting tool on three monitor topics (typed rclpy subscriptions, one of them best effort); it counts what
@@ -47,6 +46,7 @@ print(json.dumps(counts), flush=True)
 """
 
 
+@pytest.mark.unit
 def test_the_decimator_lets_through_one_event_per_period() -> None:
     decimator = Decimator(10)
     passed = [t for t in (0, 3, 9, 10, 11, 19, 25, 26, 40) if decimator.passes(t)]
@@ -55,6 +55,7 @@ def test_the_decimator_lets_through_one_event_per_period() -> None:
         Decimator(0)
 
 
+@pytest.mark.unit
 def test_monitor_topics_are_named_after_the_recorded_ones() -> None:
     assert monitor_topic("/encoder") == monitor_topic("encoder") == "monitor/encoder"
 

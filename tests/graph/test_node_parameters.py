@@ -20,7 +20,7 @@ import os
 from pathlib import Path
 
 import pytest
-from test_graph_stepped import CONFIG, INSTALL, ProcessResult, run_isolated
+from harness import CONFIG, INSTALL, ProcessResult, run_isolated
 
 EXECUTABLES = {
     "msd_node": INSTALL / "rtds_msd_model" / "lib" / "rtds_msd_model" / "msd_node",
@@ -157,7 +157,7 @@ def test_parameter_services_answer_during_a_realtime_run(tmp_path: Path, ros_dom
     import shlex
 
     from conftest import TEST_WATCHDOG_TIMEOUT_S
-    from test_graph_stepped import PYTHON
+    from harness import PYTHON
 
     experiment = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
     out = tmp_path / "run"

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from harness import INSTALL, PYTHON, run_isolated
 from rosbags.rosbag2 import Reader
-from test_graph_stepped import INSTALL, PYTHON, run_isolated
 
 from rtds_common.trajectory_codec import decode_trajectory
 

@@ -13,7 +13,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from test_graph_stepped import INSTALL, run_isolated
+from harness import INSTALL, run_isolated
 
 from rtds_core.characteristic import BETA_1_POW4, SingleModeLoop
 from rtds_core.stability import rightmost_roots

@@ -10,6 +10,8 @@ import pytest
 
 from rtds_bringup.outcome import outcome_line, run_outcome
 
+pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
+
 FINISHED = {"level": "0", "message": "finished"}
 INSTABILITY = ("emergency stop at sample 4655: instability: the displacement envelope grew 3 windows in a row "
                "(x2.044 per window of 1164 samples) to 0.979293, above 0.730415")

@@ -16,6 +16,8 @@ from rtds_bringup.experiment import Recording, _summarise
 from rtds_common.topics import JOINT_NAME
 from rtds_common.trajectory_codec import encode_trajectory
 
+pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
+
 PERIOD_NS = 1_000_000
 DELAY_NS = 3 * PERIOD_NS
 EPOCH_NS = 1_797_000_000_000_000_000  # a wall-clock epoch (real-time run)

@@ -13,30 +13,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_graph_stepped import envelope_residual, preset_parameters, reference, run_experiment
+from harness import envelope_residual, preset_parameters, reference, reference_trip, run_experiment
 
 from rtds_analysis.bag import recorded_samples
-from rtds_core.safety import SafeRamp, SafetyLimits, SafetyMonitor, reference_motion
+from rtds_core.safety import SafeRamp, SafetyLimits, reference_motion
 from rtds_core.steppers import Command
 
 H = 1e-3
-
-
-def _core_trip(preset: str, delay: float, samples: int, **limits: float) -> tuple[SafetyLimits, int, str]:
-    """(limits, the first sample whose MSD command or measured force trips, kind) from rtds_core alone: the force
-    F_k first (command k is computed from it and carries it), then command k."""
-    params = preset_parameters(preset, delay)
-    derived = SafetyLimits.derived(reference_motion(params), H, **limits)  # type: ignore[arg-type]
-    monitor = SafetyMonitor(derived)
-    ref = reference(preset, delay, samples)
-    for k in range(samples + 1):
-        if k >= 1:
-            monitor.check_force(k, float(ref.force_n[k]))
-        if monitor.trip is None:
-            monitor.check_command(k, float(ref.displacement_m[k]), float(ref.velocity_m_per_s[k]))
-        if monitor.trip is not None:
-            return derived, monitor.trip.sample, monitor.trip.kind
-    raise AssertionError("the reference never trips")
 
 
 def _check_stop(summary: dict[str, Any], preset: str, delay: float, trip_sample: int, kind: str,
@@ -78,7 +61,7 @@ def _check_stop(summary: dict[str, Any], preset: str, delay: float, trip_sample:
 
 
 def test_instability_guard_stops_section5_at_1p2_before_the_stroke_limit(tmp_path: Path, ros_domain_id: int) -> None:
-    limits, trip, kind = _core_trip("paper_section5", 1.2, 40_000)
+    limits, trip, kind = reference_trip("paper_section5", 1.2, 40_000)
     assert kind == "instability"
     run = run_experiment(tmp_path / "run", ros_domain_id, "paper_section5", 1.2, 40.0)
     assert run.process.returncode == 1 and not run.process.leftovers
@@ -103,7 +86,7 @@ def test_a_limit_crossing_stops_the_rig(tmp_path: Path, ros_domain_id: int, para
     """The 17 ms rig settles at 2.02 mm and 0.68 N: a 1.5 mm displacement or a 0.4 N force limit is crossed. The
     force is the one each MSD command carries, or (``load_cell``) the beam's, read by the transfer node itself."""
     key = parameter.split(".")[1].removesuffix("_limit")
-    limits, trip, core_kind = _core_trip("paper_experiment", 0.017, 20_000, **{key: value})
+    limits, trip, core_kind = reference_trip("paper_experiment", 0.017, 20_000, **{key: value})
     assert core_kind == kind
     extra = ["safety.independent_force_check:=true"] if load_cell else []
     run = run_experiment(tmp_path / "run", ros_domain_id, "paper_experiment", 0.017, 20.0,

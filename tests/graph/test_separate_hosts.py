@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import TEST_WATCHDOG_TIMEOUT_S
+from harness import CONFIG, INSTALL, REPO
 from netns import VirtualHosts, shm_files
 
 from rtds_core.closed_loop import build_loop, run_closed_loop
@@ -38,9 +39,6 @@ from rtds_core.parameters import load_parameters, read_ros_parameter_file
 
 VHFactory = Callable[..., VirtualHosts]
 
-REPO = Path(__file__).resolve().parents[2]
-INSTALL = REPO / "ros2_ws" / "install"
-CONFIG = INSTALL / "rtds_bringup" / "share" / "rtds_bringup" / "config"
 RECORDER = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_experiment"
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
 RECORDER_HOST = 3

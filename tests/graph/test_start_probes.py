@@ -12,7 +12,11 @@ from __future__ import annotations
 from types import SimpleNamespace
 from typing import Any
 
+import pytest
+
 from rtds_common.loop_node import PRIMING_PROBE, LoopNode
+
+pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
 
 
 class StandIn(SimpleNamespace):

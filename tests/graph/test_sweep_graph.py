@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_graph_stepped import EXPERIMENT, INSTALL, preset_parameters, run_isolated, single_mode_loop
+from harness import EXPERIMENT, INSTALL, preset_parameters, run_isolated, single_mode_loop
 
 from rtds_analysis.bag import custom_data
 from rtds_core.parameters import TIP_VALUE_1, ExperimentParameters

@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from test_graph_stepped import CONFIG, INSTALL, PYTHON, run_isolated
+from harness import CONFIG, INSTALL, PYTHON, run_isolated
 
 HERE = Path(__file__).resolve().parent
 TRANSFER_NODE = INSTALL / "rtds_transfer" / "lib" / "rtds_transfer" / "transfer_node"

@@ -7,15 +7,15 @@ import json
 from pathlib import Path
 
 import pytest
-from test_graph_stepped import (
+from harness import (
     EXPERIMENT,
     SAMPLE_PERIOD,
     STEPPED_TIMEOUT_S,
     GraphRun,
-    _summary_from,
     envelope_residual,
     preset_parameters,
     run_isolated,
+    summary_from,
 )
 
 from rtds_core.closed_loop import build_loop, run_closed_loop
@@ -32,7 +32,7 @@ def run_with(tmp_path: Path, domain_id: int, parameters: list[str], duration: fl
     for assignment in parameters:
         argv += ["--ros-param", assignment]
     result = run_isolated(argv, STEPPED_TIMEOUT_S, listing=out / "shm_after.txt")
-    run = GraphRun(_summary_from(result, out), result, out)
+    run = GraphRun(summary_from(result, out), result, out)
     run.check_completed()
     return run
 

@@ -9,10 +9,9 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+from harness import INSTALL
 from packaging.requirements import Requirement
 
-REPO = Path(__file__).resolve().parents[2]
-INSTALL = REPO / "ros2_ws" / "install"
 META_PACKAGES = {"ros-jazzy-rclpy": "7.1.6", "ros-jazzy-common-interfaces": "5.3.6"}
 
 
