@@ -34,7 +34,7 @@ The measured force: stepped, the force F_k the MSD integrated for its command k,
 (``effort``; a stepped command without it is rejected), checked before that command moves anything: the MSD
 computes command k from the beam's F_k and nothing moves in between, so this is the check of every force the
 beam measured, in the same order, without a second reader of ``interface_force`` on the loop's critical path
-(README, safety). With ``safety.independent_force_check`` (stepped; rtds_experiment sets it with a lab driver) it
+(docs/safety.md). With ``safety.independent_force_check`` (stepped; rtds_experiment sets it with a lab driver) it
 also reads ``interface_force`` and checks the beam's own force, independently of the MSD, when the next command
 wakes it. Real time: it reads ``interface_force`` as it comes (its watchdog watches the beam).
 """
@@ -92,10 +92,13 @@ from rtds_core.transfer_system import TransferSystem
 ABORTED = "msd_node aborted the run (its reason is on /diagnostics)"
 
 
+#: transfer_node's own parameters (besides LoopNode's and the experiment's)
+SPECS = TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS + SAFETY_SPECS + (COMPILED_HOP_SPEC,)
+
+
 class TransferNode(LoopNode):
     def __init__(self) -> None:
-        super().__init__("transfer_node",
-                         TRANSFER_DYNAMICS_SPECS + TRANSFER_MODEL_SPECS + SAFETY_SPECS + (COMPILED_HOP_SPEC,))
+        super().__init__("transfer_node", SPECS)
         #: the emergency stop that is latched (kept across the runs of a managed node until a reset is accepted)
         self.latched: Trip | None = None
 
