@@ -150,7 +150,7 @@ def claim_s5_unstable(r: Reproduction) -> None:
           f"boundary its solution grows like exp({root9.real:.3f} t) and cannot settle on a bounded "
           "quasi-periodic orbit. A bounded orbit needs a nonlinearity on the rig side: with beam_node's optional "
           "cubic tip spring (nonlinearity.cubic_stiffness, off here) the graph shows one, at the Hopf frequency "
-          "the describing function predicts (README, tests/graph/test_graph_nonlinear.py).", run9["figures"])
+          "the describing function predicts (docs/theory.md, tests/graph/test_graph_nonlinear.py).", run9["figures"])
     faster = root12.real > root9.real
     r.add("S5-3", "5, fig. 6", "tau = 1.2: unstable, with a fast growth of the amplitude (faster than at 0.9)",
           "fast growth (figure)",

@@ -1,4 +1,4 @@
-"""QoS profiles of the rtds topics, chosen on purpose (documented in the README).
+"""QoS profiles of the rtds topics, chosen on purpose (documented in docs/architecture.md).
 
 Loop topics (interface_command, actuator_command, interface_force): RELIABLE (a lost sample would be
 integrated as if nothing happened), KEEP_LAST with a deep history (the stepped loop has at most a few
