@@ -41,6 +41,7 @@ from rtds_common.compiled_hop import SingleModeBeamHop
 from rtds_common.experiment import BEAM_MODEL_SPECS
 from rtds_common.loop_node import COMPILED_HOP_SPEC, STOP_FRAME_IDS, LoopNode, percentiles
 from rtds_common.qos import SENSOR_QOS
+from rtds_common.rclpy_private import parameter_overrides
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.sensor_codec import JointStateArrayEncoder, JointStateEncoder, WrenchStampedEncoder
 from rtds_common.topics import ACTUATOR_COMMAND, BEAM_PROFILE, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
@@ -101,7 +102,7 @@ class BeamNode(LoopNode):
                                              int(o["sensor.seed"]))
         else:
             prefix = "driver_parameters."
-            plugin_parameters = {name[len(prefix):]: p.value for name, p in self._parameter_overrides.items()
+            plugin_parameters = {name[len(prefix):]: value for name, value in parameter_overrides(self).items()
                                  if name.startswith(prefix)}
             try:
                 self.driver = make_plugin_driver(o["driver"], plugin_parameters, self.setup.sample_period)

@@ -35,13 +35,13 @@ from rclpy.exceptions import (
     InvalidParameterValueException,
     ParameterUninitializedException,
 )
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.utilities import try_shutdown
 
 from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
+from rtds_common.rclpy_private import RCLError, WaitSet, parameter_overrides
 from rtds_common.topics import DIAGNOSTICS
 from rtds_core.parameters import read_ros_parameter_file
 from rtds_core.validation import ParameterError
@@ -93,8 +93,7 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, 
             else:
                 value = node.declare_parameter(spec.name, spec.default, descriptor).value
         except InvalidParameterValueException:
-            override = node._parameter_overrides.get(spec.name)  # rclpy has no public accessor
-            shown = override.value if override is not None else "?"
+            shown = parameter_overrides(node).get(spec.name, "?")
             raise ParameterError(
                 f"parameter {spec.name} = {shown!r} is outside [{spec.low:g}, {spec.high:g}]") from None
         except (InvalidParameterTypeException, ParameterUninitializedException) as error:
@@ -246,12 +245,12 @@ class LeanLoop:
         if with_services:
             self._services_due = now + SERVICE_WAIT_PERIOD_S
             if self._service_wait_set is None:
-                self._service_wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, len(self._services), 0,
+                self._service_wait_set = WaitSet(len(self._subscriptions), 1, 0, 0, len(self._services), 0,
                                                         self._node.context.handle)
             wait_set = self._service_wait_set
         else:
             if self._wait_set is None:
-                self._wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, self._node.context.handle)
+                self._wait_set = WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, self._node.context.handle)
             wait_set = self._wait_set
             if self._services:  # a wait without them ends by the time they are due
                 timeout_s = min(timeout_s, self._services_due - now)
@@ -325,9 +324,9 @@ class LeanLoop:
         return True
 
     def close(self) -> None:
-        """Release the wait set (it holds every subscription and service it waited on) before the node destroys
-        them: left to the interpreter's exit, after the node and the context were gone, a transfer node with
-        a service hung at exit now and then (2 in ~60 runs, killed 15 s after its final status)."""
+        """Release the wait sets (they hold every subscription and service they waited on) before the node
+        destroys them: left to the interpreter's exit, after the node and the context, a node with a service
+        could hang at exit."""
         self._wait_set = self._service_wait_set = None
         if not self._closed:  # once (a managed node closes a run's loop when it destroys the run)
             self._closed = True
@@ -357,7 +356,7 @@ class DiagnosticsPublisher:
             return False
         try:
             self._publisher.publish(array)
-        except _rclpy.RCLError:  # the context was shut down between the check and the call
+        except RCLError:  # the context was shut down between the check and the call
             return False
         return True
 
@@ -369,7 +368,7 @@ class DiagnosticsPublisher:
             return False
         try:
             return bool(self._publisher.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
-        except _rclpy.RCLError:
+        except RCLError:
             return False
 
 
