@@ -18,6 +18,7 @@ import dataclasses
 import functools
 import json
 import os
+import shlex
 import signal
 import subprocess
 import time
@@ -198,6 +199,23 @@ summary = run_graph(Path(a["preset"]), a["delay"], a["mode"], a["duration"], a["
                     domain_id=a["domain_id"], extra=a["extra"], timeout_s=a["timeout_s"])
 print(json.dumps(summary))
 """
+
+
+def run_beside_observer(tmp_path: Path, domain_id: int, observer_code: str, experiment_args: Sequence[str],
+                        linger_s: float = 0.0) -> tuple[dict[str, Any], list[str]]:
+    """An observer (``observer_code``, run by the venv's Python, printing ``ready`` once it has subscribed) on
+    ``domain_id``, then ``rtds_experiment --domain-id ... --out tmp_path/run --json`` with ``experiment_args``;
+    the observer is stopped with SIGINT ``linger_s`` after the run. Returns the run's summary and the lines the
+    observer printed (no process of either may survive)."""
+    out, observed = tmp_path / "run", tmp_path / "observer.txt"
+    experiment = [str(EXPERIMENT), "--domain-id", str(domain_id), "--out", str(out), "--json", *experiment_args]
+    script = (f"export ROS_DOMAIN_ID={domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; "
+              f"{shlex.join([str(PYTHON), '-c', observer_code])} > {shlex.quote(str(observed))} & observer=$!; "
+              f"for i in $(seq 300); do grep -q ready {shlex.quote(str(observed))} && break; sleep 0.1; done; "
+              f"{shlex.join(experiment)}; code=$?; sleep {linger_s!r}; kill -INT $observer; wait; exit $code")
+    result = run_isolated(["bash", "-c", script], 150.0, listing=tmp_path / "shm_after.txt")
+    assert not result.leftovers, result.leftovers
+    return json.loads((out / "summary.json").read_text()), observed.read_text().splitlines()
 
 
 def run_graph_subprocess(out: Path, domain_id: int, preset: Path, delay: float | None, duration: float,

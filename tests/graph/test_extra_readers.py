@@ -5,12 +5,10 @@ matched after the start, at its end), says so in its log, and reports them in it
 
 from __future__ import annotations
 
-import json
-import shlex
 from pathlib import Path
 
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from harness import CONFIG, EXPERIMENT, PYTHON, run_isolated
+from harness import CONFIG, run_beside_observer
 
 HERE = Path(__file__).resolve().parent
 #: a full-rate observer of actuator_command, as a plotting tool would be: it reads until it is stopped (after the run)
@@ -20,21 +18,15 @@ OBSERVER = (f"import sys; sys.path.insert(0, {str(HERE)!r}); import rclpy; from 
 
 
 def test_an_undeclared_reader_of_the_actuator_command_is_named(tmp_path: Path, ros_domain_id: int) -> None:
-    out, observed = tmp_path / "run", tmp_path / "observer.txt"
-    experiment = [str(EXPERIMENT), "--preset", str(CONFIG / "paper_experiment.yaml"), "--mode", "realtime",
-                  "--duration", "3", "--domain-id", str(ros_domain_id), "--out", str(out), "--json", "--no-bag",
-                  "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
-    script = (f"export ROS_DOMAIN_ID={ros_domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; "
-              f"{shlex.join([str(PYTHON), '-c', OBSERVER])} > {shlex.quote(str(observed))} & observer=$!; "
-              f"for i in $(seq 300); do grep -q ready {shlex.quote(str(observed))} && break; sleep 0.1; done; "
-              f"{shlex.join(experiment)}; code=$?; kill -INT $observer; wait; exit $code")
-    result = run_isolated(["bash", "-c", script], 150.0, listing=tmp_path / "shm_after.txt")
-    assert not result.leftovers, result.leftovers
-    summary = json.loads((out / "summary.json").read_text())
+    out = tmp_path / "run"
+    summary, lines = run_beside_observer(
+        tmp_path, ros_domain_id, OBSERVER,
+        ["--preset", str(CONFIG / "paper_experiment.yaml"), "--mode", "realtime", "--duration", "3", "--no-bag",
+         "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"])
     # a full-rate observer can cost the run its margin (docs/observing.md measures it): then the stop quotes it
     assert summary["ok"] or "(observers beyond the declared ones: transfer_node: /actuator_command" in \
         summary["stop_reason"], summary["stop_reason"]
-    assert observed.read_text().split() == ["ready"]  # it was there before the run (it may match after the start)
+    assert lines == ["ready"]  # it was there before the run (it may match after the start)
     transfer = summary["nodes"]["transfer_node"]
     assert transfer["extra_readers"] == "/actuator_command (2 observers for 1: /plotter, /rtds_experiment_recorder)", \
         transfer.get("extra_readers")

@@ -6,12 +6,11 @@ or a best-effort subscription."""
 from __future__ import annotations
 
 import json
-import shlex
 from pathlib import Path
 
 import pytest
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from harness import CONFIG, EXPERIMENT, PYTHON, run_isolated
+from harness import CONFIG, run_beside_observer
 
 from rtds_common.monitor import Decimator, monitor_topic
 
@@ -61,17 +60,11 @@ def test_monitor_topics_are_named_after_the_recorded_ones() -> None:
 
 
 def test_a_plotting_tool_on_the_monitor_topics_costs_the_run_nothing(tmp_path: Path, ros_domain_id: int) -> None:
-    out, observed = tmp_path / "run", tmp_path / "observer.txt"
-    experiment = [str(EXPERIMENT), "--preset", str(CONFIG / "paper_experiment.yaml"), "--mode", "realtime",
-                  "--duration", repr(DURATION_S), "--domain-id", str(ros_domain_id), "--out", str(out), "--json",
-                  "--monitor-rate", repr(RATE_HZ), "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
-    script = (f"export ROS_DOMAIN_ID={ros_domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; "
-              f"{shlex.join([str(PYTHON), '-c', OBSERVER])} > {shlex.quote(str(observed))} & observer=$!; "
-              f"for i in $(seq 300); do grep -q ready {shlex.quote(str(observed))} && break; sleep 0.1; done; "
-              f"{shlex.join(experiment)}; code=$?; sleep 0.5; kill -INT $observer; wait; exit $code")
-    result = run_isolated(["bash", "-c", script], 150.0, listing=tmp_path / "shm_after.txt")
-    assert not result.leftovers, result.leftovers
-    summary = json.loads((out / "summary.json").read_text())
+    summary, lines = run_beside_observer(
+        tmp_path, ros_domain_id, OBSERVER,
+        ["--preset", str(CONFIG / "paper_experiment.yaml"), "--mode", "realtime", "--duration", repr(DURATION_S),
+         "--monitor-rate", repr(RATE_HZ), "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"],
+        linger_s=0.5)
     assert summary["ok"], summary["stop_reason"]
     recording = summary["recording"]
     assert recording["missing_commands"] == recording["missing_actuator_commands"] == 0, recording
@@ -79,7 +72,6 @@ def test_a_plotting_tool_on_the_monitor_topics_costs_the_run_nothing(tmp_path: P
     for name, status in summary["nodes"].items():
         assert "extra_readers" not in status, (name, status["extra_readers"])
     published = summary["monitor"]["published"]
-    lines = observed.read_text().split("\n")
     assert lines[0] == "ready", lines
     received = json.loads(lines[1])
     for topic, count in received.items():

@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import faulthandler
+import gc
 import math
 import os
 import sys
@@ -440,11 +441,10 @@ def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | Non
     except KeyboardInterrupt:
         return 0
     finally:
-        context = node.context if node is not None else None
         if node is not None:
             node.close()
             node.destroy_node()
+        node = None  # the last reference to the node: its handles, and with them the context's, go below
         try_shutdown()
-        if context is not None:
-            # the DDS participant and its threads end here, in this order, not in the interpreter's teardown
-            context.destroy()
+        # the DDS participant and its threads end here, while the interpreter is whole, not in its teardown
+        gc.collect()
