@@ -23,6 +23,7 @@ import contextlib
 import json
 import os
 import resource
+import signal
 import sys
 import time
 
@@ -51,6 +52,8 @@ def report(kind: str, started: float, counts: dict[str, int] | None = None, answ
 
 
 def main(kind: str) -> int:
+    # SIGINT ends it even when its parent started it with SIGINT ignored (a background job of a shell script)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if kind not in KINDS:
         print(f"observer_peer: error: kind must be one of {', '.join(KINDS)}, got {kind!r}", file=sys.stderr)
         return 2
