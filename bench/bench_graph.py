@@ -714,7 +714,7 @@ OBSERVER_SETUPS: dict[str, tuple[str, str | None]] = {
     "full_udp": ("the reliable one without shared memory (UDP loopback)", "full_udp"),
     "unread": ("the reliable subscriptions, never read (DDS delivery only)", "unread"),
     "cpu": ("a busy loop at normal priority, no ROS (CPU only)", "cpu"),
-    "monitor": ("the same on monitor/<topic> (25 Hz)", "monitor"),
+    "monitor": ("the reliable typed subscriber on monitor/<topic> (25 Hz)", "monitor"),
     "parameters": ("get_parameters of each loop node at 10 Hz", "parameters"),
 }
 
@@ -1186,8 +1186,7 @@ def _render_observers(observers: dict[str, Any], number: str) -> tuple[list[tupl
                          for key, (c, n, lost, on_time) in summary.items())
     rows = [(number + "o", f"real time with an observer beside the run ({duration:g} s, runner, watchdog "
              f"{observers.get('watchdog_s', math.nan) * 1e3:g} ms): runs complete, "
-             "samples lost, on time; none / full-rate typed (reliable, best effort) / monitor/<topic> / "
-             "get_parameters at 10 Hz", measured,
+             "samples lost, on time, per observer set-up (the details table)", measured,
              "monitor and get_parameters: every run complete, 0 lost, on time within "
              f"{OBSERVER_ON_TIME_MARGIN * 100:g} % of none", _status(harmless))]
     return rows, lines
