@@ -69,7 +69,7 @@ from rtds_analysis.signals import (
     spectral_summary,
     tracking_criteria,
 )
-from rtds_common.experiment import declare_experiment
+from rtds_common.experiment_parameters import declare_experiment
 from rtds_common.loop_node import ABORT_FRAME_ID
 from rtds_common.qos import SENSOR_QOS
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node

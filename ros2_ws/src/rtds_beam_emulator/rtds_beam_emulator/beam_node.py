@@ -38,7 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver, profile_function
 from rtds_common.compiled_hop import SingleModeBeamHop
-from rtds_common.experiment import BEAM_MODEL_SPECS
+from rtds_common.experiment_parameters import BEAM_MODEL_SPECS
 from rtds_common.loop_node import COMPILED_HOP_SPEC, STOP_FRAME_IDS, LoopNode, percentiles
 from rtds_common.qos import SENSOR_QOS
 from rtds_common.rclpy_private import parameter_overrides

@@ -47,7 +47,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from rtds_common.clock_sync import REFERENCE_NODE, ClockSync
 from rtds_common.compiled_hop import Hop
-from rtds_common.experiment import ExperimentSetup, declare_experiment
+from rtds_common.experiment_parameters import ExperimentSetup, declare_experiment
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import (
     DiagnosticsPublisher,

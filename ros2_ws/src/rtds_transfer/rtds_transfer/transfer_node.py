@@ -55,7 +55,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_common.compiled_hop import TransferHop
-from rtds_common.experiment import (
+from rtds_common.experiment_parameters import (
     SAFETY_SPECS,
     TRANSFER_DYNAMICS_SPECS,
     TRANSFER_MODEL_SPECS,
