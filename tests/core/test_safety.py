@@ -15,15 +15,22 @@ from rtds_core.closed_loop import build_loop, run_closed_loop
 from rtds_core.parameters import EquationParameters, load_parameters
 from rtds_core.safety import (
     DISPLACEMENT,
+    DISPLACEMENT_CROSSED,
     FORCE,
     INSTABILITY,
+    NO_CROSSING,
     VELOCITY,
+    VELOCITY_CROSSED,
     WATCHDOG,
     EnvelopeGuard,
     SafeRamp,
     SafetyLimits,
     SafetyMonitor,
+    force_crossed,
+    motion_crossing,
     reference_motion,
+    window_accumulate,
+    window_completes,
 )
 from rtds_core.stability import rightmost_roots
 from rtds_core.steppers import Command
@@ -181,18 +188,35 @@ def test_after_the_stream_ended_the_last_values_no_longer_block_a_reset() -> Non
     assert accepted and "displacement 2" in message and monitor.blocking_condition() is None
 
 
-def test_envelope_guard_window_state_hand_over() -> None:
-    """A compiled caller adds the samples inside a window (rtds_common.compiled_hop) and leaves each window's
-    last sample to ``add``: the windows and peaks come out as if ``add`` had seen every sample."""
+def test_envelope_guard_shares_its_window_with_a_compiled_caller() -> None:
+    """A compiled caller (rtds_common.compiled_hop) adds the samples inside a window to the guard's own window
+    array with the guard's kernel and leaves each window's last sample (``window_completes``) to ``add``: the
+    windows and peaks come out as if ``add`` had seen every sample."""
     whole, split = EnvelopeGuard(0.1, 10, 1.01, 3), EnvelopeGuard(0.1, 10, 1.01, 3)
     samples = [0.2 * math.sin(0.7 * k) * 1.05 ** (k // 10) for k in range(200)]
-    for k, x in enumerate(samples):
+    handed_over = 0
+    for x in samples:
         whole.add(x)
-        if k % 10 == 9:
+        if window_completes(split.window, split.window_samples):
             split.add(x)
         else:
-            count, peak = split.window_state
-            split.set_window_state(count + 1, max(peak, abs(x)))
-    assert split.peaks == whole.peaks and split.window_state == whole.window_state
-    with pytest.raises(ValueError):
-        split.set_window_state(10, 0.0)  # a window's last sample is add()'s
+            assert window_accumulate(split.window, split.window_samples, abs(x)) == -1.0
+            handed_over += 1
+    assert handed_over == 180
+    assert split.peaks == whole.peaks and len(whole.peaks) == 20
+    np.testing.assert_array_equal(split.window, whole.window)
+
+
+def test_the_limit_kernels_decide_as_the_monitor_reports() -> None:
+    """``motion_crossing`` and ``force_crossed`` (the kernels the compiled hop calls) are the monitor's checks."""
+    limits = np.array([1.0, 10.0, 5.0])
+    assert motion_crossing(limits, 1.0, 10.0) == NO_CROSSING  # at the limit: within
+    assert motion_crossing(limits, -1.0000001, 0.0) == DISPLACEMENT_CROSSED
+    assert motion_crossing(limits, 2.0, 20.0) == DISPLACEMENT_CROSSED  # displacement first
+    assert motion_crossing(limits, 0.5, -10.5) == VELOCITY_CROSSED
+    assert force_crossed(limits, -5.0001) and not force_crossed(limits, 5.0)
+    monitor = SafetyMonitor(SafetyLimits(1.0, 10.0, 5.0, math.inf, 100))
+    np.testing.assert_array_equal(monitor.limit_values, limits)
+    trip = monitor.check_command(7, 0.5, -10.5)
+    assert trip is not None and trip.kind == VELOCITY and trip.sample == 7
+    assert (monitor.last_displacement, monitor.last_velocity) == (0.5, -10.5)

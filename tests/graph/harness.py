@@ -33,8 +33,9 @@ from conftest import skip_under_load
 
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.closed_loop import LoopTrajectory, build_loop, run_closed_loop
+from rtds_core.guarded_transfer import SafeStopSettings
 from rtds_core.parameters import EquationParameters, ExperimentParameters, load_parameters
-from rtds_core.safety import SafetyLimits, SafetyMonitor, reference_motion
+from rtds_core.safety import SafetyLimits, reference_motion
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -305,18 +306,21 @@ def skip_if_starved(run: GraphRun) -> None:
                         f"failures: {[(n, s['message']) for n, s in nodes.items() if s.get('level') != '0']}")
 
 
-def reference_trip(preset: str, delay: float, samples: int, **limits: float) -> tuple[SafetyLimits, int, str]:
-    """(limits, the first sample whose MSD command or measured force trips, kind) from rtds_core alone: the force
-    F_k first (command k is computed from it and carries it), then command k."""
+def guarded_reference(preset: str, delay: float, samples: int, **limits: float) -> tuple[SafeStopSettings,
+                                                                                        LoopTrajectory]:
+    """The reference loop under the transfer node's default safety (limits derived from the preset, the given
+    ones overriding; safe position 0; ramp 2 / omega_ref): rtds_core's run_closed_loop(..., safety=...)."""
     params = preset_parameters(preset, delay)
-    derived = SafetyLimits.derived(reference_motion(params), SAMPLE_PERIOD, **limits)  # type: ignore[arg-type]
-    monitor = SafetyMonitor(derived)
-    ref = reference(preset, delay, samples)
-    for k in range(samples + 1):
-        if k >= 1:
-            monitor.check_force(k, float(ref.force_n[k]))
-        if monitor.trip is None:
-            monitor.check_command(k, float(ref.displacement_m[k]), float(ref.velocity_m_per_s[k]))
-        if monitor.trip is not None:
-            return derived, monitor.trip.sample, monitor.trip.kind
-    raise AssertionError("the reference never trips")
+    motion = reference_motion(params)
+    derived = SafetyLimits.derived(motion, SAMPLE_PERIOD, **limits)  # type: ignore[arg-type]
+    settings = SafeStopSettings(derived, 0.0, 2.0 / motion.angular_frequency)
+    loop = build_loop(params, SAMPLE_PERIOD)  # type: ignore[arg-type]
+    return settings, run_closed_loop(loop.msd, loop.delay_line, loop.beam, samples, safety=settings)
+
+
+def reference_trip(preset: str, delay: float, samples: int, **limits: float) -> tuple[SafetyLimits, int, str]:
+    """(limits, the sample of the trip, its kind) of ``guarded_reference``."""
+    settings, guarded = guarded_reference(preset, delay, samples, **limits)
+    if guarded.stop is None:
+        raise AssertionError("the reference never trips")
+    return settings.limits, guarded.stop.trip.sample, guarded.stop.trip.kind

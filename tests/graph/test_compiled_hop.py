@@ -13,8 +13,10 @@ from rtds_common.compiled_hop import Layout, MsdHop, SingleModeBeamHop, Transfer
 from rtds_common.loop_node import PROBE_FRAME_ID, SAFE_STOP_FRAME_ID
 from rtds_common.topics import JOINT_NAME
 from rtds_common.trajectory_codec import decode_trajectory, encode_one_point, encode_trajectory
+from rtds_core.guarded_transfer import GuardedTransfer
 from rtds_core.safety import SafetyLimits, SafetyMonitor
 from rtds_core.steppers import DelayLine, MsdStepper, SingleModeBeamStepper
+from rtds_core.transfer_system import TransferSystem
 
 pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
 
@@ -175,27 +177,27 @@ def test_single_mode_beam_hop_takes_nothing_else_and_changes_nothing(what: str, 
 
 
 class _PythonTransfer:
-    """What transfer_node's Python path does with command k in the steady state (one sample to release)."""
+    """transfer_node's Python path with command k in the steady state: rtds_core's GuardedTransfer on the bare
+    delay line (one sample to release)."""
 
     def __init__(self, delay_s: float, monitor: SafetyMonitor | None) -> None:
         self.line = DelayLine(delay_s, 1e-3)
         self.monitor = monitor
+        self.guarded = GuardedTransfer(TransferSystem(self.line), monitor)
         self.lookahead = self.line.whole_samples
         self.delay_ns = round(delay_s * 1e9)
 
     def command(self, k: int, x: float, v: float, a: float, force: float = 0.0) -> bytes | None:
         """The actuator command released, or None: a trip (the force F_k the command carries is checked first)."""
-        if self.monitor is not None and (self.monitor.check_force(k, force) is not None
-                                         or self.monitor.check_command(k, x, v) is not None):
+        if self.guarded.admit(k, x, v, a, force) is not None:
             return None
-        self.line.push_values(x, v, a)
-        first = k + self.lookahead
-        out = self.line.delayed_at(first)
-        if self.monitor is not None and self.monitor.check_actuator(first, out.displacement_m,
-                                                                    out.velocity_m_per_s) is not None:
+        released, trip = self.guarded.release_up_to(k + self.lookahead)
+        if trip is not None:
             return None
-        return encode_one_point(first * H_NS - self.delay_ns, self.delay_ns, JOINT_NAME, out.displacement_m,
-                                out.velocity_m_per_s, out.acceleration_m_per_s2)
+        assert len(released) == 1 and self.guarded.released == k + self.lookahead
+        out = released[0]
+        return encode_one_point(self.guarded.released * H_NS - self.delay_ns, self.delay_ns, JOINT_NAME,
+                                out.displacement_m, out.velocity_m_per_s, out.acceleration_m_per_s2)
 
 
 def _monitor(window: int = 50, displacement: float = 1.0) -> SafetyMonitor:
@@ -222,8 +224,8 @@ def test_transfer_hop_equals_the_python_path_bit_for_bit(delay_s: float, safety:
     compiled = _PythonTransfer(delay_s, _monitor() if safety else None)
     lookahead = python.lookahead
     for side in (python, compiled):  # command 0 (and the first d samples it releases): the node's Python path
-        assert side.monitor is None or side.monitor.check_command(0, *_motion(0)[:2]) is None
-        side.line.push_values(*_motion(0))
+        assert side.guarded.admit(0, *_motion(0)) is None
+        assert side.guarded.release_up_to(lookahead)[1] is None
     hop = TransferHop(compiled.line, lookahead, compiled.monitor, 0, lookahead, H_NS, compiled.delay_ns, JOINT_NAME)
     declined = 0
     for k in range(1, 3001):
@@ -236,8 +238,9 @@ def test_transfer_hop_equals_the_python_path_bit_for_bit(delay_s: float, safety:
             declined += 1
             pushed, released, _ = hop.store()
             assert (pushed, released) == (k - 1, k - 1 + lookahead)
+            compiled.guarded.pushed, compiled.guarded.released = pushed, released
             out = compiled.command(k, x, v, a, force)
-            hop.load(k, k + lookahead)
+            hop.load(compiled.guarded.pushed, compiled.guarded.released)
         assert out == expected, k
     pushed, released, last = hop.store()
     assert (pushed, released) == (3000, 3000 + lookahead) and compiled.line.count == python.line.count == 3001
@@ -248,7 +251,7 @@ def test_transfer_hop_equals_the_python_path_bit_for_bit(delay_s: float, safety:
     assert declined == (3001 // 50 if safety else 0)
     if safety:
         assert compiled.monitor is not None and python.monitor is not None
-        assert compiled.monitor.guard.window_state == python.monitor.guard.window_state
+        np.testing.assert_array_equal(compiled.monitor.guard.window, python.monitor.guard.window)
         assert compiled.monitor.guard.peaks == python.monitor.guard.peaks
         assert (compiled.monitor.last_displacement, compiled.monitor.last_velocity, compiled.monitor.last_force) == \
             (python.monitor.last_displacement, python.monitor.last_velocity, python.monitor.last_force)
@@ -280,9 +283,14 @@ def test_transfer_hop_takes_nothing_else_and_changes_nothing(what: str, data: by
     for k in range(1, 4):
         assert hop.step(_msd_command(k, 0.01 * k, 0.0, 0.0)) is not None
     ints, floats, out, ring = hop.ints.copy(), hop.floats.copy(), hop.out.copy(), line.buffer.copy()
+    assert hop.monitor is not None
+    last, window = hop.monitor.last.copy(), hop.monitor.guard.window.copy()
+    assert window[0] == 3.0 and last[0] == 0.03  # the hop's kernels wrote the monitor's own arrays
     assert hop.step(data) is None, what
     np.testing.assert_array_equal(hop.ints, ints)
     np.testing.assert_array_equal(hop.floats, floats)
+    np.testing.assert_array_equal(hop.monitor.last, last)
+    np.testing.assert_array_equal(hop.monitor.guard.window, window)
     np.testing.assert_array_equal(hop.out, out)
     np.testing.assert_array_equal(line.buffer[:4], ring[:4])  # (a declined row k may be written: rewritten after)
     assert hop.step(_msd_command(4, 0.04, 0.0, 0.0)) is not None
@@ -311,8 +319,7 @@ def test_transfer_hop_checks_the_commands_force_against_the_limit_only_with_the_
     monitor = _monitor()  # force limit 100
     hop = TransferHop(line, 1, monitor, 0, 1, H_NS, 1_000_000, JOINT_NAME)
     assert hop.step(_msd_command(1, 0.0, 0.0, 0.0, -99.5)) is not None
-    hop.store()
-    assert monitor.last_force == -99.5  # written back
+    assert monitor.last_force == -99.5  # the monitor's own array, as the hop's kernel wrote it
     line = DelayLine(0.001, 1e-3)
     line.push_values(0.0, 0.0, 0.0)
     without = TransferHop(line, 1, None, 0, 1, H_NS, 1_000_000, JOINT_NAME)

@@ -13,7 +13,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-from harness import envelope_residual, preset_parameters, reference, reference_trip, run_experiment
+from harness import (
+    envelope_residual,
+    guarded_reference,
+    preset_parameters,
+    reference,
+    reference_trip,
+    run_experiment,
+)
 
 from rtds_analysis.bag import recorded_samples
 from rtds_core.safety import SafeRamp, SafetyLimits, reference_motion
@@ -23,8 +30,9 @@ H = 1e-3
 
 
 def _check_stop(summary: dict[str, Any], preset: str, delay: float, trip_sample: int, kind: str,
-                limits: SafetyLimits, load_cell: bool = False) -> None:
-    """``load_cell``: the transfer node read the forces on interface_force itself (safety.independent_force_check)."""
+                limits: SafetyLimits, load_cell: bool = False, limit: float | None = None) -> None:
+    """``load_cell``: the transfer node read the forces on interface_force itself (safety.independent_force_check).
+    ``limit``: the ``kind`` limit given (None: all derived)."""
     transfer, msd, beam = (summary["nodes"][n] for n in ("transfer_node", "msd_node", "beam_node"))
     assert transfer["level"] == "2" and transfer["message"].startswith(f"emergency stop at sample {trip_sample}: "), \
         transfer["message"]
@@ -58,6 +66,13 @@ def _check_stop(summary: dict[str, Any], preset: str, delay: float, trip_sample:
     expected = [ramp.at(k * H).displacement_m for k in index[first_ramp:]]
     np.testing.assert_allclose(x[first_ramp:], expected, rtol=0, atol=1e-15)
     assert x[-1] == 0.0
+    if not load_cell:  # the reference loop under the same safety code: the same stop, forwarded and ramp
+        _, guarded = guarded_reference(preset, delay, last + 1000, **({} if limit is None else {kind: limit}))
+        assert guarded.stop is not None and guarded.stop.trip.sample == trip_sample
+        assert guarded.stop.forwarded == forwarded >= last  # (the MSD stops at the first ramp force at the latest)
+        np.testing.assert_array_equal(x[first_ramp:], [c.displacement_m for c in guarded.stop.ramp])
+        np.testing.assert_array_equal(x[:first_ramp], guarded.delayed_displacement_m[1:first_ramp + 1])
+        np.testing.assert_array_equal(np.asarray(commands.value), guarded.displacement_m[:last + 1])
 
 
 def test_instability_guard_stops_section5_at_1p2_before_the_stroke_limit(tmp_path: Path, ros_domain_id: int) -> None:
@@ -92,4 +107,4 @@ def test_a_limit_crossing_stops_the_rig(tmp_path: Path, ros_domain_id: int, para
     run = run_experiment(tmp_path / "run", ros_domain_id, "paper_experiment", 0.017, 20.0,
                          ros_params=[f"{parameter}:={value!r}", *extra])
     assert run.process.returncode == 1 and not run.process.leftovers
-    _check_stop(run.summary, "paper_experiment", 0.017, trip, kind, limits, load_cell)
+    _check_stop(run.summary, "paper_experiment", 0.017, trip, kind, limits, load_cell, value)

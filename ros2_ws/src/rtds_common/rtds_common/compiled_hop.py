@@ -26,7 +26,17 @@ import numpy as np
 import numpy.typing as npt
 
 from rtds_common.trajectory_codec import FIELDS, one_point_layout
-from rtds_core.safety import SafetyMonitor
+from rtds_core.safety import (
+    DISPLACEMENT_INDEX,
+    FORCE_INDEX,
+    NO_CROSSING,
+    VELOCITY_INDEX,
+    SafetyMonitor,
+    force_crossed,
+    motion_crossing,
+    window_accumulate,
+    window_completes,
+)
 from rtds_core.steppers import (
     DelayLine,
     MsdStepper,
@@ -293,24 +303,24 @@ class SingleModeBeamHop:
 # --- the transfer system's hop: MSD command k in, actuator command k + d out ------------------------------------
 
 # ints (int64) of transfer_hop
-(_PUSHED, _RELEASED, _LOOKAHEAD, _WHOLE, _ON_GRID, _MASK, _CAPACITY, _PERIOD_NS, _DELAY_NS, _SAFETY, _GUARD_COUNT,
- _GUARD_WINDOW) = range(12)
-# floats (float64) of transfer_hop: the limits, the guard's window peak, the last MSD command checked (x, v), the
-# last actuator command released (x, v, a), the force limit and the last force checked
-(_DISPLACEMENT_LIMIT, _VELOCITY_LIMIT, _GUARD_PEAK, _LAST_X, _LAST_V, _OUT_X, _OUT_V, _OUT_A, _FORCE_LIMIT,
- _LAST_FORCE) = range(10)
+(_PUSHED, _RELEASED, _LOOKAHEAD, _WHOLE, _ON_GRID, _MASK, _CAPACITY, _PERIOD_NS, _DELAY_NS, _SAFETY,
+ _GUARD_WINDOW) = range(11)
+# floats (float64) of transfer_hop: the last actuator command released (x, v, a)
+_OUT_X, _OUT_V, _OUT_A = range(3)
 
 
 @typed_njit
 def transfer_hop(data: Message, command_template: ByteArray, command_variable: ByteArray, command_slots: IntArray,
                  actuator: ByteArray, actuator_slots: IntArray, scratch: ByteArray, ring: FloatArray,
-                 weights: FloatArray, ints: IntArray, floats: FloatArray) -> bool:
-    """MSD command k = pushed + 1 (``data``, with the force F_k it integrated as effort) -> the safety checks of
-    SafetyMonitor.check_force (F_k) and check_command (limits; the instability guard inside its window) -> the
-    delay line (``ring_push``) -> the one sample k + d it releases (``delay_read``) -> SafetyMonitor.check_actuator
-    -> ``actuator`` (stamp first h - tau, time_from_start tau). False, with nothing changed, for anything else,
-    and wherever the Python path has more to do: a limit crossed, the last sample of a guard window, a sample
-    not in the line, more or less than one to release."""
+                 weights: FloatArray, ints: IntArray, floats: FloatArray, limit_values: FloatArray,
+                 last: FloatArray, window: FloatArray) -> bool:
+    """MSD command k = pushed + 1 (``data``, with the force F_k it integrated as effort) -> the safety monitor's
+    kernels on its own arrays (rtds_core.safety: ``force_crossed`` for F_k, ``motion_crossing`` for the command,
+    ``window_accumulate`` inside a guard window) -> the delay line (``ring_push``) -> the one sample k + d it
+    releases (``delay_read``) -> ``motion_crossing`` for the actuator's command -> ``actuator`` (stamp first
+    h - tau, time_from_start tau). False, with nothing changed, for anything else, and wherever the Python path
+    has more to do: a limit crossed, the last sample of a guard window, a sample not in the line, more or less
+    than one to release."""
     if not _matches(data, command_template, command_variable) or not _finite_values(data, command_slots, scratch):
         return False
     period = int(ints[_PERIOD_NS])
@@ -322,9 +332,10 @@ def transfer_hop(data: Message, command_template: ByteArray, command_variable: B
     v = _f64(data, command_slots[_FIELD_SLOT + 1], scratch)
     a = _f64(data, command_slots[_FIELD_SLOT + 2], scratch)
     force = _f64(data, command_slots[_FIELD_SLOT + 3], scratch)
+    guard_window = int(ints[_GUARD_WINDOW])
     safety = ints[_SAFETY] != 0
-    if safety and (abs(force) > floats[_FORCE_LIMIT] or abs(x) > floats[_DISPLACEMENT_LIMIT]
-                   or abs(v) > floats[_VELOCITY_LIMIT] or ints[_GUARD_COUNT] + 1 >= ints[_GUARD_WINDOW]):
+    if safety and (force_crossed(limit_values, force) or motion_crossing(limit_values, x, v) != NO_CROSSING
+                   or window_completes(window, guard_window)):
         return False
     on_grid = ints[_ON_GRID] != 0
     source = delay_source_index(first, int(ints[_WHOLE]), on_grid)
@@ -336,12 +347,11 @@ def transfer_hop(data: Message, command_template: ByteArray, command_variable: B
     mask = int(ints[_MASK])
     ring_push(ring, mask, k, x, v, a)  # the row of sample k: the Python path writes the same if it takes over
     xd, vd, ad = delay_read(ring, mask, source, on_grid, weights)
-    if safety and (abs(xd) > floats[_DISPLACEMENT_LIMIT] or abs(vd) > floats[_VELOCITY_LIMIT]):
+    if safety and motion_crossing(limit_values, xd, vd) != NO_CROSSING:
         return False
     if safety:
-        ints[_GUARD_COUNT] += 1
-        floats[_GUARD_PEAK] = max(floats[_GUARD_PEAK], abs(x))
-        floats[_LAST_X], floats[_LAST_V], floats[_LAST_FORCE] = x, v, force
+        window_accumulate(window, guard_window, abs(x))
+        last[DISPLACEMENT_INDEX], last[VELOCITY_INDEX], last[FORCE_INDEX] = x, v, force
     ints[_PUSHED], ints[_RELEASED] = k, first
     floats[_OUT_X], floats[_OUT_V], floats[_OUT_A] = xd, vd, ad
     _put_f64(actuator, actuator_slots[_FIELD_SLOT], xd, scratch)
@@ -352,15 +362,16 @@ def transfer_hop(data: Message, command_template: ByteArray, command_variable: B
 
 @typed_njit
 def force_check(data: Message, force_template: ByteArray, force_variable: ByteArray, force_slots: IntArray,
-                scratch: ByteArray, floats: FloatArray) -> bool:
-    """SafetyMonitor.check_force of a measured force (``data``: beam_node's interface_force, one point) within the
-    limit; False, with nothing changed, for anything else (a force beyond the limit: the Python path trips)."""
+                scratch: ByteArray, limit_values: FloatArray, last: FloatArray) -> bool:
+    """The monitor's ``force_crossed`` for a measured force (``data``: beam_node's interface_force, one point)
+    within the limit, recorded as its last force; False, with nothing changed, for anything else (a force beyond
+    the limit: the Python path trips)."""
     if not _matches(data, force_template, force_variable) or not _finite_values(data, force_slots, scratch):
         return False
     force = _f64(data, force_slots[_FIELD_SLOT + 3], scratch)
-    if abs(force) > floats[_FORCE_LIMIT]:
+    if force_crossed(limit_values, force):
         return False
-    floats[_LAST_FORCE] = force
+    last[FORCE_INDEX] = force
     return True
 
 
@@ -369,9 +380,10 @@ class TransferHop:
     loss or reordering: the caller decides), with or without the safety monitor: the MSD command k (and the force
     F_k it carries) in, the actuator command k + d out (module doc).
 
-    While it runs, the counters, the delay line's count, the guard's window and the monitor's last command and
-    force are here; ``store`` writes them back (and returns pushed, released and the last actuator command) before
-    anything else reads or changes them, ``load`` takes them again after."""
+    The monitor's state (its last command and force, the guard's window) is the monitor's own arrays, which the
+    hop's kernels update in place. While it runs, the node's counters and the delay line's count are here;
+    ``store`` writes them back (and returns pushed, released and the last actuator command) before anything else
+    reads or changes them, ``load`` takes them again after."""
 
     def __init__(self, delay_line: DelayLine, lookahead: int, monitor: SafetyMonitor | None, pushed: int,
                  released: int, sample_period_ns: int, delay_ns: int, joint_name: str) -> None:
@@ -382,45 +394,36 @@ class TransferHop:
         self.scratch: ByteArray = np.zeros(8, np.uint8)
         self.delay_line = delay_line
         self.monitor = monitor
-        self.ints: IntArray = np.zeros(12, np.int64)
+        self.ints: IntArray = np.zeros(11, np.int64)
         self.ints[[_LOOKAHEAD, _WHOLE, _ON_GRID, _MASK, _CAPACITY, _PERIOD_NS, _DELAY_NS, _SAFETY]] = (
             lookahead, delay_line.whole_samples, int(delay_line.on_grid), delay_line.mask, delay_line.capacity,
             sample_period_ns, delay_ns, int(monitor is not None))
-        self.floats: FloatArray = np.zeros(10)
-        if monitor is not None:
-            self.floats[_DISPLACEMENT_LIMIT] = monitor.limits.displacement
-            self.floats[_VELOCITY_LIMIT] = monitor.limits.velocity
-            self.floats[_FORCE_LIMIT] = monitor.limits.force
+        self.floats: FloatArray = np.zeros(3)
+        if monitor is not None:  # the monitor's own arrays (not copies)
+            self.limit_values, self.last, self.window = monitor.limit_values, monitor.last, monitor.guard.window
             self.ints[_GUARD_WINDOW] = monitor.guard.window_samples
+        else:
+            self.limit_values, self.last, self.window = np.full(3, np.inf), np.zeros(3), np.zeros(2)
+            self.ints[_GUARD_WINDOW] = 1
         self.load(pushed, released)
         self.step(b"")  # compiled (or loaded from numba's cache) now, not at the first command
         self.check_force(b"")
 
     def load(self, pushed: int, released: int) -> None:
-        """Take the node's counters and the line's and guard's state (after its Python path ran)."""
+        """Take the node's counters and the line's count (after its Python path ran)."""
         if self.delay_line.count != pushed + 1:
             raise AssertionError(f"delay line holds {self.delay_line.count} samples, pushed is {pushed}")
         self.ints[_PUSHED], self.ints[_RELEASED] = pushed, released
-        if self.monitor is not None:
-            count, peak = self.monitor.guard.window_state
-            self.ints[_GUARD_COUNT], self.floats[_GUARD_PEAK] = count, peak
-            self.floats[_LAST_X], self.floats[_LAST_V] = self.monitor.last_displacement, self.monitor.last_velocity
-            self.floats[_LAST_FORCE] = self.monitor.last_force
         self.steps_since_load = 0  # commands taken and measured forces checked
         self.released_since_load = 0  # commands taken
 
     def store(self) -> tuple[int, int, tuple[float, float, float] | None]:
-        """Write the line's and guard's state back; (pushed, released, the last actuator command (x, v, a) the hop
-        released, or None if it released none since ``load`` or the last ``store``)."""
+        """Write the line's count back; (pushed, released, the last actuator command (x, v, a) the hop released, or
+        None if it released none since ``load`` or the last ``store``)."""
         pushed, released = int(self.ints[_PUSHED]), int(self.ints[_RELEASED])
         if self.steps_since_load == 0:
             return pushed, released, None
         self.delay_line.set_count(pushed + 1)
-        if self.monitor is not None:
-            self.monitor.guard.set_window_state(int(self.ints[_GUARD_COUNT]), float(self.floats[_GUARD_PEAK]))
-            self.monitor.last_displacement = float(self.floats[_LAST_X])
-            self.monitor.last_velocity = float(self.floats[_LAST_V])
-            self.monitor.last_force = float(self.floats[_LAST_FORCE])
         x, v, a = self.floats[_OUT_X:_OUT_A + 1].tolist()
         last = (x, v, a) if self.released_since_load else None
         self.steps_since_load = self.released_since_load = 0
@@ -430,7 +433,7 @@ class TransferHop:
         """The actuator command's bytes, or None: not taken (nothing changed)."""
         if transfer_hop(data, self.command.template, self.command.variable, self.command.slots, self.out,
                         self.actuator.slots, self.scratch, self.delay_line.buffer, self.delay_line.weights,
-                        self.ints, self.floats):
+                        self.ints, self.floats, self.limit_values, self.last, self.window):
             self.steps_since_load += 1
             self.released_since_load += 1
             return self.out.tobytes()
@@ -440,7 +443,7 @@ class TransferHop:
         """A measured force (beam_node's interface_force, read with ``safety.independent_force_check``) checked
         (``force_check``; with the monitor only); False: not taken."""
         if self.monitor is not None and force_check(data, self.force.template, self.force.variable, self.force.slots,
-                                                    self.scratch, self.floats):
+                                                    self.scratch, self.limit_values, self.last):
             self.steps_since_load += 1
             return True
         return False

@@ -24,6 +24,7 @@ kink of q'' to every t = j tau, inside the interval that the delayed read interp
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Literal
 
@@ -31,9 +32,12 @@ import numpy as np
 import numpy.typing as npt
 
 from rtds_core.compensation import ActuatorLimits, FirstOrderActuator, PolynomialPredictor, SecondOrderActuator
+from rtds_core.guarded_transfer import GuardedTransfer, SafeStopSettings
 from rtds_core.parameters import EquationParameters, ExperimentParameters
+from rtds_core.safety import Trip
 from rtds_core.steppers import (
     BeamStepper,
+    Command,
     DelayLine,
     MsdStepper,
     SingleModeBeamStepper,
@@ -51,6 +55,20 @@ from rtds_core.transfer_system import TransferSystem
 
 FloatArray = npt.NDArray[np.float64]
 BeamKind = Literal["single_mode", "fe"]
+
+
+@dataclass(frozen=True)
+class SafetyStop:
+    """How a guarded run stopped (``run_closed_loop(..., safety=...)``).
+
+    ``trip``: the latched trip; ``forwarded``: the last sample that went to the actuator before the stop;
+    ``ramp``: the actuator's commands from sample forwarded + 1 on (the safe ramp, sent with the safe-stop
+    frame). The trajectory ends at sample ``forwarded``, the last one the MSD can integrate: the first force of the
+    ramp stops it (in the node graph the transfer node's stop status may stop it earlier)."""
+
+    trip: Trip
+    forwarded: int
+    ramp: tuple[Command, ...]
 
 
 @dataclass(frozen=True)
@@ -74,11 +92,21 @@ class LoopTrajectory:
     delayed_velocity_m_per_s: FloatArray
     delayed_acceleration_m_per_s2: FloatArray
     force_n: FloatArray
+    stop: SafetyStop | None = None  # a guarded run that an emergency stop ended
 
     @classmethod
     def empty(cls, sample_count: int) -> LoopTrajectory:
         """Uninitialised arrays for ``sample_count`` steps (shape (sample_count + 1,))."""
-        return cls(*(np.empty(sample_count + 1) for _ in range(8)))
+        a, b, c, d, e, f, g, h = (np.empty(sample_count + 1) for _ in range(8))
+        return cls(a, b, c, d, e, f, g, h)
+
+    def ended(self, last: int, stop: SafetyStop) -> LoopTrajectory:
+        """The samples 0 .. last, with the stop that ended them."""
+        n = last + 1
+        return LoopTrajectory(self.time_s[:n], self.displacement_m[:n], self.velocity_m_per_s[:n],
+                              self.acceleration_m_per_s2[:n], self.delayed_displacement_m[:n],
+                              self.delayed_velocity_m_per_s[:n], self.delayed_acceleration_m_per_s2[:n],
+                              self.force_n[:n], stop)
 
 
 @dataclass(frozen=True)
@@ -108,11 +136,20 @@ def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, s
                     actuator: FirstOrderActuator | SecondOrderActuator | None = None,
                     delay_profile: DelayProfile | None = None,
                     loss: SampleLoss | None = None,
-                    limits: ActuatorLimits | None = None) -> LoopTrajectory:
+                    limits: ActuatorLimits | None = None,
+                    safety: SafeStopSettings | None = None) -> LoopTrajectory:
     """Run the loop for ``sample_count`` steps from rest (resets the delay line, the beam, and the predictor,
     actuator and loss when given: command -> loss -> predictor -> delay line (``delay_profile``: tau_k per
     sample, else the line's own delay) -> actuator -> its limits -> beam; transfer_system.py, the chain
     transfer_node runs too).
+
+    ``safety``: the chain runs under the safety monitor as transfer_node runs it (guarded_transfer.py), in the
+    rounds of the stepped graph: the beam steps every sample the transfer system has released, the MSD computes
+    a command for each (one message each way), the commands go in, each with the force it integrated checked
+    first, and then everything they let the chain release (up to the newest + lookahead) is checked and released
+    (the next round). An emergency stop ends that round's commands (the rest are not taken) and the trajectory
+    at the last forwarded sample; ``stop`` holds the trip and the safe ramp the beam was sent after it. Without a
+    trip the samples are those of the plain loop (the release order changes no value).
 
     This is THE reference: a node graph built from the same steppers must reproduce it sample for sample.
     Returns arrays of shape (sample_count + 1,), see ``LoopTrajectory`` (``delayed_*``: the actuator's motion).
@@ -120,20 +157,56 @@ def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, s
     _check_loop(msd, delay_line, sample_count)
     transfer = TransferSystem(delay_line, predictor, actuator, limits, delay_profile, loss)
     transfer.reset()
+    guarded = GuardedTransfer.from_settings(transfer, safety)
     beam.reset()
-    out = LoopTrajectory.empty(int(sample_count))
+    n = int(sample_count)
+    out = LoopTrajectory.empty(n)
+    released: deque[Command] = deque()  # the actuator's samples the beam has not stepped yet
+    stop: SafetyStop | None = None
+
+    def take(round_commands: list[tuple[int, Command, float]]) -> SafetyStop | None:
+        """One round's commands in (transfer_node with one message), then what they release: the stop, if any."""
+        trip = None
+        for k, command, force in round_commands:
+            trip = guarded.admit(k, command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2,
+                                 force)
+            if trip is not None:
+                break
+            transfer.observe(k)  # the actuator at this same sample k (adaptive horizon)
+        if trip is None:
+            commands, trip = guarded.release_up_to(guarded.pushed + transfer.lookahead)
+            released.extend(commands)
+        if trip is None:
+            return None
+        guarded.start_ramp()
+        forwarded = guarded.released
+        return SafetyStop(trip, forwarded, tuple(guarded.ramp_commands()[1]))
+
     force = 0.0
-    tip = delay_line.delayed_at(0)
     command = msd.start(force)
-    transfer.push_values(0, command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
-    _record(out, 0, command.time_s, command, tip, force)
-    for k in range(1, int(sample_count) + 1):
-        tip = transfer.release(k)
-        force = beam.step(tip.displacement_m, tip.velocity_m_per_s, tip.acceleration_m_per_s2)
-        command = msd.advance(force)
-        transfer.push_values(k, command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
-        transfer.observe(k)  # the actuator at this same sample k (adaptive horizon)
-        _record(out, k, command.time_s, command, tip, force)
+    _record(out, 0, command.time_s, command, delay_line.delayed_at(0), force)
+    stop = take([(0, command, force)])
+    k = 0
+    while k < n:
+        if not released:  # the next sample is the ramp's: the MSD stops before its force
+            assert stop is not None
+            return out.ended(k, stop)
+        round_commands = []
+        while released and k < n:
+            k += 1
+            tip = released.popleft()
+            force = beam.step(tip.displacement_m, tip.velocity_m_per_s, tip.acceleration_m_per_s2)
+            command = msd.advance(force)
+            _record(out, k, command.time_s, command, tip, force)
+            round_commands.append((k, command, force))
+        if stop is None:
+            stop = take(round_commands)
+        else:  # stopped: the commands and their forces are checked only (the reset's condition)
+            for j, command, force in round_commands:
+                guarded.admit(j, command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2,
+                              force)
+    if stop is not None:
+        return out.ended(n, stop)
     return out
 
 

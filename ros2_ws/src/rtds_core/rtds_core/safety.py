@@ -16,6 +16,10 @@ of M omega_0^2 times length, i.e. mu* x'' + v x).
   limit, a start-up transient (which grows towards X_ref, and beats below about 2 X_ref) is not.
 * ``SafetyMonitor``: checks every command and measured force; the first crossing latches a ``Trip``
   that stays until ``reset()``, which is refused while the condition holds (``blocking_condition``).
+  Each decision is one compiled kernel (``motion_crossing``, ``force_crossed``, ``window_completes``,
+  ``window_accumulate``) on the monitor's own arrays (``limit_values``, ``last``, ``EnvelopeGuard.window``):
+  the transfer node's compiled hop (rtds_common.compiled_hop) calls the same kernels on the same arrays, so
+  there is one copy of each check and of its state.
 * ``SafeRamp``: the quintic (minimum-jerk) motion from the actuator's state at the trip (position,
   velocity, acceleration) to rest at the safe position in ``duration``: continuous position, velocity
   and acceleration. From rest it moves |dx| with peak velocity 1.875 |dx| / T and peak acceleration
@@ -28,15 +32,63 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+import numpy.typing as npt
+
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.parameters import EquationParameters, ExperimentParameters, equation_form
 from rtds_core.response import exact_steady_response
-from rtds_core.steppers import Command
+from rtds_core.steppers import Command, typed_njit
 from rtds_core.validation import ParameterError
 
 #: kinds of trip (``Trip.kind``)
 DISPLACEMENT, VELOCITY, FORCE, INSTABILITY, WATCHDOG, LATE, FAULT = (
     "displacement", "velocity", "force", "instability", "watchdog", "late samples", "fault")
+
+FloatArray = npt.NDArray[np.float64]
+#: indexes of ``SafetyMonitor.limit_values`` and ``SafetyMonitor.last`` (displacement, velocity, force)
+DISPLACEMENT_INDEX, VELOCITY_INDEX, FORCE_INDEX = 0, 1, 2
+#: indexes of ``EnvelopeGuard.window``: samples so far in the current window, their peak |x|
+WINDOW_COUNT, WINDOW_PEAK = 0, 1
+#: what ``motion_crossing`` returns
+NO_CROSSING, DISPLACEMENT_CROSSED, VELOCITY_CROSSED = 0, 1, 2
+
+
+@typed_njit
+def motion_crossing(limit_values: FloatArray, displacement: float, velocity: float) -> int:
+    """Which limit a motion crosses: DISPLACEMENT_CROSSED (checked first), VELOCITY_CROSSED or NO_CROSSING."""
+    if abs(displacement) > limit_values[DISPLACEMENT_INDEX]:
+        return DISPLACEMENT_CROSSED
+    if abs(velocity) > limit_values[VELOCITY_INDEX]:
+        return VELOCITY_CROSSED
+    return NO_CROSSING
+
+
+@typed_njit
+def force_crossed(limit_values: FloatArray, force: float) -> bool:
+    """Whether a measured force is beyond the force limit."""
+    return bool(abs(force) > limit_values[FORCE_INDEX])
+
+
+@typed_njit
+def window_completes(window: FloatArray, window_samples: int) -> bool:
+    """Whether the next sample is the last of the guard's current window (its growth is then evaluated)."""
+    return bool(window[WINDOW_COUNT] + 1.0 >= window_samples)
+
+
+@typed_njit
+def window_accumulate(window: FloatArray, window_samples: int, magnitude: float) -> float:
+    """Adds |x| to the guard's current window; the window's peak when this sample completed it (the window
+    starts again), else -1."""
+    if magnitude > window[WINDOW_PEAK]:
+        window[WINDOW_PEAK] = magnitude
+    window[WINDOW_COUNT] += 1.0
+    if window[WINDOW_COUNT] < window_samples:
+        return -1.0
+    peak = window[WINDOW_PEAK]
+    window[WINDOW_COUNT] = 0.0
+    window[WINDOW_PEAK] = 0.0
+    return float(peak)
 
 
 @dataclass(frozen=True)
@@ -134,36 +186,21 @@ class EnvelopeGuard:
         self.window_samples = window_samples
         self.growth_ratio = growth_ratio
         self.growing_windows = growing_windows
+        #: the current window (WINDOW_COUNT, WINDOW_PEAK): the array the compiled hop adds its samples to
+        self.window: FloatArray = np.zeros(2)
         self.reset()
 
     def reset(self) -> None:
-        self._count = 0
-        self._peak = 0.0
+        self.window[:] = 0.0  # in place: a compiled caller holds this array
         self._previous: float | None = None
         self._growing = 0
         self.peaks: list[float] = []  # completed windows
 
-    @property
-    def window_state(self) -> tuple[int, float]:
-        """(samples so far in the current window, their peak |x|): for a compiled caller that adds the samples
-        inside a window itself (and leaves each window's last sample to ``add``)."""
-        return self._count, self._peak
-
-    def set_window_state(self, count: int, peak: float) -> None:
-        """The inverse of ``window_state``; ``count`` < window_samples."""
-        if not 0 <= count < self.window_samples:
-            raise ValueError(f"window count {count} outside [0, {self.window_samples})")
-        self._count, self._peak = int(count), float(peak)
-
     def add(self, displacement: float) -> str | None:
         """One sample; a description of the growth when it trips, else None."""
-        magnitude = abs(displacement)
-        if magnitude > self._peak:
-            self._peak = magnitude
-        self._count += 1
-        if self._count < self.window_samples:
+        peak = window_accumulate(self.window, self.window_samples, abs(displacement))
+        if peak < 0.0:
             return None
-        peak, self._count, self._peak = self._peak, 0, 0.0
         self.peaks.append(peak)
         previous, self._previous = self._previous, peak
         if previous is None or previous <= 0.0 or peak <= self.growth_ratio * previous:
@@ -187,18 +224,32 @@ class SafetyMonitor:
                                    limits.growing_windows)
         self.trip: Trip | None = None
         self.trips = 0  # latched trips since start
-        self.last_displacement = 0.0
-        self.last_velocity = 0.0
-        self.last_force = 0.0
+        #: the limits as the kernels read them (DISPLACEMENT_INDEX, VELOCITY_INDEX, FORCE_INDEX)
+        self.limit_values: FloatArray = np.array([limits.displacement, limits.velocity, limits.force])
+        #: the last MSD command checked (displacement, velocity) and the last force: the reset's condition
+        self.last: FloatArray = np.zeros(3)
+
+    @property
+    def last_displacement(self) -> float:
+        return float(self.last[DISPLACEMENT_INDEX])
+
+    @property
+    def last_velocity(self) -> float:
+        return float(self.last[VELOCITY_INDEX])
+
+    @property
+    def last_force(self) -> float:
+        return float(self.last[FORCE_INDEX])
 
     def check_command(self, sample: int, displacement: float, velocity: float) -> Trip | None:
         """A command from the MSD (finite: non-finite input is the caller's to reject); the trip it
         causes (None: none new)."""
-        self.last_displacement, self.last_velocity = displacement, velocity
+        self.last[DISPLACEMENT_INDEX], self.last[VELOCITY_INDEX] = displacement, velocity
         limits = self.limits
-        if abs(displacement) > limits.displacement:
+        crossing = motion_crossing(self.limit_values, displacement, velocity)
+        if crossing == DISPLACEMENT_CROSSED:
             return self._latch(Trip(DISPLACEMENT, sample, displacement, limits.displacement))
-        if abs(velocity) > limits.velocity:
+        if crossing == VELOCITY_CROSSED:
             return self._latch(Trip(VELOCITY, sample, velocity, limits.velocity))
         if self.trip is None:
             growth = self.guard.add(displacement)
@@ -209,17 +260,17 @@ class SafetyMonitor:
     def check_actuator(self, sample: int, displacement: float, velocity: float) -> Trip | None:
         """What the transfer system is about to send to the actuator (after prediction and actuator
         dynamics): never beyond the displacement and velocity limits."""
-        limits = self.limits
-        for kind, value, limit in ((DISPLACEMENT, displacement, limits.displacement),
-                                   (VELOCITY, velocity, limits.velocity)):
-            if abs(value) > limit:
-                return self._latch(Trip(kind, sample, value, limit, f"actuator {kind} {value:.6g} beyond the limit "
-                                                                      f"{limit:.6g}"))
-        return None
+        crossing = motion_crossing(self.limit_values, displacement, velocity)
+        if crossing == NO_CROSSING:
+            return None
+        kind, value, limit = (DISPLACEMENT, displacement, self.limits.displacement) \
+            if crossing == DISPLACEMENT_CROSSED else (VELOCITY, velocity, self.limits.velocity)
+        return self._latch(Trip(kind, sample, value, limit, f"actuator {kind} {value:.6g} beyond the limit "
+                                                            f"{limit:.6g}"))
 
     def check_force(self, sample: int, force: float) -> Trip | None:
-        self.last_force = force
-        if abs(force) > self.limits.force:
+        self.last[FORCE_INDEX] = force
+        if force_crossed(self.limit_values, force):
             return self._latch(Trip(FORCE, sample, force, self.limits.force))
         return None
 
@@ -237,7 +288,7 @@ class SafetyMonitor:
     def stream_ended(self) -> None:
         """The run is over: the last command and force are no condition for a reset any more (a managed node's
         next run starts from rest)."""
-        self.last_displacement = self.last_velocity = self.last_force = 0.0
+        self.last[:] = 0.0
 
     def blocking_condition(self) -> str | None:
         """Why a reset is refused now (the latest command or force still beyond a limit), or None."""

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import copy
 import gc
-import math
 import sys
 import time
 from collections.abc import Callable
@@ -84,7 +83,8 @@ from rtds_common.topics import (
     SAFETY_RESET,
     SAFETY_STATUS,
 )
-from rtds_core.safety import FAULT, LATE, WATCHDOG, SafeRamp, SafetyMonitor, Trip
+from rtds_core.guarded_transfer import GuardedTransfer
+from rtds_core.safety import FAULT, LATE, WATCHDOG, SafetyMonitor, Trip
 from rtds_core.steppers import Command, DelayLine
 from rtds_core.transfer_models import Resequencer
 from rtds_core.transfer_system import TransferSystem
@@ -131,8 +131,6 @@ class TransferNode(LoopNode):
         self.publisher = self.raw_publisher(ACTUATOR_COMMAND)
         self.probe_forward = self.publisher
         self.loop.subscribe_raw(JointTrajectory, INTERFACE_COMMAND, self._on_command)
-        self.pushed = -1  # index of the newest command in the delay line
-        self.released = 0  # samples 1..released have been sent
         self.epoch_ns: int | None = None
         self.missing = 0
         self.out_of_order = 0
@@ -141,8 +139,10 @@ class TransferNode(LoopNode):
         # --- safety (module doc)
         self.safety = safety_settings(self.options, self.setup)
         self.monitor = SafetyMonitor(self.safety.limits) if self.safety.limits is not None else None
-        self.ramp: SafeRamp | None = None  # after an emergency stop: the motion to the safe position
-        self.last_output = Command(0.0, 0.0, 0.0, 0.0)  # the last command sent to the actuator
+        #: the chain under the monitor (rtds_core.guarded_transfer, the one run_closed_loop runs): the newest
+        #: command pushed, the samples released, the last motion sent, the safe ramp after a stop
+        self.guarded = GuardedTransfer(self.transfer, self.monitor, self.safety.safe_position,
+                                       self.safety.ramp_duration)
         self.last_command_ns: int | None = None  # monotonic arrival of the newest accepted MSD command
         self.last_force_ns: int | None = None  # ... of the newest measured force
         self.forces_checked = 0  # measured forces checked: carried in the commands or read on interface_force
@@ -177,18 +177,19 @@ class TransferNode(LoopNode):
         """Stepped with the bare delay line (no prediction, actuator model, limits, delay profile, loss or
         reordering): the compiled steady-state hop (rtds_common.compiled_hop); else None."""
         if not (self.stepped and self.options["stepped.compiled_hop"] and self.transfer.plain
-                and self.reordering is None and self.resequencer is None and self.ramp is None):
+                and self.reordering is None and self.resequencer is None and self.guarded.ramp is None):
             return None
-        return TransferHop(self.delay_line, self.transfer.lookahead, self.monitor, self.pushed, self.released,
-                           self.sample_period_ns, self.delay_ns, JOINT_NAME)
+        return TransferHop(self.delay_line, self.transfer.lookahead, self.monitor, self.guarded.pushed,
+                           self.guarded.released, self.sample_period_ns, self.delay_ns, JOINT_NAME)
 
     def _settle_hop(self) -> None:
-        """The compiled hop's state back into the node, before anything else reads or changes it."""
-        if self.hop is None:
+        """The compiled hop's state back into the node, before anything else reads or changes it (nothing when the
+        hop took nothing since it was loaded: the node's own state is then the newer one)."""
+        if self.hop is None or self.hop.steps_since_load == 0:
             return
-        self.pushed, self.released, last = self.hop.store()
+        self.guarded.pushed, self.guarded.released, last = self.hop.store()
         if last is not None:
-            self.last_output = Command(self.released * self.delay_line.sample_period_s, *last)
+            self.guarded.last_output = Command(self.guarded.released * self.delay_line.sample_period_s, *last)
 
     def _on_command(self, data: bytes) -> None:
         if self.publish_compiled(self.hop, data):  # the steady state: what _take_command does, the same bytes
@@ -205,9 +206,11 @@ class TransferNode(LoopNode):
         self._settle_hop()
         take(data)
         if self.hop is not None:
-            self.hop.load(self.pushed, self.released)
+            self.hop.load(self.guarded.pushed, self.guarded.released)
 
     def _take_command(self, data: bytes) -> None:
+        """An MSD command message: its commands in, then (stepped) everything they let the chain release, in one
+        message (run_closed_loop's rounds: guarded_transfer.py)."""
         h = self.sample_period_ns
         point = self.take_one_point(data, self.command_point_fields)
         if point is not None:  # one command as plain numbers (the same as the batch path below, faster)
@@ -220,7 +223,7 @@ class TransferNode(LoopNode):
             force = point.effort if self.forces_in_commands else None  # (real time: the load cell's, as it comes)
             if self._push(round((time_ns - self.epoch_ns) / h), point.position, point.velocity, point.acceleration,
                           force) and self.stepped:
-                self._release_up_to(self.pushed + self.transfer.lookahead)
+                self._release_up_to(self.guarded.pushed + self.transfer.lookahead)
             return
         batch = self.take_batch(data, INTERFACE_COMMAND, self.command_fields)
         if batch is None:
@@ -239,7 +242,7 @@ class TransferNode(LoopNode):
                               float(batch.accelerations[i]), forces[i]):
                 return
         if self.stepped:
-            self._release_up_to(self.pushed + self.transfer.lookahead)
+            self._release_up_to(self.guarded.pushed + self.transfer.lookahead)
 
     def _push(self, index: int, position: float, velocity: float, acceleration: float,
               force: float | None = None) -> bool:
@@ -254,7 +257,7 @@ class TransferNode(LoopNode):
         return all(self._resequence(i, values) for i, values in arrivals)
 
     def _resequence(self, index: int, values: CommandValues) -> bool:
-        if self.resequencer is None or self.ramp is not None:
+        if self.resequencer is None or self.guarded.ramp is not None:
             return self._push_in_order(index, *values)
         ready = self.resequencer.accept(index, values)
         if ready is None:  # repeated, older or too far ahead: rejected and counted there
@@ -267,7 +270,7 @@ class TransferNode(LoopNode):
             for index, values in self.reordering.flush():
                 self._resequence(index, values)
             if self.stepped:
-                self._release_up_to(self.pushed + self.transfer.lookahead)
+                self._release_up_to(self.guarded.pushed + self.transfer.lookahead)
 
     def _push_in_order(self, index: int, position: float, velocity: float, acceleration: float,
                        force: float | None = None) -> bool:
@@ -275,32 +278,26 @@ class TransferNode(LoopNode):
         repeated or older one (out_of_order), one ahead of the next expected (missing); checked against the
         limits first (the force it carries, then the command); after an emergency stop only checked (for the
         reset's condition), never forwarded."""
-        if self.ramp is not None:  # stopped: the newest command keeps the reset's condition current
-            if self.monitor is not None:
-                if force is not None:
-                    self._check_forces(index, [force])
-                self.monitor.check_command(index, position, velocity)
-            return False
-        if index != self.pushed + 1:
-            if index <= self.pushed:
+        if self.guarded.ramp is None and index != self.guarded.pushed + 1:
+            if index <= self.guarded.pushed:
                 self.out_of_order += 1
-                self.reject(f"command for sample {index}, the newest was {self.pushed}", "repeated or older")
+                self.reject(f"command for sample {index}, the newest was {self.guarded.pushed}", "repeated or older")
             else:
                 self.missing += 1
-                self.reject(f"command for sample {index}, expected {self.pushed + 1}", "ahead of the sequence")
+                self.reject(f"command for sample {index}, expected {self.guarded.pushed + 1}", "ahead of the sequence")
             return True
+        if force is not None:
+            self.forces_checked += 1
+            self.last_force_ns = time.monotonic_ns()
+        trip = self.guarded.admit(index, position, velocity, acceleration, force)
+        if trip is not None:
+            self._emergency_stop(trip)
+        if self.guarded.pushed != index:  # stopped: checked only (the reset's condition), or it tripped now
+            return False
         if self.monitor is not None:
-            if force is not None and not self._check_forces(index, [force]):
-                return False
-            trip = self.monitor.check_command(index, position, velocity)
-            if trip is not None:
-                self._emergency_stop(trip)
-                return False
             self.last_command_ns = time.monotonic_ns()
-        self.transfer.push_values(index, position, velocity, acceleration)  # `index` = the line's count: in order
         if not self.transfer.observe(index):  # real time: the actuator has not executed that sample yet
             self.unobserved += 1
-        self.pushed = index
         return True
 
     # --- safety -------------------------------------------------------------------------------
@@ -334,20 +331,14 @@ class TransferNode(LoopNode):
         self.load_cell_forces_checked += len(efforts)
         self._check_forces(first, efforts)
 
-    def _check_forces(self, first: int, forces: list[float]) -> bool:
-        """The measured forces F_first, ... (read on interface_force or carried in the commands) against the force
-        limit (every one, also after a stop: the reset's condition); False if one of them latched the emergency
-        stop now."""
-        assert self.monitor is not None
+    def _check_forces(self, first: int, forces: list[float]) -> None:
+        """The measured forces F_first, ... read on interface_force against the force limit (every one, also after
+        a stop: the reset's condition; rtds_core.guarded_transfer)."""
         self.last_force_ns = time.monotonic_ns()
-        tripped = False
-        for i, force in enumerate(forces):
-            self.forces_checked += 1
-            trip = self.monitor.check_force(first + i, force)
-            if trip is not None and self.ramp is None:
-                self._emergency_stop(trip)
-                tripped = True
-        return not tripped
+        self.forces_checked += len(forces)
+        trip = self.guarded.check_forces(first, forces)
+        if trip is not None:
+            self._emergency_stop(trip)
 
     def _publish_safety_status(self, level: bytes, message: str, values: dict[str, Any] | None = None) -> None:
         status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=message,
@@ -369,9 +360,9 @@ class TransferNode(LoopNode):
         """A lifecycle deactivate during the run: the same ramp to the safe position (frame rtds/disarm), not
         latched (a deliberate stop, no reset needed)."""
         self._settle_hop()
-        if self.ramp is not None:
+        if self.guarded.ramp is not None:
             return  # already stopping (an emergency stop)
-        values = {"safe_position": self.safety.safe_position, "sample": self.released}
+        values = {"safe_position": self.safety.safe_position, "sample": self.guarded.released}
         self._publish_safety_status(DiagnosticStatus.WARN, "deactivated: the actuator ramps to safety.safe_position",
                                     values)
         self._start_ramp(DISARM_FRAME_ID)
@@ -386,24 +377,18 @@ class TransferNode(LoopNode):
         self._settle_hop()
         self.hop = None
         self.stop_frame = frame_id
-        h = self.setup.sample_period
-        start = self.last_output._replace(time_s=self.released * h)
-        self.ramp = SafeRamp(start, self.safety.safe_position, self.safety.ramp_duration)
+        self.guarded.start_ramp()
         if self.stepped and self.epoch_ns is not None:  # the whole ramp at once, as the stepped loop runs
-            count = math.ceil(self.safety.ramp_duration / h - 1e-9)
-            first = self.released + 1
-            points = [self.ramp.at((first + i) * h) for i in range(count)]
+            first, points = self.guarded.ramp_commands()
             self._publish(first, np.array([p.displacement_m for p in points]),
                           np.array([p.velocity_m_per_s for p in points]),
                           np.array([p.acceleration_m_per_s2 for p in points]), frame_id)
-            self.released += count
-            self.last_output = points[-1]
 
     def _on_reset(self, _request: Any, response: Any) -> Any:
         assert self.monitor is not None
         self._settle_hop()
         condition = None
-        if self.ramp is not None and not self.ramp.done(self.released * self.setup.sample_period):
+        if self.guarded.ramp_running():
             condition = "the safe ramp is still running"
         trip = self.monitor.trip or self.latched
         silent = self._silent_peer() if condition is None and trip is not None and trip.kind == WATCHDOG \
@@ -432,39 +417,19 @@ class TransferNode(LoopNode):
         return None
 
     def _release_up_to(self, last: int) -> None:
-        first = self.released + 1
-        if last < first or self.ramp is not None:
-            return
-        if last == first:
-            command = self.transfer.release(first)
-            trip = self._check_output(first, command)
-            if trip is None:
-                self._publish_one_sample(first, command)
-                self.released = last
-            else:
-                self._emergency_stop(trip)
-            return
-        count = last - first + 1
-        xs, vs, accs = np.empty(count), np.empty(count), np.empty(count)
-        trip = None
-        for i in range(count):
-            command = self.transfer.release(first + i)
-            trip = self._check_output(first + i, command)
-            if trip is not None:
-                count = i
-                break
-            _, xs[i], vs[i], accs[i] = command
-            self.last_output = command
-        if count:
-            self._publish(first, xs[:count], vs[:count], accs[:count])
-            self.released = first + count - 1
+        """Stepped: every sample up to ``last`` the chain can release, checked (rtds_core.guarded_transfer), sent
+        in one message (plain numbers for one: the same bytes); an emergency stop at the first that crosses a
+        limit, after the ones before it went out."""
+        commands, trip = self.guarded.release_up_to(last)
+        if len(commands) == 1:
+            self._publish_one_sample(self.guarded.released, commands[0])
+        elif commands:
+            first = self.guarded.released - len(commands) + 1
+            self._publish(first, np.array([c.displacement_m for c in commands]),
+                          np.array([c.velocity_m_per_s for c in commands]),
+                          np.array([c.acceleration_m_per_s2 for c in commands]))
         if trip is not None:
             self._emergency_stop(trip)
-
-    def _check_output(self, k: int, command: Command) -> Trip | None:
-        if self.monitor is None:
-            return None
-        return self.monitor.check_actuator(k, command.displacement_m, command.velocity_m_per_s)
 
     def _publish(self, first: int, xs: np.ndarray, vs: np.ndarray, accs: np.ndarray, frame_id: str = "") -> None:
         h = self.sample_period_ns
@@ -479,7 +444,6 @@ class TransferNode(LoopNode):
         assert self.epoch_ns is not None
         self.publish_one(self.publisher, self.epoch_ns + k * self.sample_period_ns - self.delay_ns, self.delay_ns,
                          command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2)
-        self.last_output = command
 
     def run(self) -> int:
         if not self.wait_for_peers([(self.publisher, 1)], [INTERFACE_COMMAND]):  # read by beam_node
@@ -493,13 +457,13 @@ class TransferNode(LoopNode):
             self.serve_until_end()
             self._settle_hop()
             self.hop = None
-            if self.ramp is None and self.upstream_aborted:
-                self._stop_or_fail(FAULT, self.released, ABORTED)
-            if self.ramp is None and self.failure is not None and self.monitor is not None:
-                self._stop_or_fail(FAULT, self.released, self.failure)  # e.g. no input: the actuator to safety
+            if self.guarded.ramp is None and self.upstream_aborted:
+                self._stop_or_fail(FAULT, self.guarded.released, ABORTED)
+            if self.guarded.ramp is None and self.failure is not None and self.monitor is not None:
+                self._stop_or_fail(FAULT, self.guarded.released, self.failure)  # e.g. no input: the actuator to safety
         else:
             timing = self._run_realtime()
-        if self.ramp is not None:
+        if self.guarded.ramp is not None:
             self._serve_while_stopped()
         if self.monitor is not None:
             self.monitor.stream_ended()
@@ -509,7 +473,7 @@ class TransferNode(LoopNode):
         if timing is not None:
             values = {**timing[0].summary(), "scheduling": timing[1]}
         values.update({
-            "mode": self.options["mode"], "released": self.released, "injected_delay_s": self.setup.delay,
+            "mode": self.options["mode"], "released": self.guarded.released, "injected_delay_s": self.setup.delay,
             "rejected": self.rejected, "missing": self.missing, "out_of_order": self.out_of_order,
             "late": self.late, "wall_time_s": time.perf_counter() - started, "compiled_hops": self.compiled_hops,
             "compiled_force_checks": self.compiled_force_checks,
@@ -532,8 +496,8 @@ class TransferNode(LoopNode):
                            "safety.force_limit": limits.force, "safety.envelope_floor": limits.envelope_floor,
                            "safety.trips": self.monitor.trips, "safety.forces_checked": self.forces_checked,
                            "safety.load_cell_forces_checked": self.load_cell_forces_checked,
-                           "safety.stopped": self.ramp is not None})
-            if self.monitor.trip is not None or self.ramp is not None:
+                           "safety.stopped": self.guarded.ramp is not None})
+            if self.monitor.trip is not None or self.guarded.ramp is not None:
                 values["safety.trip_sample"] = self.monitor.trip.sample if self.monitor.trip is not None else -1
         if transfer.limits is not None:
             values["stroke_limit_hits"] = transfer.limits.stroke_hits
@@ -588,13 +552,12 @@ class TransferNode(LoopNode):
         last_received, last_input_tick = self.received, 0
         late_budget, window = self.safety.max_late_samples, self.safety.late_window_samples
         late_marks: list[int] = []  # ticks of the late samples within the last window (when budgeted)
-        h = self.setup.sample_period
         # After the end marker, the samples up to the MSD's last one that are still due (the node ran late)
         # are released too, each at its deadline or at once if that has passed. After an emergency stop the
         # ticks carry the safe ramp until it is done.
-        while (self.failure is None and self.ramp is None) or (self.ramp is not None
-                                                                and not self.ramp.done((k - 1) * h)):
-            if self.ramp is None and self.end_seen and k > self.pushed:
+        while (self.failure is None and self.guarded.ramp is None) or (self.guarded.ramp is not None
+                                                                        and not self.guarded.ramp_done(k - 1)):
+            if self.guarded.ramp is None and self.end_seen and k > self.guarded.pushed:
                 if self.upstream_aborted:  # the MSD's run failed: the actuator goes to safety
                     self._stop_or_fail(FAULT, k, ABORTED)
                     continue
@@ -604,11 +567,10 @@ class TransferNode(LoopNode):
                 timer.offset_ns = clock.offset_to_reference_ns  # refreshed during the run
             if timer.wait(k) is None:
                 break
-            if self.ramp is not None:
-                command = self.ramp.at(k * h)
+            if self.guarded.ramp is not None:
+                command = self.guarded.ramp_sample(k)
                 self._publish(k, np.array([command.displacement_m]), np.array([command.velocity_m_per_s]),
                               np.array([command.acceleration_m_per_s2]), self.stop_frame)
-                self.last_output, self.released = command, k
                 k += 1
                 continue
             if self.received != last_received:
@@ -622,7 +584,7 @@ class TransferNode(LoopNode):
                                                  f"{self.watchdog_ns / NS:.6g} s")
                 continue
             try:
-                if self.pushed < k - self.transfer.lookahead:
+                if self.guarded.pushed < k - self.transfer.lookahead:
                     raise LookupError("not arrived yet")
                 held = self.transfer.delayed(k)
             except LookupError:  # not arrived, or (after a long stall) already overwritten: hold, count
@@ -641,13 +603,11 @@ class TransferNode(LoopNode):
                         self._stop_or_fail(LATE, k, f"{len(late_marks)} late samples within {window} samples "
                                                     f"(more than safety.max_late_fraction allows)")
                         continue
-            command = self.transfer.actuate(k, held)
-            trip = self._check_output(k, command)
-            if trip is not None:
-                self._emergency_stop(trip)
+            released = self.guarded.actuate(k, held)
+            if isinstance(released, Trip):
+                self._emergency_stop(released)
                 continue
-            self._publish_one_sample(k, command)
-            self.released = k
+            self._publish_one_sample(k, released)
             k += 1
         gc.enable()
         return timer, scheduling
@@ -656,11 +616,11 @@ class TransferNode(LoopNode):
         """Another writer on an input during the run: the emergency stop (the actuator to safety), naming it."""
         detail = f"intruder: another writer on {topic} during the run: {who}"
         self.get_logger().error(f"{detail}; its messages are refused")
-        self._stop_or_fail(FAULT, self.released + 1, detail)
+        self._stop_or_fail(FAULT, self.guarded.released + 1, detail)
 
     def _stop_or_fail(self, kind: str, k: int, detail: str) -> None:
         """An emergency stop (safety on) or a plain failure (safety off: nothing is ramped)."""
-        trip = self.monitor.stop(kind, k, detail) if self.monitor is not None else None
+        trip = self.guarded.stop(kind, k, detail)
         if trip is not None:
             self._emergency_stop(trip)
         else:
