@@ -3,7 +3,7 @@
 Usage (from the repository root; the workspace must be built, ``scripts/setup.sh``)::
 
     .venv/bin/python bench/bench_graph.py [--quick] [--json FILE] [--markdown FILE]
-                                          [--parts ratio,throughput,reference,realtime,observers]
+                                          [--parts ratio,executors,throughput,reference,realtime,observers]
 
 Figures:
 
@@ -12,6 +12,10 @@ Figures:
   (``bench/ring_peer.py``: same executor ``LeanLoop``, same ``LOOP_QOS``, the same one-sample JointTrajectory
   raw bytes forwarded unchanged). Ring and graph runs alternate, the graph variants (``RATIO_VARIANTS``) in an
   order rotated each round; goal: median graph period <= 1.25 x median ring round trip.
+* **executors**: the bare ring alone with each executor in its three processes (``ring_peer.py --executor``): the
+  lean loop's private wait set (``rtds_common.rclpy_private.WaitSet``) against rclpy's public
+  SingleThreadedExecutor and experimental EventsExecutor on the same raw subscriptions, in an order rotated each
+  round; the private path stays only if the fastest public executor is ``EXECUTOR_MARGIN`` slower or more.
 * **throughput** (stepped): samples/s (msd_node's own figure) against the delay d in samples, goal
   >= 20000 samples/s for d >= 100. Three set-ups, each labelled: the three nodes alone (min_subscribers 1,
   publish_sensor_topics false / true) and the runner (``rtds_experiment``: a 4th process records the loop and
@@ -58,6 +62,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import verdicts
+
 REPO = Path(__file__).resolve().parent.parent
 INSTALL = REPO / "ros2_ws" / "install"
 PYTHON = sys.executable
@@ -91,11 +97,15 @@ class Settings:
     #: the observers part's watchdog (s): long enough that a run ends early only for a stall the observer caused or
     #: worsened beyond a quarter second, so that lost and late samples can be compared (``--observer-watchdog``)
     observer_watchdog_s: float = 0.25
+    #: the executors part: rounds of the bare ring with each executor (order rotated), round trips per ring run
+    executor_rounds: int = 9
+    executor_round_trips: int = 5000
 
     @classmethod
     def make(cls, quick: bool) -> Settings:
         if quick:
-            return cls(True, 2, 2000, 2000, 1, {1: 2000, 10: 5000, 100: 20000, 200: 20000, 1000: 40000}, 10.0, 1, 5.0)
+            return cls(True, 2, 2000, 2000, 1, {1: 2000, 10: 5000, 100: 20000, 200: 20000, 1000: 40000}, 10.0, 1, 5.0,
+                       executor_rounds=3, executor_round_trips=2000)
         # 9 ratio pairs: single pairs scatter widely on this shared machine (1.14-1.42 in one 5-pair run)
         return cls(False, 9, 5000, 5000, 3, {1: 5000, 10: 20000, 100: 60000, 200: 60000, 1000: 100000}, 60.0,
                    3, 10.0)
@@ -256,12 +266,14 @@ class Load:
 
 def run_ring(round_trips: int, warmup: int = 200, codec: bool = False, timeout_s: float = 90.0,
              work_us: float = 0.0, pythonpath: Path | None = None,
-             extra_env: dict[str, str] | None = None) -> dict[str, Any]:
+             extra_env: dict[str, str] | None = None, executor: str = "lean") -> dict[str, Any]:
+    """One bare-ring run (bench/ring_peer.py, ``executor`` its --executor); the origin's JSON figures."""
     domain = next_domain()
     env = with_additions(ros_env(domain), pythonpath, extra_env)
     token = secrets.token_hex(3)
     topics = [f"rtds_bench_ring_{token}_{k}" for k in "abc"]
     extra = (["--codec"] if codec else []) + (["--work-us", repr(work_us)] if work_us else [])
+    extra += ["--executor", executor] if executor != "lean" else []  # a before tree's ring_peer has no --executor
     deadline = time.monotonic() + timeout_s
     with shm_cleanup(), Processes() as procs:
         for k in (0, 1):
@@ -567,6 +579,35 @@ def part_ratio(settings: Settings, work: Path) -> dict[str, Any]:
     return result
 
 
+#: the executors part: ring_peer.py --executor key -> label; "lean" is the private wait set the loop nodes use
+RING_EXECUTORS: dict[str, str] = {
+    "lean": "LeanLoop (rclpy's private WaitSet binding)",
+    "single": "rclpy SingleThreadedExecutor, raw subscription",
+    "events": "rclpy.experimental EventsExecutor, raw subscription",
+}
+#: how much slower (median round trip) the fastest public executor must be for the private path to stay
+EXECUTOR_MARGIN = 1.10
+
+
+def part_executors(settings: Settings, work: Path) -> dict[str, Any]:
+    """The bare three-process ring (one-sample message, raw bytes, LOOP_QOS, the d = 1 round trip) with the lean
+    loop's private wait set and with rclpy's public executors, in an order rotated each round (A B C, B C A, ...):
+    the A/B that justifies or refutes ``rtds_common.rclpy_private.WaitSet``."""
+    keys = list(RING_EXECUTORS)
+    runs: dict[str, list[dict[str, Any]]] = {key: [] for key in keys}
+    orders: list[list[str]] = []
+    for round_index in range(settings.executor_rounds):
+        order = keys[round_index % len(keys):] + keys[:round_index % len(keys)]
+        orders.append(order)
+        for key in order:
+            runs[key].append(run_ring(settings.executor_round_trips, executor=key))
+        print(f"[bench_graph] executors round {round_index + 1}: "
+              + ", ".join(f"{key} {runs[key][-1].get('mean_round_trip_us', math.nan):.0f} us" for key in keys),
+              file=sys.stderr, flush=True)
+    return {"round_trips": settings.executor_round_trips, "rounds": settings.executor_rounds, "orders": orders,
+            "runs": runs, "margin": EXECUTOR_MARGIN}
+
+
 #: transfer_node's chain in the compensation part: first-order prediction over the delay + lag from points
 #: 100 samples apart (1 at d = 1) and a lag of 0.3 (equation units): the design that is stable at both delays
 COMPENSATION_OVERRIDES = {1: ["-p", "compensation.order:=1", "-p", "compensation.point_spacing_samples:=1",
@@ -818,7 +859,7 @@ def part_codec(settings: Settings, work: Path) -> dict[str, Any]:
     return {"per_call_us": rows, "has_general_path": general}
 
 
-PARTS = ("codec", "startup", "ratio", "throughput", "reference", "compensation", "realtime", "observers")
+PARTS = ("codec", "startup", "ratio", "executors", "throughput", "reference", "compensation", "realtime", "observers")
 #: --baseline: a folder put first on the nodes' PYTHONPATH for an extra graph variant in the ratio part
 BASELINE: Path | None = None
 
@@ -828,7 +869,8 @@ def run(settings: Settings, parts: Sequence[str], work: Path) -> dict[str, Any]:
     result: dict[str, Any] = {"quick": settings.quick, "domains": list(DOMAINS), "loadavg_start": os.getloadavg()[0]}
     for part in parts:
         print(f"[bench_graph] {part} ...", file=sys.stderr, flush=True)
-        function = {"codec": part_codec, "startup": part_startup, "ratio": part_ratio, "throughput": part_throughput,
+        function = {"codec": part_codec, "startup": part_startup, "ratio": part_ratio,
+                    "executors": part_executors, "throughput": part_throughput,
                     "reference": part_reference, "compensation": part_compensation,
                     "realtime": part_realtime, "observers": part_observers}[part]
         result[part] = function(settings, work)
@@ -959,6 +1001,11 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                      f"{off:.0f} us / {ring:.0f} us = {r_off:.2f}; "
                      + "; ".join(f"{labels[k]} {ratio[f'ratio_{k}']:.2f}" for k in keys if k != "sensors_off"),
                      f"<= {RATIO_GOAL}", _status(r_off <= RATIO_GOAL)))
+    executors = result.get("executors")
+    if executors:
+        rows_p, lines_p = _render_executors(executors, number)
+        rows += rows_p
+        lines += lines_p
     throughput = result.get("throughput")
     if throughput:
         table = throughput["samples_per_s"]
@@ -1189,6 +1236,75 @@ def _render_observers(observers: dict[str, Any], number: str) -> tuple[list[tupl
              "samples lost, on time, per observer set-up (the details table)", measured,
              "monitor and get_parameters: every run complete, 0 lost, on time within "
              f"{OBSERVER_ON_TIME_MARGIN * 100:g} % of none", _status(harmless))]
+    return rows, lines
+
+
+def _ring_run_state(run: dict[str, Any]) -> dict[str, Any]:
+    """A bare-ring run as the MISS rule reads runs (bench/verdicts.py): complete when the origin printed its
+    figures and no error."""
+    return {"ok": "error" not in run and "mean_round_trip_us" in run, "error": run.get("error")}
+
+
+def _render_executors(executors: dict[str, Any], number: str) -> tuple[list[tuple[str, str, str, str, str]],
+                                                                      list[str]]:
+    """Summary row and detail table of the executors part (lean loop against rclpy's public executors)."""
+    runs = executors["runs"]
+    keys = [key for key in RING_EXECUTORS if key in runs]
+    means = {key: [float(r.get("mean_round_trip_us", math.nan)) for r in runs[key]] for key in keys}
+    p50s = {key: [float(r.get("rtt_us", {}).get("p50", math.nan)) for r in runs[key]] for key in keys}
+    lean = median(means["lean"])
+    ratios = {key: median(means[key]) / lean for key in keys if key != "lean"}
+    p50_ratios = {key: median(p50s[key]) / median(p50s["lean"]) for key in ratios}
+    round_ratios = {key: median([m / base for m, base in zip(means[key], means["lean"], strict=True)])
+                    for key in ratios}
+    # how much slower each public executor is, by the weaker of the two ratios (of the medians; of each round's)
+    slower = {key: min(ratios[key], round_ratios[key]) for key in ratios}
+    fastest = min(slower, key=lambda key: slower[key] if math.isfinite(slower[key]) else math.inf)
+    margin = float(executors.get("margin", EXECUTOR_MARGIN))
+    states = [_ring_run_state(r) for key in keys for r in runs[key]]
+    stays = slower[fastest] >= margin
+    lines = [f"**The lean loop against rclpy's public executors** (the A/B of `rtds_common.rclpy_private.WaitSet`): "
+             f"the bare three-process ring of row {number} (one-sample JointTrajectory, raw CDR bytes, `LOOP_QOS`, the "
+             "d = 1 round trip) with each executor in every process: " + "; ".join(
+                 f"`{key}` = {RING_EXECUTORS[key]}" for key in keys)
+             + f". {executors['rounds']} rounds, the executors in an order rotated each round, "
+             f"{executors['round_trips']} round trips per run after 200 warm-up ones; round trip = wall time / "
+             "round trips (mean) and the p50 of single trips.", "",
+             "| round | " + " | ".join(f"{key}: mean / p50" for key in keys) + " |", "|---|" + "---|" * len(keys)]
+    for index in range(executors["rounds"]):
+        lines.append(f"| {index + 1} | " + " | ".join(
+            f"{_f(means[key][index], '.0f')} / {_f(p50s[key][index], '.0f')} us" for key in keys) + " |")
+    lines.append("| median | " + " | ".join(f"{_f(median(means[key]), '.0f')} / {_f(median(p50s[key]), '.0f')} us"
+                                           for key in keys) + " |")
+    lines.append("")
+    compared = ", ".join(f"{key} {_f(ratio, '.2f')}x" for key, ratio in ratios.items())
+    lines += ["Against the lean loop: " + "; ".join(
+        f"{key}: median round trip {_f(ratios[key], '.2f')}x, median of the rounds' own ratios "
+        f"{_f(round_ratios[key], '.2f')}x, p50 of single trips {_f(p50_ratios[key], '.2f')}x" for key in ratios)
+        + ". The verdict uses the weaker of the first two (the round trip is the like-for-like figure of the "
+        f"graph's sample period, as row {number}); the p50 shows the typical trip without the stalls.", ""]
+    if not all(state["ok"] for state in states):
+        sentence = ("Verdict: not decided, some ring runs did not finish cleanly (the summary row names them); "
+                    f"median round trip against the lean loop: {compared}.")
+    elif stays:
+        sentence = (f"Verdict: the private wait set stays. The fastest public executor ({fastest}) takes "
+                    f"{_f(slower[fastest], '.2f')}x the lean loop's round trip (the weaker ratio; medians "
+                    f"{_f(median(means[fastest]), '.0f')} us against {_f(lean, '.0f')} us; all: {compared}), "
+                    f"above the {margin:g}x that makes it measurably faster on this noisy machine.")
+    else:
+        sentence = (f"Verdict: the private wait set is not justified by this run. The fastest public executor "
+                    f"({fastest}) takes {_f(slower[fastest], '.2f')}x the lean loop's round trip (the weaker ratio; "
+                    f"medians {_f(median(means[fastest]), '.0f')} us against {_f(lean, '.0f')} us; all: {compared}), "
+                    f"below the {margin:g}x that would make the private path measurably faster: the lean loop "
+                    f"could wait with {fastest} instead (a change in ros2_ws/src, not made by this benchmark).")
+    lines += [sentence, ""]
+    measured = (f"lean {_f(lean, '.0f')} us; " + "; ".join(
+        f"{key} {_f(median(means[key]), '.0f')} us ({_f(ratio, '.2f')}x; rounds' own {_f(round_ratios[key], '.2f')}x)"
+        for key, ratio in ratios.items()))
+    rows = [(number + "p", "bare ring at d = 1, round trip: rclpy's public executors (raw subscriptions) against the "
+             "lean loop's private wait set (medians; the private path stays only if measurably faster)",
+             verdicts.with_reasons(measured, states), f"fastest public >= {margin:g}x lean (both ratios)",
+             verdicts.status(stays, states))]
     return rows, lines
 
 

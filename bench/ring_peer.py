@@ -13,6 +13,11 @@ what is left is the middleware + executor round trip, the floor of the stepped g
 
 ``--codec`` makes every hop decode the message and encode a new one (trajectory_codec), for scale.
 
+``--executor`` picks what waits for the messages: ``lean`` (the default, the loop nodes' ``LeanLoop`` over rclpy's
+private wait-set binding), or one of rclpy's public executors, ``single`` (``SingleThreadedExecutor``) or
+``events`` (``rclpy.experimental.EventsExecutor``), each with the same raw (``raw=True``) subscription and
+callback: the A/B that decides whether the private path is worth keeping (bench_graph.py, part ``executors``).
+
 The origin prints one JSON line: ``round_trips``, ``elapsed_s``, ``mean_round_trip_us`` (elapsed / round
 trips: the like-for-like figure of the graph's samples/s), ``rtt_us.{p50, p99, max}`` of the single round
 trips, and ``round_trips_per_s``. Every peer waits for its endpoints to match (``--min-subscribers`` on its
@@ -26,8 +31,54 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+
+#: the --executor choices: the lean loop, and rclpy's public executors
+EXECUTORS = ("lean", "single", "events")
+
+
+class PublicLoop:
+    """The LeanLoop calls the ring uses (subscribe_raw, spin_once, spin_until, close) on one of rclpy's public
+    executors, with a raw subscription whose callback gets the CDR bytes: the same messages, taken the public
+    way."""
+
+    def __init__(self, node: Any, kind: str) -> None:
+        import rclpy.executors
+
+        self._node = node
+        if kind == "events":
+            from rclpy.experimental import EventsExecutor
+
+            self._executor: Any = EventsExecutor(context=node.context)
+        else:
+            self._executor = rclpy.executors.SingleThreadedExecutor(context=node.context)
+        self._executor.add_node(node)
+
+    def subscribe_raw(self, msg_type: Any, topic: str, handler: Callable[[bytes], None]) -> None:
+        from rtds_common.qos import LOOP_QOS
+
+        self._node.create_subscription(msg_type, topic, handler, LOOP_QOS, raw=True)
+
+    def spin_once(self, timeout_s: float) -> bool:
+        if not self._node.context.ok():
+            return False
+        self._executor.spin_once(timeout_sec=timeout_s)
+        return bool(self._node.context.ok())
+
+    def spin_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0 or not self.spin_once(min(0.05, remaining)):
+                return done()
+        return True
+
+    def close(self) -> None:
+        self._executor.remove_node(self._node)
+        self._executor.shutdown()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--codec", action="store_true", help="decode + re-encode at every hop")
     parser.add_argument("--work-us", type=float, default=0.0,
                         help="experiment: busy-wait this long at every hop (how per-hop CPU work shows in the RTT)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="lean",
+                        help="lean: rtds_common.runtime.LeanLoop (private wait set); single / events: rclpy's "
+                             "SingleThreadedExecutor / experimental EventsExecutor on a raw subscription")
     parser.add_argument("--timeout", type=float, default=120.0, help="give up after this many seconds")
     args = parser.parse_args(argv)
 
@@ -55,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     deadline = time.monotonic() + args.timeout
     rclpy.init(args=[])
     node = rclpy.create_node(f"ring_{args.role}_{args.output}")
-    loop = LeanLoop(node)
+    loop: Any = LeanLoop(node) if args.executor == "lean" else PublicLoop(node, args.executor)
     publisher = node.create_publisher(JointTrajectory, args.output, LOOP_QOS)
     end_marker = encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME)
     state = {"received": 0, "end": False}
@@ -134,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             "mean_round_trip_us": elapsed / args.count * 1e6, "round_trips_per_s": args.count / elapsed,
             "rtt_us": {"p50": float(np.percentile(rtts, 50) * 1e6), "p99": float(np.percentile(rtts, 99) * 1e6),
                        "max": float(rtts.max() * 1e6)},
-            "codec": args.codec, "min_subscribers": args.min_subscribers,
+            "codec": args.codec, "min_subscribers": args.min_subscribers, "executor": args.executor,
         }), flush=True)
         status = 0
         return status
