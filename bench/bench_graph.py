@@ -726,22 +726,73 @@ REALTIME_KEYS = {
 }
 
 
+def default_watchdog_s(preset: str) -> float | None:
+    """The nodes' own real-time watchdog for ``preset`` (``watchdog_timeout_s`` 0: ``WATCHDOG_SAMPLES`` sample
+    periods, rtds_common.loop_node), None when the installed tree does not say."""
+    try:
+        import yaml
+
+        from rtds_common.loop_node import WATCHDOG_SAMPLES
+
+        data = yaml.safe_load(preset_path(preset).read_text())
+        return float(WATCHDOG_SAMPLES) * float(next(iter(data.values()))["ros__parameters"]["sample_period_s"])
+    except (ImportError, OSError, KeyError, StopIteration, TypeError, ValueError, AttributeError):
+        return None
+
+
+#: real-time runs per set-up at the nodes' default watchdog before one at the long one (Settings.observer_watchdog_s)
+REALTIME_DEFAULT_ATTEMPTS = 2
+
+
+def _realtime_runs(start: Any, long_watchdog_s: float, default_s: float | None) -> tuple[dict[str, Any],
+                                                                                          list[dict[str, Any]]]:
+    """Run ``start(watchdog_s or None)`` at the nodes' default watchdog up to REALTIME_DEFAULT_ATTEMPTS times (the
+    next domain each time), then, if none finished cleanly, once at ``long_watchdog_s``; (the last run's figures,
+    every run's outcome: ok, why not, watchdog, on time) so the row can say how many finished at each setting."""
+    outcomes: list[dict[str, Any]] = []
+    figures: dict[str, Any] = {}
+    for watchdog in [None] * REALTIME_DEFAULT_ATTEMPTS + [long_watchdog_s]:
+        figures = _realtime_figures(start(watchdog))
+        figures["watchdog_s"] = watchdog if watchdog is not None else default_s
+        outcomes.append({"ok": figures["ok"], "error": figures.get("error"), "watchdog_s": figures["watchdog_s"],
+                         "on_time_fraction": _on_time(figures)})
+        if figures["ok"]:
+            break
+    return figures, outcomes
+
+
 def part_realtime(settings: Settings, work: Path) -> dict[str, Any]:
+    """Real-time runs (paper_experiment, 17 ms, 1 kHz): the runner at SCHED_FIFO 20 and at normal scheduling, the
+    nodes alone, each through ``_realtime_runs`` (every run's outcome kept: the MISS rule, bench/verdicts.py), then
+    the machine's own floor."""
     duration = settings.realtime_s
-    results: dict[str, Any] = {"duration_s": duration}
+    default_s = default_watchdog_s("paper_experiment")
+    results: dict[str, Any] = {"duration_s": duration, "default_watchdog_s": default_s,
+                               "long_watchdog_s": settings.observer_watchdog_s}
+    counter = {"n": 0}
     # rtds_experiment's default (SCHED_FIFO 20), then the same with normal scheduling, one after the other
     for setup, extra in (("runner", ()), ("runner_normal", ("--rt-priority", "0"))):
-        for attempt in range(2):  # once more on the next domain if it did not finish cleanly
-            runner = run_runner("paper_experiment", 0.017, "realtime", duration, work / f"realtime_{setup}{attempt}",
-                                timeout_s=90.0 + 2.0 * duration, extra=extra)
-            if runner.get("ok"):
-                break
-        results[setup] = _realtime_figures(runner)
-        results[setup]["attempts"] = attempt + 1
+
+        def start_runner(watchdog: float | None, setup: str = setup, extra: Sequence[str] = extra) -> dict[str, Any]:
+            counter["n"] += 1
+            more = ["--ros-param", f"watchdog_timeout_s:={watchdog!r}"] if watchdog is not None else []
+            return run_runner("paper_experiment", 0.017, "realtime", duration,
+                              work / f"realtime_{setup}{counter['n']}", timeout_s=90.0 + 2.0 * duration,
+                              extra=[*extra, *more])
+
+        figures, outcomes = _realtime_runs(start_runner, settings.observer_watchdog_s, default_s)
+        results[setup] = {**figures, "attempts": len(outcomes), "runs": outcomes}
     overrides = ["-p", "mode:=realtime", "-p", f"duration_s:={duration!r}", "-p", "min_subscribers:=1",
                  "-p", "transfer.delay_s:=0.017", "-p", "realtime.sched_priority:=20"]
-    alone = run_nodes("paper_experiment", overrides, timeout_s=60.0 + 2.0 * duration, logdir=work / "realtime_nodes")
-    results["nodes"] = _realtime_figures(alone)
+
+    def start_nodes(watchdog: float | None) -> dict[str, Any]:
+        counter["n"] += 1
+        more = ["-p", f"watchdog_timeout_s:={watchdog!r}"] if watchdog is not None else []
+        return run_nodes("paper_experiment", overrides + more, timeout_s=60.0 + 2.0 * duration,
+                         logdir=work / f"realtime_nodes{counter['n']}")
+
+    figures, outcomes = _realtime_runs(start_nodes, settings.observer_watchdog_s, default_s)
+    results["nodes"] = {**figures, "attempts": len(outcomes), "runs": outcomes}
     results["floor"] = machine_floor(duration, work)
     return results
 
@@ -813,8 +864,11 @@ def machine_floor(duration_s: float, work: Path, priority: int = 20) -> dict[str
 
 def _realtime_figures(result: dict[str, Any]) -> dict[str, Any]:
     figures: dict[str, Any] = {"ok": bool(result.get("ok")), "load": result.get("load", {})}
-    if not figures["ok"]:
-        figures["error"] = _failure(result)
+    if not figures["ok"]:  # the runner's own one-line reason first (a watchdog, the safety monitor), else ours
+        figures["error"] = str(result.get("stop_reason") or _failure(result))
+        for key in ("exit_codes", "recording", "missing_statuses"):  # what the MISS rule also names
+            if result.get(key):
+                figures[key] = result[key]
     nodes = result.get("nodes", {}) or {}
     for node, keys in REALTIME_KEYS.items():
         values = nodes.get(node, {})
@@ -957,8 +1011,15 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         ring_p50 = median(ratio["ring_rtt_p50_us"])
         keys = [k for k in RATIO_VARIANTS if f"graph_{k}_period_us" in ratio]
         labels = {k: RATIO_VARIANTS[k][0] for k in keys}
-        periods = {k: ratio[f"graph_{k}_period_us"] for k in keys}
-        off, r_off = median(periods["sensors_off"]), ratio["ratio_sensors_off"]
+        # the MISS rule: a graph run that did not finish cleanly is not counted (n/a), and the row is no PASS
+        oks = {k: ratio.get(f"graph_{k}_ok", [True] * len(ratio[f"graph_{k}_period_us"])) for k in keys}
+        periods = {k: [p if ok else math.nan for p, ok in zip(ratio[f"graph_{k}_period_us"], oks[k], strict=True)]
+                   for k in keys}
+        ratios = {k: median(periods[k]) / ring for k in keys}
+        off, r_off = median(periods["sensors_off"]), ratios["sensors_off"]
+        states = [_ring_run_state(r) for r in ratio.get("ring_runs", [])] + [
+            {"ok": bool(r.get("ok")), "error": None if r.get("ok") else f"graph: {_failure(r)}"}
+            for r in ratio.get("graph_runs", {}).get("sensors_off", [])]
         lines += [
             "**One-sample delay against a bare ring** (`equation.delay = 0.001`, d = 1: every sample is one full "
             "round trip msd -> transfer -> beam -> msd). The ring (`bench/ring_peer.py`) is three processes with "
@@ -971,7 +1032,9 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
             "force each MSD command carries) with sensor topics off and on; with "
             "`safety.independent_force_check:=true` (the transfer node also reads interface_force itself: a second "
             "reader of the beam's force and a second take per sample); and, for scale, with "
-            "`stepped.compiled_hop:=false` (every message through the nodes' Python path).",
+            "`stepped.compiled_hop:=false` (every message through the nodes' Python path). A graph run that did "
+            "not finish cleanly is not counted (n/a), and makes the summary row a MISS when it is a ring run or one "
+            "of the sensors-off graph runs.",
             "",
             "| round | ring round trip (mean) | ring round trip (p50 of single trips) | "
             + " | ".join(f"graph period, {labels[k]} | ratio" for k in keys) + " |",
@@ -982,7 +1045,7 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                          + " | ".join(f"{_f(periods[k][i], '.0f')} us | {_f(periods[k][i] / mean, '.2f')}"
                                       for k in keys) + " |")
         lines += [f"| median | {_f(ring, '.0f')} us | {_f(ring_p50, '.0f')} us | "
-                  + " | ".join(f"{_f(median(periods[k]), '.0f')} us | {_f(ratio[f'ratio_{k}'], '.2f')}" for k in keys)
+                  + " | ".join(f"{_f(median(periods[k]), '.0f')} us | {_f(ratios[k], '.2f')}" for k in keys)
                   + " |", ""]
         if ratio.get("ring_with_work_mean_round_trip_us"):
             worked = median(ratio["ring_with_work_mean_round_trip_us"])
@@ -998,9 +1061,10 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                 "compiled: bench/hop_timing.py) is what the Python-hops column shows.", ""]
         rows.append((number, "stepped graph, d = 1 sample: sample period / bare-ring round trip (nodes alone, "
                      "sensor topics off; the other variants)",
-                     f"{off:.0f} us / {ring:.0f} us = {r_off:.2f}; "
-                     + "; ".join(f"{labels[k]} {ratio[f'ratio_{k}']:.2f}" for k in keys if k != "sensors_off"),
-                     f"<= {RATIO_GOAL}", _status(r_off <= RATIO_GOAL)))
+                     verdicts.with_reasons(f"{_f(off, '.0f')} us / {_f(ring, '.0f')} us = {_f(r_off, '.2f')}; "
+                                           + "; ".join(f"{labels[k]} {_f(ratios[k], '.2f')}" for k in keys
+                                                       if k != "sensors_off"), states),
+                     f"<= {RATIO_GOAL}", verdicts.status(r_off <= RATIO_GOAL, states)))
     executors = result.get("executors")
     if executors:
         rows_p, lines_p = _render_executors(executors, number)
@@ -1038,10 +1102,16 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         if throughput.get("failures"):
             lines += ["Runs that did not finish cleanly: " + "; ".join(throughput["failures"]) + ".", ""]
         w = worst.get("nodes_sensors_off", math.nan)
+        # the MISS rule: every run behind the goal's figure (nodes alone, sensors off, d >= 100) must be complete
+        failures = throughput.get("failures", [])
+        states = [{"ok": math.isfinite(value), "error": None if math.isfinite(value) else next(
+                   (f for f in failures if f.startswith(f"nodes_sensors_off d={d} repeat {repeat}:")), "no figure")}
+                  for d in DELAYS if d >= 100
+                  for repeat, value in enumerate(table["nodes_sensors_off"].get(str(d), []))]
         rows.append((number + "b", "stepped graph samples/s, d >= 100 (worst of d = 100, 200, 1000; nodes alone, "
                      "sensors off | sensors on | runner)",
-                     " / ".join(_f(worst.get(k), '.0f') for k in labels) + " samples/s",
-                     ">= 20000 samples/s", _status(w >= THROUGHPUT_GOAL)))
+                     verdicts.with_reasons(" / ".join(_f(worst.get(k), '.0f') for k in labels) + " samples/s", states),
+                     ">= 20000 samples/s", verdicts.status(w >= THROUGHPUT_GOAL, states)))
     reference = result.get("reference")
     if reference:
         if "error" in reference:
@@ -1086,7 +1156,11 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
             "nominal time stamp + time_from_start, i.e. over the injected delay); information age = MSD compute time "
             "minus the source time of the force it used (includes the 17 ms). Machine load: 1-min load average at "
             "start/end, busy fraction of all CPUs (/proc/stat) during the run, and the share of it used by the "
-            "processes of the run.",
+            "processes of the run. Each set-up runs at the nodes' default watchdog "
+            f"({verdicts.watchdog_label(realtime.get('default_watchdog_s'))}) up to {REALTIME_DEFAULT_ATTEMPTS} times, "
+            f"then once at {verdicts.watchdog_label(realtime.get('long_watchdog_s'))} if none finished cleanly; its "
+            "figures are its last run's, and every run it tried is listed under them. The summary row is a PASS only "
+            "if every run finished cleanly (bench/verdicts.py).",
             "",
             "| set-up | node | on time | overruns | jitter p50 / p99 | lateness p50 / p99 | other |",
             "|---|---|---|---|---|---|---|",
@@ -1121,8 +1195,13 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
                     f"{_f(load.get('cpu_busy_fraction', math.nan) * 100, '.0f')} %, of which this run "
                     f"{_f(load.get('our_cpu_fraction', math.nan) * 100, '.0f')} % "
                     f"(of {_f(load.get('cpus'), '.0f')} CPUs) |")
-            if not fig.get("ok"):
-                lines.append(f"| {label} | (run) | | | | | did not finish cleanly: {fig.get('error', 'see logs')} |")
+            runs = _setup_runs(fig)
+            for index, run in enumerate(runs):
+                reason = verdicts.incomplete_reason(run)
+                state = "complete" if reason is None else f"did not finish cleanly: {reason}"
+                if reason is not None or len(runs) > 1:
+                    lines.append(f"| {label} | (run {index + 1} of {len(runs)}, watchdog "
+                                 f"{verdicts.watchdog_label(run.get('watchdog_s'))}) | | | | | {state} |")
         floor = realtime.get("floor", {})
         if "on_time_fraction" in floor:
             load = floor.get("load", {})
@@ -1158,17 +1237,26 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         normal = realtime.get("runner_normal", {})
         normal_on_time = min(normal.get("msd_node", {}).get("on_time_fraction", math.nan),
                              normal.get("transfer_node", {}).get("on_time_fraction", math.nan))
+        # the MISS rule (bench/verdicts.py): every run of every set-up the row describes must have finished cleanly
+        setup_runs = {setup: _setup_runs(realtime.get(setup, {})) for setup in ("runner", "runner_normal", "nodes")}
+        every_run = [run for runs in setup_runs.values() for run in runs]
+        completion = "; ".join(f"{name} {verdicts.completion_by_watchdog(setup_runs[setup])}"
+                               for setup, name in (("runner", "runner"), ("runner_normal", "normal"),
+                                                   ("nodes", "nodes alone")) if setup_runs[setup])
+        measured = (f"{_f(on_time * 100, '.3f')} %; normal {_f(normal_on_time * 100, '.3f')} %; nodes alone "
+                    f"{_f(alone_on_time * 100, '.3f')} %; machine floor (C loop, no ROS) "
+                    f"{_f(realtime.get('floor', {}).get('on_time_fraction', math.nan) * 100, '.3f')} %; runs: "
+                    f"{completion}")
         rows.append((number + "d", f"real time 1 kHz, {realtime['duration_s']:g} s (runner, SCHED_FIFO 20): samples "
-                     "on time (worst of msd, transfer); normal scheduling; nodes alone; the machine's own floor",
-                     f"{_f(on_time * 100, '.3f')} %; normal {_f(normal_on_time * 100, '.3f')} %; nodes alone "
-                     f"{_f(alone_on_time * 100, '.3f')} %; machine floor (C loop, no ROS) "
-                     f"{_f(realtime.get('floor', {}).get('on_time_fraction', math.nan) * 100, '.3f')} %",
-                     ">= 99.9 %", _status(on_time >= ON_TIME_GOAL)))
+                     "on time (worst of msd, transfer); normal scheduling; nodes alone; the machine's own floor "
+                     "(a PASS needs every run complete)", verdicts.with_reasons(measured, every_run),
+                     ">= 99.9 %, every run complete", verdicts.status(on_time >= ON_TIME_GOAL, every_run)))
+        runner_runs = setup_runs["runner"]
         rows.append((number + "e", "real time: period jitter p50 / p99 (worst node, runner)",
-                     f"{_f(jit50)} / {_f(jit99)} ms", "(reported)", "-"))
+                     verdicts.with_reasons(f"{_f(jit50)} / {_f(jit99)} ms", runner_runs), "(reported)", "-"))
         rows.append((number + "f", "real time: added loop delay over the injected 17 ms (beam execution lag) "
-                     "p50 / p99 (runner)", f"{_ms(lag50)} / {_ms(lag99)}", "p50 <= 1 ms",
-                     _status(lag50 <= ADDED_DELAY_GOAL_S)))
+                     "p50 / p99 (runner)", verdicts.with_reasons(f"{_ms(lag50)} / {_ms(lag99)}", runner_runs),
+                     "p50 <= 1 ms, every run complete", verdicts.status(lag50 <= ADDED_DELAY_GOAL_S, runner_runs)))
     observers = result.get("observers")
     if observers:
         rows_o, lines_o = _render_observers(observers, number)
@@ -1186,6 +1274,14 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
     return rows, "\n".join(lines)
 
 
+def _setup_runs(figures: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every run a real-time set-up tried (its ``runs``: ok, error, watchdog_s); a result from before they were
+    kept: its last run alone, watchdog unknown."""
+    if "runs" in figures:
+        return list(figures["runs"])
+    return [{"ok": figures.get("ok"), "error": figures.get("error")}] if figures else []
+
+
 #: on-time fraction a harmless observer may cost against the runs without one (medians; the machine is noisy)
 OBSERVER_ON_TIME_MARGIN = 0.001
 
@@ -1193,6 +1289,10 @@ OBSERVER_ON_TIME_MARGIN = 0.001
 def _on_time(figures: dict[str, Any]) -> float:
     return min(figures.get("msd_node", {}).get("on_time_fraction", math.nan),
                figures.get("transfer_node", {}).get("on_time_fraction", math.nan))
+
+
+#: the observer set-ups of row 6o's goal: the baseline and the two ways of watching that observing.md recommends
+OBSERVER_GOAL_SETUPS = ("none", "monitor", "parameters")
 
 
 def _render_observers(observers: dict[str, Any], number: str) -> tuple[list[tuple[str, str, str, str, str]], list[str]]:
@@ -1204,15 +1304,18 @@ def _render_observers(observers: dict[str, Any], number: str) -> tuple[list[tupl
              "`bench/observer_peer.py`, started on the run's domain before it and stopped after it). A run "
              "counts as complete when it finished cleanly; lost samples are the commands, actuator commands and "
              "forces missing from the recording; on time is the worst of msd_node and transfer_node (median "
-             "over the runs).", "",
+             "over the runs that finished cleanly: a stopped run's figure is of part of a run). The summary's goal "
+             "row covers no observer, monitor/<topic> and get_parameters (a PASS needs every one of their runs "
+             "complete); the other set-ups are a second row, for scale.", "",
              "| set-up | runs complete | samples lost | on time (median) | observer: messages/s | observer CPU "
              "(% of one core) | undeclared readers named | failures |", "|---|---|---|---|---|---|---|---|"]
     summary: dict[str, tuple[int, int, int, float]] = {}
+    stops: dict[str, str] = {}  # set-up -> why its incomplete runs stopped
     for key, runs in observers["setups"].items():
         label = OBSERVER_SETUPS[key][0]
         complete = sum(1 for run in runs if run.get("ok"))
         lost = sum(int(run.get("lost", 0)) for run in runs)
-        on_time = median([_on_time(run) for run in runs])
+        on_time = median([_on_time(run) for run in runs if run.get("ok")])
         summary[key] = (complete, len(runs), lost, on_time)
         observed = [run.get("observer", {}) for run in runs if run.get("observer")]
         rates = [(sum(o.get("counts", {}).values()) + o.get("answers", 0)) / o["wall_s"]
@@ -1222,20 +1325,38 @@ def _render_observers(observers: dict[str, Any], number: str) -> tuple[list[tupl
         # the reason up to the observers it quotes (the next column counts those)
         failures = "; ".join(sorted({str(run.get("stop_reason")).split(" (observers beyond")[0]
                                      for run in runs if not run.get("ok")})) or "-"
+        if failures != "-":
+            stops[key] = failures
         rate, share = (_f(median(rates), ".0f"), _f(median(cpu), ".0f")) if observed else ("-", "-")
         lines.append(f"| {label} | {complete} of {len(runs)} | {lost} | {_f(on_time * 100, '.3f')} % | {rate} | "
                      f"{share} | {named} of {len(runs)} | {failures} |")
     lines.append("")
     baseline = summary["none"][3]
-    harmless = all(summary[key][0] == summary[key][1] and summary[key][2] == 0
-                   and summary[key][3] >= baseline - OBSERVER_ON_TIME_MARGIN for key in ("monitor", "parameters"))
-    measured = "; ".join(f"{key} {c}/{n}, {lost} lost, {_f(on_time * 100, '.2f')} %"
-                         for key, (c, n, lost, on_time) in summary.items())
-    rows = [(number + "o", f"real time with an observer beside the run ({duration:g} s, runner, watchdog "
-             f"{observers.get('watchdog_s', math.nan) * 1e3:g} ms): runs complete, "
-             "samples lost, on time, per observer set-up (the details table)", measured,
-             "monitor and get_parameters: every run complete, 0 lost, on time within "
-             f"{OBSERVER_ON_TIME_MARGIN * 100:g} % of none", _status(harmless))]
+    harmless = all(summary[key][2] == 0 and summary[key][3] >= baseline - OBSERVER_ON_TIME_MARGIN
+                   for key in ("monitor", "parameters"))
+
+    def measured(keys: Sequence[str]) -> str:
+        return "; ".join(f"{key} {c}/{n}, {lost} lost, {_f(on_time * 100, '.2f')} %"
+                         for key, (c, n, lost, on_time) in summary.items() if key in keys)
+
+    def states(keys: Sequence[str]) -> list[dict[str, Any]]:  # the runs as the MISS rule reads them, reasons short
+        runs = [(key, run, verdicts.incomplete_reason(run)) for key in keys for run in observers["setups"].get(key, [])]
+        return [{"ok": reason is None, "error": None if reason is None else
+                 f"{key}: " + reason.split(" (observers beyond")[0]} for key, run, reason in runs]
+
+    goal_keys = [key for key in OBSERVER_GOAL_SETUPS if key in summary]
+    other_keys = [key for key in summary if key not in OBSERVER_GOAL_SETUPS]
+    watchdog = f"watchdog {observers.get('watchdog_s', math.nan) * 1e3:g} ms"
+    rows = [(number + "o", f"real time with an observer beside the run ({duration:g} s, runner, {watchdog}): runs "
+             "complete, samples lost, on time; none / monitor/<topic> / get_parameters at 10 Hz",
+             verdicts.with_reasons(measured(goal_keys), states(goal_keys)),
+             "monitor and get_parameters: every run (and none's) complete, 0 lost, on time within "
+             f"{OBSERVER_ON_TIME_MARGIN * 100:g} % of none", verdicts.status(harmless, states(goal_keys)))]
+    if other_keys:
+        rows.append((number + "q", f"the same with the other observers ({duration:g} s, runner, {watchdog}): full-rate "
+                     "typed (reliable, best effort, UDP), never read, CPU only", measured(other_keys)
+                     + "".join(f"; {key} stopped: {failures}" for key, failures in stops.items() if key in other_keys),
+                     "(for scale)", "-"))
     return rows, lines
 
 
