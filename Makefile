@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 OUT ?= out/demo
 
-.PHONY: setup demo test test-unit lint bench clean
+.PHONY: setup demo test test-unit lint bench bench-before-after clean
 
 setup:
 	bash scripts/setup.sh
@@ -25,6 +25,11 @@ lint: setup
 bench:
 	bash scripts/setup.sh --bench
 	$(PY) bench/run_benchmarks.py --write BENCHMARKS.md
+
+# before / after columns against an earlier revision, from one run (bench/before_after.py; <= 25 min)
+REV ?= HEAD~1
+bench-before-after: setup
+	$(PY) bench/before_after.py --before $(REV)
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log out

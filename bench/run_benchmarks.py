@@ -856,6 +856,16 @@ def render(report: Report, settings: Settings, facts: list[tuple[str, str]], ela
     return "\n".join(parts).rstrip() + "\n"
 
 
+def before_after_section(path: Path) -> str:
+    """The "Before / after" section of an existing BENCHMARKS.md (bench/before_after.py's), "" if none."""
+    text = path.read_text() if path.exists() else ""
+    start = text.find("## Before / after\n")
+    if start < 0:
+        return ""
+    end = text.find("\n## ", start + 1)
+    return (text[start:end] if end >= 0 else text[start:]).rstrip("\n") + "\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0] if __doc__ else None)
     parser.add_argument("--write", type=Path, metavar="FILE", help="regenerate this markdown file (BENCHMARKS.md)")
@@ -891,7 +901,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"[bench] {line}", file=sys.stderr)
     if args.write is not None:
         path = args.write if args.write.is_absolute() else Path.cwd() / args.write
+        kept = before_after_section(path)
         path.write_text(text)
+        if kept:  # bench/before_after.py's section names its own revisions and date: it stays until rewritten
+            from before_after import write_section
+            write_section(path, kept)
         print(f"[bench] wrote {path}", file=sys.stderr)
     return 0
 
