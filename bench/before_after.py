@@ -144,8 +144,9 @@ def git(*args: str, cwd: Path = REPO) -> str:
 
 
 def describe(rev: str) -> str:
-    """``<short sha> (<subject>)`` of a revision."""
-    return git("log", "-1", "--format=%h (%s)", rev)
+    """``<short sha> (<commit date>: <subject, cut at 60 characters>)`` of a revision."""
+    sha, date, subject = git("log", "-1", "--format=%h%n%cs%n%s", rev).splitlines()
+    return f"{sha} ({date}: {subject if len(subject) <= 60 else subject[:57] + '...'})"
 
 
 @contextlib.contextmanager
@@ -239,7 +240,8 @@ def cell(figure: Figure, measurements: list[dict[str, Any]]) -> tuple[str, float
         reasons = sorted({str(m.get("error")) for m in measurements if m.get("error")})
         return "n/a: " + ("; ".join(reasons) or "not measured"), math.nan
     shown = ", ".join(format(v, figure.digits) if math.isfinite(v) else "n/a" for v in values)
-    return f"{format(med, figure.digits)}{figure.unit} ({shown})", med
+    runs = [run for m in measurements for run in m.get("runs", [])]
+    return verdicts.with_reasons(f"{format(med, figure.digits)}{figure.unit} ({shown})", runs), med
 
 
 def render(results: dict[str, dict[str, list[dict[str, Any]]]], before: str, after: str, rounds_done: int,
