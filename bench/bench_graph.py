@@ -26,7 +26,10 @@ Figures:
   period jitter p50/p99, lateness, the added loop delay over the injected one (beam execution lag, goal
   p50 <= 1 ms) and the MSD's information age, with the machine load during the run; then the machine's own
   floor: ``bench/cyclic_floor.c`` (a cyclictest-like C loop, no ROS, no Python, no work, same SCHED_FIFO 20,
-  memory locked) for as long, on the same definition of on time. What it misses no node can catch.
+  memory locked) for as long, on the same definition of on time. What it misses no node can catch. Each set-up
+  is tried at the nodes' default watchdog up to twice, then once at the long one (``--observer-watchdog``) if
+  neither finished cleanly; every run's outcome is kept, and a row is a PASS only if all finished
+  (bench/verdicts.py).
 * **observers** (paper_experiment, 17 ms, 1 kHz, 10 s, watchdog 0.25 s unless ``--observer-watchdog``): runner
   runs with an observer beside them (``bench/observer_peer.py``: a full-rate typed subscriber on the six recorded
   topics, reliable, best effort, without shared memory, subscribed but never read, a busy loop with no ROS, the
@@ -1243,8 +1246,11 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         completion = "; ".join(f"{name} {verdicts.completion_by_watchdog(setup_runs[setup])}"
                                for setup, name in (("runner", "runner"), ("runner_normal", "normal"),
                                                    ("nodes", "nodes alone")) if setup_runs[setup])
-        measured = (f"{_f(on_time * 100, '.3f')} %; normal {_f(normal_on_time * 100, '.3f')} %; nodes alone "
-                    f"{_f(alone_on_time * 100, '.3f')} %; machine floor (C loop, no ROS) "
+        def shown(value: float, figures: dict[str, Any]) -> str:  # a stopped run's on time is of part of a run
+            return f"{_f(value * 100, '.3f')} %" if figures.get("ok") else "n/a (stopped)"
+
+        measured = (f"{shown(on_time, fig)}; normal {shown(normal_on_time, normal)}; nodes alone "
+                    f"{shown(alone_on_time, alone)}; machine floor (C loop, no ROS) "
                     f"{_f(realtime.get('floor', {}).get('on_time_fraction', math.nan) * 100, '.3f')} %; runs: "
                     f"{completion}")
         rows.append((number + "d", f"real time 1 kHz, {realtime['duration_s']:g} s (runner, SCHED_FIFO 20): samples "
@@ -1438,7 +1444,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--work", type=Path, help="folder for logs and recordings (default: a temporary one)")
     parser.add_argument("--observer-watchdog", type=float, metavar="S",
                         help="observers part: the nodes' watchdog_timeout_s (default 0.25; the nodes' own default "
-                             "is 0.01)")
+                             "is 10 sample periods); realtime part: the one retried at when no run at the nodes' "
+                             "default finished")
     parser.add_argument("--baseline", type=Path, help="ratio part: also run the graph with this folder first on "
                         "PYTHONPATH (e.g. a copy of rtds_common with the previous codec), interleaved")
     args = parser.parse_args(argv)
