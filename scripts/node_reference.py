@@ -21,7 +21,8 @@ sys.path[:0] = [str(REPO / "ros2_ws" / "src" / name) for name in SOURCES]
 from rtds_analysis import analysis_node, recorder_node  # noqa: E402
 from rtds_beam_emulator import beam_node  # noqa: E402
 from rtds_common.experiment_parameters import EXPERIMENT_SPECS  # noqa: E402
-from rtds_common.loop_node import AUTOSTART_SPEC, COMMON_SPECS  # noqa: E402
+from rtds_common.loop_node import COMMON_SPECS  # noqa: E402
+from rtds_common.run_lifecycle import AUTOSTART_SPEC  # noqa: E402
 from rtds_common.runtime import ParameterSpec  # noqa: E402
 from rtds_msd_model import msd_node  # noqa: E402
 from rtds_transfer import transfer_node  # noqa: E402

@@ -44,9 +44,9 @@ from rclpy.serialization import deserialize_message, serialize_message
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from rtds_common.loop_node import PROBE_FRAME_ID
 from rtds_common.qos import DIAGNOSTICS_QOS, LATCHED_QOS, LOOP_QOS
 from rtds_common.runtime import LeanLoop
+from rtds_common.start_handshake import PROBE_FRAME_ID
 from rtds_common.topics import (
     ACTUATOR_COMMAND,
     DIAGNOSTICS,

@@ -10,7 +10,8 @@ import pytest
 
 from rtds_beam_emulator.driver import EmulatedBeamDriver
 from rtds_common.compiled_hop import Layout, MsdHop, SingleModeBeamHop, TransferHop
-from rtds_common.loop_node import PROBE_FRAME_ID, SAFE_STOP_FRAME_ID
+from rtds_common.loop_node import SAFE_STOP_FRAME_ID
+from rtds_common.start_handshake import PROBE_FRAME_ID
 from rtds_common.topics import JOINT_NAME
 from rtds_common.trajectory_codec import decode_trajectory, encode_one_point, encode_trajectory
 from rtds_core.safety import SafetyLimits, SafetyMonitor

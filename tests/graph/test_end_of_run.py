@@ -25,15 +25,15 @@ from harness import CONFIG, PYTHON, run_isolated
 _ORDER_CODE = """
 import json, sys, time
 import rclpy
-from rtds_common import loop_node
+from rtds_common import tick_timer
 a = json.loads(sys.argv[1])
 events = []
-loop_node.TickTimer.wait = lambda self, k: None  # the deadline loop ends at its first tick
-statistics = loop_node.TickTimer.summary
+tick_timer.TickTimer.wait = lambda self, k: None  # the deadline loop ends at its first tick
+statistics = tick_timer.TickTimer.summary
 def summary(self):
     events.append("statistics")
     return statistics(self)
-loop_node.TickTimer.summary = summary
+tick_timer.TickTimer.summary = summary
 if a["node"] == "transfer_node":
     from rtds_transfer.transfer_node import TransferNode as Node
 else:

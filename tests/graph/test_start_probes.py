@@ -1,4 +1,4 @@
-"""The start handshake's probe forwarding (``LoopNode.on_probe``), on a stand-in for the node.
+"""The start handshake's probe forwarding (``StartHandshake.on_probe``), on a stand-in for the node.
 
 A forwarding node (transfer, beam) must prove its own output before any probe goes on: at its first probe
 it publishes the priming probe (number 0) and waits for every reader to acknowledge it, and forwards only
@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from rtds_common.loop_node import PRIMING_PROBE, LoopNode
+from rtds_common.start_handshake import PRIMING_PROBE, StartHandshake
 
 pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
 
@@ -38,7 +38,7 @@ class StandIn(SimpleNamespace):
 
 
 def probe(node: StandIn, number: int) -> None:
-    LoopNode.on_probe(node, number)  # type: ignore[arg-type]
+    StartHandshake.on_probe(node, number)  # type: ignore[arg-type]
 
 
 def test_a_forwarding_node_primes_and_waits_before_it_forwards_any_probe() -> None:

@@ -24,9 +24,9 @@ from peer_exit import close_peer, report
 from rclpy.serialization import deserialize_message
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_common.loop_node import PROBE_FRAME_ID
 from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
 from rtds_common.runtime import LeanLoop
+from rtds_common.start_handshake import PROBE_FRAME_ID
 from rtds_common.topics import ACTUATOR_COMMAND, DIAGNOSTICS, INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME
 from rtds_common.trajectory_codec import decode_trajectory, encode_trajectory
 

@@ -39,11 +39,12 @@ from trajectory_msgs.msg import JointTrajectory
 from rtds_beam_emulator.driver import BeamDriver, EmulatedBeamDriver, make_plugin_driver, profile_function
 from rtds_common.compiled_hop import SingleModeBeamHop
 from rtds_common.experiment_parameters import BEAM_MODEL_SPECS
-from rtds_common.loop_node import COMPILED_HOP_SPEC, STOP_FRAME_IDS, LoopNode, percentiles
+from rtds_common.loop_node import COMPILED_HOP_SPEC, STOP_FRAME_IDS, LoopNode
 from rtds_common.qos import SENSOR_QOS
 from rtds_common.rclpy_private import parameter_overrides
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.sensor_codec import JointStateArrayEncoder, JointStateEncoder, WrenchStampedEncoder
+from rtds_common.tick_timer import percentiles
 from rtds_common.topics import ACTUATOR_COMMAND, BEAM_PROFILE, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
 from rtds_core.steppers import SingleModeBeamStepper
 from rtds_core.validation import ParameterError

@@ -12,7 +12,7 @@
 * ``enter_fifo_scheduling``: SCHED_FIFO for every thread of the process (the real-time nodes, the recorder).
 * ``run_node``: rclpy init, construction, then either (``autostart``, the default) configure, one run and a clean
   exit (refusal on bad parameters: exit 2), or (managed) the node waits for lifecycle transitions
-  (``LoopNode.serve_managed``).
+  (``rtds_common.run_lifecycle.RunLifecycle.serve_managed``).
 """
 
 from __future__ import annotations

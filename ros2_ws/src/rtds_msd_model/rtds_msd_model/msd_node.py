@@ -27,16 +27,9 @@ import numpy as np
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_common.compiled_hop import MsdHop
-from rtds_common.loop_node import (
-    COMPILED_HOP_SPEC,
-    DISARM_FRAME_ID,
-    NS,
-    SAFE_STOP_FRAME_ID,
-    LoopNode,
-    TickTimer,
-    percentiles,
-)
+from rtds_common.loop_node import COMPILED_HOP_SPEC, DISARM_FRAME_ID, NS, SAFE_STOP_FRAME_ID, LoopNode
 from rtds_common.runtime import ParameterSpec, run_node
+from rtds_common.tick_timer import TickTimer, percentiles
 from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME
 from rtds_core.validation import run_sample_count
 
