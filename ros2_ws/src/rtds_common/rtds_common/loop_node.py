@@ -193,8 +193,8 @@ class LoopNode(RunLifecycle, StartHandshake, PeerMatching):
 
     @staticmethod
     def warm_up(exercise: Callable[[], object] | None = None) -> None:
-        """First-call work before the deadline loop instead of at its first ticks (measured: 5-15 ms late
-        first ticks without it): the codec's layouts and templates for the loop's one-point messages, and
+        """First-call work before the deadline loop instead of at its first ticks (which it would make 5-15 ms
+        late): the codec's layouts and templates for the loop's one-point messages, and
         ``exercise`` (the node's own steppers, run on a copy: numba loads each kernel on its first call).
         Then the objects made so far are frozen out of the collector's reach."""
         if exercise is not None:

@@ -91,7 +91,8 @@ class StartHandshake(LifecycleNode):
         (number 0, which the origin never sent and ignores) and waits until every matched reader has
         acknowledged it, and only then forwards probes. So no probe returns to the origin, and no sample
         is sent, before every reader of every output of the ring has acknowledged; and the wait happens
-        while no sample can queue up behind it (a wait during the run let the input queue overflow)."""
+        while no sample can queue up behind it (a wait once samples flow lets the samples that queue up
+        meanwhile overflow this node's input queue)."""
         if self.probe_forward is not None:
             if not self.output_acknowledged:
                 self.publish_probe(self.probe_forward, PRIMING_PROBE)
