@@ -107,7 +107,7 @@ def side_by_side(pairs: int, samples: int, work: Path) -> dict[str, list[float]]
 
 def cold_and_hot() -> dict[str, tuple[float, float]]:
     from rtds_common import trajectory_codec as codec
-    from rtds_common.loop_node import JOINT_NAME
+    from rtds_common.topics import JOINT_NAME
     from rtds_core.closed_loop import loop_from_equation
     from rtds_core.parameters import EquationParameters
 

@@ -3,7 +3,7 @@
 A forwarding node (transfer, beam) must prove its own output before any probe goes on: at its first probe
 it publishes the priming probe (number 0) and waits for every reader to acknowledge it, and forwards only
 the probes that arrive after that. So no probe returns to the MSD node, and sample 0 is not sent, while a
-node of the ring may still be waiting (a wait during the run overflowed its input queue). The graph tests
+node of the ring may still be waiting (a wait during the run would overflow its input queue). The graph tests
 run the whole handshake over DDS; this checks the order of the steps exactly.
 """
 

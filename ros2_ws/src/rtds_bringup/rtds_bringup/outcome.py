@@ -50,7 +50,7 @@ def _planned(summary: dict[str, Any], nodes: dict[str, dict[str, str]]) -> int |
         return int(planned) if planned is not None else None
 
 
-#: the MSD node's failure (LoopNode.start_handshake) when a forwarding node ended the ring before sample 0, e.g. a
+#: the MSD node's failure (StartHandshake.start_handshake) when a forwarding node ended the ring before sample 0, e.g. a
 #: refused clock offset: a consequence, never the cause
 PEER_ENDED_BEFORE_START = "a peer ended the run before its start"
 CLOCK_STEP = ("synchronise the hosts' clocks (PTP or chrony; chronyc tracking), or raise "

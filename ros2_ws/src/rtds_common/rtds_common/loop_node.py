@@ -47,10 +47,6 @@ from rtds_common.qos import LOOP_QOS
 from rtds_common.run_lifecycle import RunLifecycle
 from rtds_common.runtime import LeanLoop, ParameterSpec, declare_parameters, enter_fifo_scheduling
 from rtds_common.start_handshake import PROBE_FRAME_ID, StartHandshake
-
-# re-exported: the transfer node imports its tick timer and statistics from here
-from rtds_common.tick_timer import TickTimer as TickTimer
-from rtds_common.tick_timer import percentiles as percentiles
 from rtds_common.topics import JOINT_NAME
 from rtds_common.trajectory_codec import (
     FIELDS,

@@ -70,11 +70,10 @@ from rtds_common.loop_node import (
     NS,
     SAFE_STOP_FRAME_ID,
     LoopNode,
-    TickTimer,
-    percentiles,
 )
 from rtds_common.qos import LATCHED_QOS
 from rtds_common.runtime import key_values, run_node
+from rtds_common.tick_timer import TickTimer, percentiles
 from rtds_common.topics import (
     ACTUATOR_COMMAND,
     INTERFACE_COMMAND,
