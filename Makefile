@@ -17,7 +17,7 @@ test: setup
 
 # the unit tier only (no process, namespace or ROS graph: tests/conftest.py), without the lint
 test-unit: setup
-	$(PY) -m pytest tests -m unit -q
+	$(PY) -m pytest tests -m unit -n 2 -q
 
 lint: setup
 	bash scripts/lint.sh
