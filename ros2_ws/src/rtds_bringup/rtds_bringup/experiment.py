@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import math
 import os
@@ -30,6 +31,18 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from rtds_bringup.graph import (
+    ANALYSIS_NODE,
+    FASTDDS_PROFILE_VARIABLE,
+    NODES,
+    UsageError,
+    describe_graph,
+    fastdds_profile,
+    install_root,
+    package_share,
+    parameter_value,
+    resolve_preset,
+)
 from rtds_bringup.node_parameters import running_parameters
 from rtds_bringup.outcome import outcome_line, run_outcome
 from rtds_common.monitor import DEFAULT_MONITOR_RATE_HZ
@@ -44,13 +57,6 @@ from rtds_core.parameters import (
 from rtds_core.validation import run_sample_count
 
 PROGRAM = "rtds_experiment"
-NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
-ANALYSIS_NODE = ("rtds_analysis", "analysis_node")
-PRESETS = ("paper_section5", "paper_experiment")
-#: the loop nodes whose outputs analysis_node reads (msd_node: interface_command; beam_node: interface_force,
-#: load_cell, encoder; not transfer_node's actuator_command). The recorder reads them all.
-ANALYSED_NODES = frozenset({"msd_node", "beam_node"})
-ANALYSIS_NICE = 10  # niceness of analysis_node started by --online-analysis
 END_WAIT_S = 5.0  # after the last final status: wait at most this long for the loop topics' end markers
 FAULT_WAIT_S = 15.0  # after a node died without reporting: how long the others get to stop and exit by themselves
 END_GRACE_S = 0.3  # then record until nothing arrived for this long
@@ -58,49 +64,9 @@ ANALYSIS_READY_TIMEOUT_S = 30.0  # --online-analysis: how long the loop waits fo
 ATTACH_FIND_TIMEOUT_S = 60.0  # --attach: how long to wait for a loop node to appear (unless --timeout)
 
 
-class UsageError(Exception):
-    pass
-
-
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         raise UsageError(message)
-
-
-def install_root() -> Path:
-    """The colcon install folder holding this package (…/install/rtds_bringup/lib/python3.X/site-packages/…)."""
-    env = os.environ.get("RTDS_INSTALL")
-    if env:
-        return Path(env)
-    here = Path(__file__).resolve()
-    for parent in here.parents:
-        if (parent / "rtds_bringup" / "share" / "rtds_bringup").is_dir():
-            return parent
-    raise UsageError("cannot find the colcon install folder (set RTDS_INSTALL)")
-
-
-def executable(root: Path, package: str, name: str) -> Path:
-    path = root / package / "lib" / package / name
-    if not path.exists():
-        raise UsageError(f"{path} not found: build the workspace (scripts/setup.sh)")
-    return path
-
-
-FASTDDS_PROFILE_VARIABLE = "FASTRTPS_DEFAULT_PROFILES_FILE"
-
-
-def fastdds_profile(root: Path) -> Path:
-    """The rtds Fast DDS profile (config/fastdds_profile.xml: a 100 ms reliable heartbeat)."""
-    return root / "rtds_bringup" / "share" / "rtds_bringup" / "config" / "fastdds_profile.xml"
-
-
-def resolve_preset(root: Path, preset: str) -> Path:
-    if preset in PRESETS:
-        return root / "rtds_bringup" / "share" / "rtds_bringup" / "config" / f"{preset}.yaml"
-    path = Path(preset)
-    if not path.is_file():
-        raise UsageError(f"preset {preset!r} is neither {' nor '.join(PRESETS)} nor a file")
-    return path
 
 
 @dataclass
@@ -202,24 +168,6 @@ def _new_bag_path(out: Path) -> Path:
     return path
 
 
-def _parameter_value(value: float | int | bool) -> float | int | bool:
-    return value if isinstance(value, (int, bool)) else float(value)
-
-
-def observer_overrides(name: str, online_analysis: bool, bag: bool) -> list[str]:
-    """The ``observers`` (and beam_node's ``sensor.observers``) overrides of a node started here: this recorder
-    (the sensors only with a bag), plus analysis_node where it reads the node's outputs. The loop starts only once
-    they have matched: an observer matched late misses the first samples (measured without it: analysis_node's
-    first encoder sample was 7787 of a 12 000-sample stepped run). Analysis_node itself gets none."""
-    if name not in {node for _, node in NODES}:
-        return []
-    analysed = int(online_analysis and name in ANALYSED_NODES)
-    overrides = ["-p", f"observers:={1 + analysed}"]
-    if name == "beam_node":
-        overrides += ["-p", f"sensor.observers:={int(bag) + analysed}"]
-    return overrides
-
-
 def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
               domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
               timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
@@ -275,24 +223,13 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     equation_units = isinstance(params, EquationParameters)
     delay_key = "equation.delay" if equation_units else "transfer.delay_s"
     root = install_root()
+    profile = fastdds_profile(package_share(root))
     domain = domain_id if domain_id is not None else random.randint(120, 220)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               OPENBLAS_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-    if fastdds_profile(root).is_file():  # unless the caller chose a profile of their own
-        env.setdefault(FASTDDS_PROFILE_VARIABLE, str(fastdds_profile(root)))
-        os.environ.setdefault(FASTDDS_PROFILE_VARIABLE, str(fastdds_profile(root)))  # this recorder's participant
-    overrides = ["-p", f"mode:={mode}", "-p", f"duration_s:={duration!r}", "-p", f"beam_model:={beam}"]
-    if equation_units:
-        overrides += ["-p", "units:=equation"]
-    if delay is not None:
-        overrides += ["-p", f"{delay_key}:={float(delay)!r}"]
-    if sample_period is not None:
-        overrides += ["-p", f"sample_period_s:={float(sample_period)!r}"]
-    if mode == "realtime" and rt_priority:
-        overrides += ["-p", f"realtime.sched_priority:={int(rt_priority)}"]
-    for key, value in (parameters or {}).items():
-        overrides += ["-p", f"{key}:={_parameter_value(value)!r}"]
-    overrides += extra or []
+    graph = describe_graph(preset, mode, duration, beam, delay=delay, sample_period_s=sample_period,
+                           rt_priority=rt_priority, parameters=parameters, extra=extra or [],
+                           online_analysis=online_analysis, bag=bag, managed=managed, profile=profile)
+    if profile.is_file():  # unless the caller chose a profile of their own
+        os.environ.setdefault(FASTDDS_PROFILE_VARIABLE, str(profile))  # this recorder's participant
     out.mkdir(parents=True, exist_ok=True)
     shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
 
@@ -309,7 +246,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         flat[delay_key] = float(delay)
     if sample_period is not None:
         flat["sample_period_s"] = float(sample_period)
-    flat.update({key: _parameter_value(value) for key, value in (parameters or {}).items()})
+    flat.update({key: parameter_value(value) for key, value in (parameters or {}).items()})
     topics: list[tuple[str, str, int]] = []  # (topic, type, depth) of every bag
 
     def new_run(run_out: Path, index: int) -> _Run:
@@ -420,21 +357,20 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         current[:] = [first_run]
         done.append(first_run)
         # the online analysis first: the loop starts once it is ready (a stepped run can be over within a second)
-        started_nodes = (((ANALYSIS_NODE,) if online_analysis else ()) + NODES) if not attach else ()
-        for package, name in started_nodes:
+        for described in graph if not attach else ():
+            name = described.name
             if name != ANALYSIS_NODE[1] and online_analysis and not analysis_ready:
                 loop.spin_until(lambda: bool(analysis_ready) or processes[ANALYSIS_NODE[1]].poll() is not None,
                                 ANALYSIS_READY_TIMEOUT_S)
             logs[name] = out / f"{name}.log"
-            managed_node = managed and (package, name) != ANALYSIS_NODE
             with logs[name].open("wb") as log:
                 processes[name] = subprocess.Popen(
-                    [str(executable(root, package, name)), "--ros-args", "--params-file", str(preset), *overrides,
-                     *observer_overrides(name, online_analysis, bag),
-                     *(["-p", "autostart:=false"] if managed_node else [])],
-                    env=env, stdout=log, stderr=subprocess.STDOUT,
+                    described.command(root),
+                    env=dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                             **described.environment),
+                    stdout=log, stderr=subprocess.STDOUT,
                     # the online analysis is an observer: it yields the CPU to the loop and the recording
-                    preexec_fn=(lambda: os.nice(ANALYSIS_NICE)) if (package, name) == ANALYSIS_NODE else None)
+                    preexec_fn=functools.partial(os.nice, described.nice) if described.nice else None)
         if mode == "realtime" and rt_priority > 1:
             # the recorder runs just below the loop nodes (after starting them: children inherit the policy),
             # so that nothing else on this host takes the CPU it needs to keep up with the loop topics
@@ -899,7 +835,7 @@ def main(argv: list[str] | None = None) -> int:
         if not (0 <= args.monitor_rate <= 1e6):
             raise UsageError(f"--monitor-rate must be in 0..1e6 Hz, got {args.monitor_rate!r}")
         root = install_root()
-        preset = resolve_preset(root, args.preset)
+        preset = resolve_preset(package_share(root), args.preset)
         sweep = args.sweep_frequency or args.sweep_delay
         if sweep:
             kind = "frequency" if args.sweep_frequency else "delay"

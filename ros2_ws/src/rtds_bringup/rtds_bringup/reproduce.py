@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from rtds_bringup.experiment import install_root, resolve_preset, run_graph
+from rtds_bringup.experiment import run_graph
+from rtds_bringup.graph import install_root, package_share, resolve_preset
 from rtds_core.characteristic import BETA_1_POW4, MultiModeLoop, SingleModeLoop, msd_polynomial
 from rtds_core.parameters import ExperimentParameters, load_parameters
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
@@ -57,7 +58,7 @@ class Reproduction:
         (out / "figures").mkdir(parents=True, exist_ok=True)
 
     def preset(self, name: str) -> Path:
-        return resolve_preset(self.root, name)
+        return resolve_preset(package_share(self.root), name)
 
     def graph(self, key: str, preset: str, delay: float, duration: float, beam: str = "single_mode",
               parameters: dict[str, float] | None = None, figures: bool = True) -> dict[str, Any]:
@@ -250,7 +251,7 @@ def claim_figure3(r: Reproduction) -> None:
 # --- section 6: the rig, M = 5 kg, C = 1 kg/s, K = 3500 N/m, A = 6 N, 2 Hz, steel beam 1 m x 50 x 5 mm ----
 
 def _rig(delay_s: float) -> tuple[ExperimentParameters, SingleModeLoop, float]:
-    params = load_parameters(resolve_preset(install_root(), "paper_experiment"))
+    params = load_parameters(resolve_preset(package_share(install_root()), "paper_experiment"))
     assert isinstance(params, ExperimentParameters)
     params = dataclasses.replace(params, delay_s=delay_s)
     equation = params.to_equation()
