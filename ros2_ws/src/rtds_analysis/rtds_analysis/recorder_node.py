@@ -3,6 +3,7 @@
     ros2 run rtds_analysis recorder_node --ros-args -p bag_path:=run1 \
         -p topics:="['interface_command', 'actuator_command', 'interface_force', 'load_cell', 'encoder']"
 
+* The recording itself is rtds_analysis.recorder.Recorder, the one rtds_experiment uses too.
 * Raw subscriptions (``raw=True``): the bytes received are written as they are, no decode/encode (only
   the bytes a Fast CDR publisher sends after a JointTrajectory's or JointState's last field are dropped, so
   that rosbags reads them: rtds_analysis.bag); the message type of each topic is taken from the graph
@@ -20,7 +21,6 @@
 
 from __future__ import annotations
 
-import importlib
 import sys
 import time
 from typing import Any
@@ -29,9 +29,9 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from rtds_analysis.bag import STORAGES, BagError, BagWriter, reliable_keep_last_qos
-from rtds_common.loop_node import ABORT_MARKER, END_MARKER
-from rtds_common.monitor import DEFAULT_MONITOR_RATE_HZ, MonitorRelay
+from rtds_analysis.bag import STORAGES, BagError, BagWriter
+from rtds_analysis.recorder import Recorder
+from rtds_common.monitor import DEFAULT_MONITOR_RATE_HZ
 from rtds_common.qos import LOOP_QOS
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
 from rtds_common.topics import ACTUATOR_COMMAND, ENCODER, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
@@ -76,10 +76,10 @@ class RecorderNode(Node):
         except BagError as error:
             raise ParameterError(f"parameter bag_path: {error}") from None
         self.loop = LeanLoop(self)
-        self.monitor = MonitorRelay(self, float(self.options["monitor_rate_hz"]))
+        self.recorder = Recorder(self, self.loop, float(self.options["monitor_rate_hz"]))
+        self.recorder.begin(self.bag)
         self.diagnostics = DiagnosticsPublisher(self, "recorder_node")
         self.loop_topics = {self.resolve_topic_name(t) for t in LOOP_TOPICS} & set(self.topics)
-        self.ended: set[str] = set()
         self.failure: str | None = None
 
     def _types(self) -> dict[str, str]:
@@ -109,24 +109,10 @@ class RecorderNode(Node):
         return 0 if self.failure is None else 1
 
     def _subscribe(self, topic: str, msgtype: str) -> None:
-        self.bag.add_topic(topic, msgtype, reliable_keep_last_qos(LOOP_QOS.depth))
-        is_loop = topic in self.loop_topics
-        write = self.bag.write
-        package, _, name = msgtype.split("/")  # e.g. trajectory_msgs/msg/JointTrajectory
-        msg_type = getattr(importlib.import_module(f"{package}.msg"), name)
-        forward = self.monitor.forwarder(msg_type, topic)
-
-        def on_message(data: bytes) -> None:
-            now_ns = time.time_ns()
-            write(topic, now_ns, data)
-            if is_loop and len(data) in (len(END_MARKER), len(ABORT_MARKER)) and data in (END_MARKER, ABORT_MARKER):
-                self.ended.add(topic)
-            if forward is not None:
-                forward(data, now_ns)
-
         qos = QoSProfile(reliability=LOOP_QOS.reliability, durability=LOOP_QOS.durability,
                          history=LOOP_QOS.history, depth=int(self.options["queue_depth"]))
-        self.loop.subscribe_raw(msg_type, topic, on_message, qos)
+        self.recorder.subscribe(topic, msgtype, qos, offered_depth=LOOP_QOS.depth,
+                                end_marked=topic in self.loop_topics)
 
     def _record(self) -> None:
         duration = float(self.options["duration_s"])
@@ -136,12 +122,12 @@ class RecorderNode(Node):
             if not self.loop.spin_once(0.05):
                 return  # SIGINT/SIGTERM: close the bag
             self.bag.flush_if_due()
-            if on_end and self.ended >= self.loop_topics:
+            if on_end and self.recorder.ended >= self.loop_topics:
                 break
         # Drain: other topics' last messages may still be arriving (no order across topics).
         while True:
-            before = sum(self.bag.counts.values())
-            if not self.loop.spin_once(END_GRACE_S) or sum(self.bag.counts.values()) == before:
+            before = self.recorder.received
+            if not self.loop.spin_once(END_GRACE_S) or self.recorder.received == before:
                 break
 
     def close(self) -> None:

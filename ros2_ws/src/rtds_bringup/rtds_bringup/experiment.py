@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
@@ -55,6 +55,9 @@ from rtds_core.parameters import (
     read_ros_parameter_file,
 )
 from rtds_core.validation import run_sample_count
+
+if TYPE_CHECKING:
+    from rtds_analysis.recorder import Recorder
 
 PROGRAM = "rtds_experiment"
 END_WAIT_S = 5.0  # after the last final status: wait at most this long for the loop topics' end markers
@@ -198,15 +201,11 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import WrenchStamped
     from rclpy.serialization import deserialize_message
     from rclpy.utilities import try_shutdown
-    from sensor_msgs.msg import JointState
-    from trajectory_msgs.msg import JointTrajectory
 
-    from rtds_analysis.bag import BagWriter, reliable_keep_last_qos
-    from rtds_common.loop_node import ABORT_MARKER, END_MARKER
-    from rtds_common.monitor import MonitorRelay
+    from rtds_analysis.bag import BagWriter
+    from rtds_analysis.recorder import Recorder
     from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS, SENSOR_QOS
     from rtds_common.runtime import LeanLoop, enter_fifo_scheduling
     from rtds_common.topics import (
@@ -247,7 +246,6 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     if sample_period is not None:
         flat["sample_period_s"] = float(sample_period)
     flat.update({key: parameter_value(value) for key, value in (parameters or {}).items()})
-    topics: list[tuple[str, str, int]] = []  # (topic, type, depth) of every bag
 
     def new_run(run_out: Path, index: int) -> _Run:
         """The recording of one run; its bag (rtds_analysis.bag, MCAP): every loop and sensor message and
@@ -259,53 +257,29 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             writer.set_custom_data("rtds.mode", mode)
             writer.set_custom_data("rtds.preset", preset.stem)  # what figure titles name
             writer.set_custom_data("rtds.beam_model", beam)
-            for name, msgtype, depth in topics:
-                writer.add_topic(name, msgtype, reliable_keep_last_qos(depth))
         return _Run(index, run_out, Recording(), writer)
 
-    current: list[_Run] = []  # the run being recorded (what the handlers write to)
+    current: list[_Run] = []  # the run being recorded (what the hooks keep the loop messages for)
+    recorder = Recorder(node, loop, monitor_rate_hz)
 
-    def recorded(topic: str, msgtype: str, keep: str | None, depth: int,
-                 forward: Callable[[bytes, int], None] | None = None) -> Callable[[bytes], None]:
-        name = "/" + topic.lstrip("/")
-        topics.append((name, msgtype, depth))
-
-        def handler(data: bytes) -> None:
-            run = current[0]
-            run.received += 1
-            now_ns = time.time_ns()
-            if keep is not None:
-                getattr(run.recording, keep).append(data)
-                if len(data) in (len(END_MARKER), len(ABORT_MARKER)) and data in (END_MARKER, ABORT_MARKER):
-                    run.ended.add(name)
-            if run.writer is not None:
-                run.writer.write(name, now_ns, data)
-            if forward is not None:
-                forward(data, now_ns)
-        return handler
+    def kept(messages: str) -> Callable[[bytes], None]:
+        """The hook that keeps a loop topic's messages in the current run's ``Recording.<messages>``."""
+        def keep(data: bytes) -> None:
+            getattr(current[0].recording, messages).append(data)
+        return keep
 
     trajectory = "trajectory_msgs/msg/JointTrajectory"
-    monitor = MonitorRelay(node, monitor_rate_hz)
-
-    def record(msg_type: Any, topic: str, msgtype: str, keep: str | None, qos: Any = LOOP_QOS) -> None:
-        handler = recorded(topic, msgtype, keep, qos.depth, monitor.forwarder(msg_type, topic))
-        loop.subscribe_raw(msg_type, topic, handler, qos)  # the writer's QoS
-
-    record(JointTrajectory, INTERFACE_COMMAND, trajectory, "commands")
-    record(JointTrajectory, ACTUATOR_COMMAND, trajectory, "actuator")
-    record(JointTrajectory, INTERFACE_FORCE, trajectory, "forces")
+    for topic, messages in ((INTERFACE_COMMAND, "commands"), (ACTUATOR_COMMAND, "actuator"),
+                            (INTERFACE_FORCE, "forces")):
+        recorder.subscribe(topic, trajectory, LOOP_QOS, end_marked=True, hook=kept(messages))  # the writer's QoS
     if bag:
-        record(WrenchStamped, LOAD_CELL, "geometry_msgs/msg/WrenchStamped", None, SENSOR_QOS)
-        record(JointState, ENCODER, "sensor_msgs/msg/JointState", None, SENSOR_QOS)
-        record(JointState, BEAM_PROFILE, "sensor_msgs/msg/JointState", None, SENSOR_QOS)
+        recorder.subscribe(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", SENSOR_QOS)
+        recorder.subscribe(ENCODER, "sensor_msgs/msg/JointState", SENSOR_QOS)
+        recorder.subscribe(BEAM_PROFILE, "sensor_msgs/msg/JointState", SENSOR_QOS)
     if bag and online_analysis:
-        from std_msgs.msg import Float64MultiArray
-
-        record(Float64MultiArray, "tip_spectrum", "std_msgs/msg/Float64MultiArray", None)
-    bag_diagnostics = recorded(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", None, DIAGNOSTICS_QOS.depth)
+        recorder.subscribe("tip_spectrum", "std_msgs/msg/Float64MultiArray", LOOP_QOS)
 
     def on_diagnostics(data: bytes) -> None:
-        bag_diagnostics(data)
         message = deserialize_message(data, DiagnosticArray)
         run = current[0]
         for status in message.status:
@@ -320,7 +294,8 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                     run.recording.notes.setdefault("statuses_seen", []).append([name, str(level), status.message])
 
     analysis_ready: list[bool] = []  # analysis_node said "ready" (it is started first and waited for)
-    loop.subscribe_raw(DiagnosticArray, DIAGNOSTICS, on_diagnostics, DIAGNOSTICS_QOS)
+    recorder.subscribe(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS, monitored=False,
+                       hook=on_diagnostics)
     processes: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     done: list[_Run] = []
@@ -355,6 +330,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     try:
         first_run = new_run(out if runs == 1 else out / "run_01", 1)  # recording from the first process on
         current[:] = [first_run]
+        recorder.begin(first_run.writer)
         done.append(first_run)
         # the online analysis first: the loop starts once it is ready (a stepped run can be over within a second)
         for described in graph if not attach else ():
@@ -395,6 +371,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             current[:] = [run]
             if run is not first_run:
                 done.append(run)
+                recorder.begin(run.writer)
             if manager is not None:  # downstream first: a node's peers have rebuilt their run before it starts
                 order = list(reversed(names))
                 if index > 1 and reset_between_runs:
@@ -411,9 +388,9 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 if "lifecycle_refused" in run.recording.notes:
                     loop.spin_until(lambda: False, 0.5)  # the refusal's /diagnostics status
                     break
-            interrupted = _record_run(loop, run, processes, expected, limit, inject_kill, deactivate, restart_after,
-                                      manager, graph_seen if find_within_s is not None else None, find_within_s,
-                                      learn_parameters if attach else None)
+            interrupted = _record_run(loop, recorder, run, processes, expected, limit, inject_kill, deactivate,
+                                      restart_after, manager, graph_seen if find_within_s is not None else None,
+                                      find_within_s, learn_parameters if attach else None)
             if manager is not None and not interrupted:  # after the run: nothing left to stop
                 run.recording.notes["lifecycle_deactivate_refused"] = manager.change_all(
                     [name for name in names if manager.state(name) == "active"], "deactivate")
@@ -472,7 +449,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         summary["domain_id"] = int(os.environ.get("ROS_DOMAIN_ID", "0")) if attach else domain
         summary["parameters_from"] = parameters_from[0]
         # the monitor stream's copies (rtds_common.monitor), counted since this recorder started
-        summary["monitor"] = {"rate_hz": monitor.rate_hz, "published": dict(monitor.published)}
+        summary["monitor"] = {"rate_hz": recorder.monitor.rate_hz, "published": dict(recorder.monitor.published)}
         outcome = run_outcome(summary, None if attach else run_sample_count(duration, flat["sample_period_s"]))
         summary.update(outcome.as_dict())  # ok, stop_reason, next_step, samples_done, samples_planned
         (run.out / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -495,11 +472,9 @@ class _Run:
     out: Path
     recording: Recording
     writer: Any  # rtds_analysis.bag.BagWriter or None
-    ended: set[str] = field(default_factory=set)  # loop topics whose end-of-run marker arrived
-    received: int = 0  # messages of any topic
 
 
-def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, limit: float,
+def _record_run(loop: Any, recorder: Recorder, run: _Run, processes: dict[str, Any], expected: int, limit: float,
                 inject_kill: tuple[str, float] | None, deactivate: tuple[str, float] | None,
                 restart_after: float | None, manager: Any, graph_seen: Callable[[], bool] | None = None,
                 find_within_s: float | None = None, on_found: Callable[[], None] | None = None) -> bool:
@@ -525,7 +500,7 @@ def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, 
         if not loop.spin_once(0.02 if timed else 0.05):
             return True
         if not found:
-            found = bool(recording.statuses) or run.received > 0 or bool(graph_seen and graph_seen())
+            found = bool(recording.statuses) or recorder.received > 0 or bool(graph_seen and graph_seen())
             if not found and find_within_s is not None and time.monotonic() - started >= find_within_s:
                 recording.notes["attach_found_nothing_s"] = find_within_s
                 return False
@@ -569,14 +544,14 @@ def _record_run(loop: Any, run: _Run, processes: dict[str, Any], expected: int, 
     finished = all(status.get("message") == "finished" or status.get("message", "").startswith("deactivated")
                    for status in recording.statuses.values())
     if finished and len(recording.statuses) >= expected and \
-            not loop.spin_until(lambda: len(run.ended) == 3, END_WAIT_S) and not loop.context_ok():
+            not loop.spin_until(lambda: len(recorder.ended) == 3, END_WAIT_S) and not loop.context_ok():
         return True
     end = time.monotonic() + END_WAIT_S
     while time.monotonic() < end:
-        before = run.received
+        before = recorder.received
         if not loop.spin_once(END_GRACE_S):
             return True
-        if run.received == before:
+        if recorder.received == before:
             break
     return False
 
