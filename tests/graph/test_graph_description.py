@@ -120,7 +120,7 @@ import json, os, subprocess, sys
 os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
 os.environ.update(OPENBLAS_NUM_THREADS="4", PYTHONUNBUFFERED="")
 from pathlib import Path
-from rtds_bringup.experiment import run_graph
+from rtds_bringup.experiment import RunConfig, run_graph
 started = []
 class Refused:
     returncode = 2
@@ -133,9 +133,9 @@ class Refused:
     def kill(self): pass
 subprocess.Popen = Refused
 a = json.loads(sys.argv[1])
-summary = run_graph(Path(a["preset"]), 0.9, "stepped", 4.0, "fe", Path(a["out"]), domain_id=a["domain_id"],
-                    timeout_s=30.0, online_analysis=True, managed=False, parameters={"forcing.frequency_hz": 2.5},
-                    extra=["-p", "delay.model:=jitter"])
+summary = run_graph(RunConfig(Path(a["preset"]), 0.9, "stepped", 4.0, "fe", Path(a["out"]), domain_id=a["domain_id"],
+                              timeout_s=30.0, online_analysis=True, parameters={"forcing.frequency_hz": 2.5},
+                              extra=("-p", "delay.model:=jitter")))
 summary["started"] = started
 print(json.dumps(summary))
 """

@@ -157,7 +157,7 @@ def test_runner_json_reports_samples_mode_delay_and_csv(graph_runs: GraphRuns, r
 _FOREIGN_SHM_CODE = """
 import json, os, subprocess, sys, threading
 from pathlib import Path
-from rtds_bringup.experiment import run_graph
+from rtds_bringup.experiment import RunConfig, run_graph
 a = json.loads(sys.argv[1])
 name = "/dev/shm/fastrtps_port99999"  # a Fast DDS-looking file of another (live) process, made mid-run
 holder = []
@@ -165,8 +165,8 @@ def make():
     holder.append(subprocess.Popen(["sh", "-c", f"exec 3>{name}; exec sleep 300"], stdin=subprocess.DEVNULL,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
 threading.Timer(1.0, make).start()
-summary = run_graph(Path(a["preset"]), None, "stepped", 2.0, "single_mode", Path(a["out"]),
-                    domain_id=a["domain_id"], timeout_s=90.0)
+summary = run_graph(RunConfig(Path(a["preset"]), None, "stepped", 2.0, "single_mode", Path(a["out"]),
+                              domain_id=a["domain_id"], timeout_s=90.0))
 alive = bool(holder) and holder[0].poll() is None
 summary["foreign"] = {"holder_alive": alive, "exists": os.path.exists(name)}
 for p in holder:

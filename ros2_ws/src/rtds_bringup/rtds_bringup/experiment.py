@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import functools
 import json
 import math
@@ -24,7 +25,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -35,6 +36,7 @@ from rtds_bringup.graph import (
     ANALYSIS_NODE,
     FASTDDS_PROFILE_VARIABLE,
     NODES,
+    NodeDescription,
     UsageError,
     describe_graph,
     fastdds_profile,
@@ -171,16 +173,21 @@ def _new_bag_path(out: Path) -> Path:
     return path
 
 
-def run_graph(preset: Path, delay: float | None, mode: str, duration: float, beam: str, out: Path,
-              domain_id: int | None = None, sample_period: float | None = None, extra: list[str] | None = None,
-              timeout_s: float | None = None, attach: bool = False, rt_priority: int = 0,
-              bag: bool = True, online_analysis: bool = False,
-              parameters: dict[str, float | int | bool] | None = None,
-              inject_kill: tuple[str, float] | None = None, managed: bool = False, runs: int = 1,
-              deactivate: tuple[str, float] | None = None, restart_after: float | None = None,
-              reset_between_runs: bool = False, monitor_rate_hz: float = DEFAULT_MONITOR_RATE_HZ) -> dict[str, Any]:
-    """Run the three nodes as processes, record, and return the summary (also written to out/).
+MODES = ("stepped", "realtime")
+BEAMS = ("single_mode", "fe")
 
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One graph run as asked (run_graph's argument), checked when made: each error one line naming the field.
+
+    ``preset``: its YAML file. ``delay``: the transfer delay (s for an SI preset, equation time units for an
+    equation one; None: the preset's). ``mode``, ``duration`` (same unit as ``delay``), ``beam``: the run.
+    ``out``: its folder. ``domain_id``: its ROS_DOMAIN_ID (None: random in 120-220). ``sample_period_s``: overrides
+    the preset's. ``extra``: further ROS arguments for every node (``-p name:=value``). ``timeout_s``: give up after
+    this long (wall clock; None: 60 s plus 3 x ``duration`` in real time, 660 s stepped).
+    ``rt_priority``: real time: the nodes' SCHED_FIFO priority (0: normal scheduling). ``bag``: record a bag.
+    ``online_analysis``: also start analysis_node (its spectra go into the bag).
     ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
     on the current ROS_DOMAIN_ID and discovery settings, until every node has reported its final status.
     ``parameters``: further ROS parameter overrides (flat names, e.g. ``forcing.frequency_hz``; an int stays an
@@ -190,7 +197,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     ``managed``: the loop nodes start unconfigured (``autostart:=false``) and this process drives their lifecycle
     (rtds_bringup.lifecycle): configure and activate (beam, transfer, msd), and after the run deactivate and
     shutdown; ``runs`` > 1: that many runs in the same processes (each re-activated: a new run from rest), each
-    recorded in ``out/run_NN``, the list in ``out/runs.json`` (returned). ``deactivate`` (managed): (node, seconds):
+    recorded in ``out/run_NN``, the list in ``out/runs.json``. ``deactivate`` (managed): (node, seconds):
     deactivate that node this long after the loop started (the transfer node: the safe stop of a lifecycle
     deactivate; the beam: a stopped rig), and with ``restart_after`` activate it again that much later (the loop
     must not resume by itself).
@@ -199,6 +206,76 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     ``monitor_rate_hz``: republish each recorded topic at most this often on ``monitor/<topic>`` (rtds_common.monitor;
     0: no monitor topics).
     """
+
+    preset: Path
+    delay: float | None = None
+    mode: str = "stepped"
+    duration: float = 10.0
+    beam: str = "single_mode"
+    out: Path = Path("out/experiment")
+    domain_id: int | None = None
+    sample_period_s: float | None = None
+    extra: tuple[str, ...] = ()
+    timeout_s: float | None = None
+    attach: bool = False
+    rt_priority: int = 0
+    bag: bool = True
+    online_analysis: bool = False
+    parameters: Mapping[str, float | int | bool] = field(default_factory=dict)
+    inject_kill: tuple[str, float] | None = None
+    managed: bool = False
+    runs: int = 1
+    deactivate: tuple[str, float] | None = None
+    restart_after: float | None = None
+    reset_between_runs: bool = False
+    monitor_rate_hz: float = DEFAULT_MONITOR_RATE_HZ
+
+    def __post_init__(self) -> None:
+        def positive(name: str, value: float | None) -> None:
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise UsageError(f"RunConfig.{name} must be a finite number > 0, got {value!r}")
+
+        if self.mode not in MODES:
+            raise UsageError(f"RunConfig.mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.beam not in BEAMS:
+            raise UsageError(f"RunConfig.beam must be one of {', '.join(BEAMS)}, got {self.beam!r}")
+        run_sample_count(self.duration, name="RunConfig.duration")
+        for name in ("delay", "sample_period_s", "timeout_s"):
+            positive(name, getattr(self, name))
+        if not 0 <= self.rt_priority <= 98:
+            raise UsageError(f"RunConfig.rt_priority must be in 0..98, got {self.rt_priority!r}")
+        if not 0 <= self.monitor_rate_hz <= 1e6:
+            raise UsageError(f"RunConfig.monitor_rate_hz must be in 0..1e6 Hz, got {self.monitor_rate_hz!r}")
+        if self.runs < 1:
+            raise UsageError(f"RunConfig.runs must be >= 1, got {self.runs!r}")
+        loop_nodes = {name for _, name in NODES}
+        for name in ("inject_kill", "deactivate"):
+            chosen = getattr(self, name)
+            if chosen is not None and (chosen[0] not in loop_nodes or not chosen[1] >= 0):
+                raise UsageError(f"RunConfig.{name} must be (one of {', '.join(sorted(loop_nodes))}, seconds >= 0), "
+                                 f"got {chosen!r}")
+        if self.inject_kill is not None and self.attach:
+            raise UsageError("RunConfig.inject_kill needs a graph started here (attach=False)")
+        for name, asked in (("runs", self.runs != 1), ("deactivate", self.deactivate is not None),
+                            ("reset_between_runs", self.reset_between_runs)):
+            if asked and not self.managed:
+                raise UsageError(f"RunConfig.{name} needs managed=True")
+        if self.restart_after is not None and (self.deactivate is None or not self.restart_after >= 0):
+            raise UsageError(f"RunConfig.restart_after needs deactivate and must be >= 0, got {self.restart_after!r}")
+        if self.managed and self.attach:
+            raise UsageError("RunConfig.managed starts the graph here: not with attach=True")
+
+    def graph(self, profile: Path | None) -> list[NodeDescription]:
+        """The nodes this run starts (rtds_bringup.graph.describe_graph), with Fast DDS ``profile``."""
+        return describe_graph(self.preset, self.mode, self.duration, self.beam, delay=self.delay,
+                              sample_period_s=self.sample_period_s, rt_priority=self.rt_priority,
+                              parameters=self.parameters, extra=self.extra, online_analysis=self.online_analysis,
+                              bag=self.bag, managed=self.managed, profile=profile)
+
+
+def run_graph(config: RunConfig) -> dict[str, Any]:
+    """Run the graph of ``config`` (its nodes as processes, or attached to one started elsewhere), record it,
+    and return the summary (also written to ``config.out``; with ``runs`` > 1 the manifest of the runs)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.serialization import deserialize_message
@@ -218,21 +295,19 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
         LOAD_CELL,
     )
 
-    params = load_parameters(preset)
+    params = load_parameters(config.preset)
     equation_units = isinstance(params, EquationParameters)
     delay_key = "equation.delay" if equation_units else "transfer.delay_s"
     root = install_root()
     profile = fastdds_profile(package_share(root))
-    domain = domain_id if domain_id is not None else random.randint(120, 220)
-    graph = describe_graph(preset, mode, duration, beam, delay=delay, sample_period_s=sample_period,
-                           rt_priority=rt_priority, parameters=parameters, extra=extra or [],
-                           online_analysis=online_analysis, bag=bag, managed=managed, profile=profile)
+    domain = config.domain_id if config.domain_id is not None else random.randint(120, 220)
+    graph = config.graph(profile)
     if profile.is_file():  # unless the caller chose a profile of their own
         os.environ.setdefault(FASTDDS_PROFILE_VARIABLE, str(profile))  # this recorder's participant
-    out.mkdir(parents=True, exist_ok=True)
-    shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+    config.out.mkdir(parents=True, exist_ok=True)
+    shm_before = _shm_files()
 
-    if not attach:
+    if not config.attach:
         os.environ["ROS_DOMAIN_ID"] = str(domain)
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     rclpy.init(args=[])
@@ -240,27 +315,27 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     # The lean loop (one wait set, raw takes): rclpy's executor would cost this process ~0.1 ms of CPU per
     # message, taken from the real-time nodes on a small machine.
     loop = LeanLoop(node)
-    flat = read_ros_parameter_file(preset)  # what rtds_analyze needs to compute the theory next to the data
-    if delay is not None:
-        flat[delay_key] = float(delay)
-    if sample_period is not None:
-        flat["sample_period_s"] = float(sample_period)
-    flat.update({key: parameter_value(value) for key, value in (parameters or {}).items()})
+    flat = read_ros_parameter_file(config.preset)  # what rtds_analyze needs to compute the theory next to the data
+    if config.delay is not None:
+        flat[delay_key] = float(config.delay)
+    if config.sample_period_s is not None:
+        flat["sample_period_s"] = float(config.sample_period_s)
+    flat.update({key: parameter_value(value) for key, value in (config.parameters or {}).items()})
 
     def new_run(run_out: Path, index: int) -> _Run:
         """The recording of one run; its bag (rtds_analysis.bag, MCAP): every loop and sensor message and
         /diagnostics, raw (cut at the last field where a Fast CDR writer padded it: rtds_analysis.bag.BagWriter)."""
         run_out.mkdir(parents=True, exist_ok=True)
-        writer = BagWriter(_new_bag_path(run_out)) if bag else None
+        writer = BagWriter(_new_bag_path(run_out)) if config.bag else None
         if writer is not None:
             writer.set_custom_data("rtds.parameters", json.dumps(flat))
-            writer.set_custom_data("rtds.mode", mode)
-            writer.set_custom_data("rtds.preset", preset.stem)  # what figure titles name
-            writer.set_custom_data("rtds.beam_model", beam)
+            writer.set_custom_data("rtds.mode", config.mode)
+            writer.set_custom_data("rtds.preset", config.preset.stem)  # what figure titles name
+            writer.set_custom_data("rtds.beam_model", config.beam)
         return _Run(index, run_out, Recording(), writer)
 
     current: list[_Run] = []  # the run being recorded (what the hooks keep the loop messages for)
-    recorder = Recorder(node, loop, monitor_rate_hz)
+    recorder = Recorder(node, loop, config.monitor_rate_hz)
 
     def kept(messages: str) -> Callable[[bytes], None]:
         """The hook that keeps a loop topic's messages in the current run's ``Recording.<messages>``."""
@@ -272,11 +347,11 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     for topic, messages in ((INTERFACE_COMMAND, "commands"), (ACTUATOR_COMMAND, "actuator"),
                             (INTERFACE_FORCE, "forces")):
         recorder.subscribe(topic, trajectory, LOOP_QOS, end_marked=True, hook=kept(messages))  # the writer's QoS
-    if bag:
+    if config.bag:
         recorder.subscribe(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", SENSOR_QOS)
         recorder.subscribe(ENCODER, "sensor_msgs/msg/JointState", SENSOR_QOS)
         recorder.subscribe(BEAM_PROFILE, "sensor_msgs/msg/JointState", SENSOR_QOS)
-    if bag and online_analysis:
+    if config.bag and config.online_analysis:
         recorder.subscribe("tip_spectrum", "std_msgs/msg/Float64MultiArray", LOOP_QOS)
 
     def on_diagnostics(data: bytes) -> None:
@@ -290,7 +365,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             if status.message == "finished" or level >= 2 or status.message.startswith("deactivated"):
                 values = {kv.key: kv.value for kv in status.values}
                 run.recording.statuses[name] = {"level": str(level), "message": status.message, **values}
-                if managed:  # every final status, in order (a node restarted within a run reports twice)
+                if config.managed:  # every final status, in order (a node restarted within a run reports twice)
                     run.recording.notes.setdefault("statuses_seen", []).append([name, str(level), status.message])
 
     analysis_ready: list[bool] = []  # analysis_node said "ready" (it is started first and waited for)
@@ -303,10 +378,11 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     names = [name for _, name in NODES]
     interrupted = False  # SIGINT/SIGTERM: stop the nodes (finally) and summarise what was recorded
     recording_scheduling = "other"  # the recorder's own scheduling policy while it records
-    limit = timeout_s if timeout_s is not None else 60.0 + (3.0 * duration if mode == "realtime" else 600.0)
+    limit = config.timeout_s if config.timeout_s is not None else \
+        60.0 + (3.0 * config.duration if config.mode == "realtime" else 600.0)
     find_within_s = None
-    if attach:
-        find_within_s = timeout_s if timeout_s is not None else ATTACH_FIND_TIMEOUT_S
+    if config.attach:
+        find_within_s = config.timeout_s if config.timeout_s is not None else ATTACH_FIND_TIMEOUT_S
         print(f"{PROGRAM}: attach: waiting up to {find_within_s:g} s for msd_node, transfer_node and beam_node on "
               f"ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')} "
               f"(discovery range {os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')}), then recording "
@@ -328,17 +404,18 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                     run.writer.set_custom_data("rtds.parameters", json.dumps(flat))
 
     try:
-        first_run = new_run(out if runs == 1 else out / "run_01", 1)  # recording from the first process on
+        # recording from the first process on
+        first_run = new_run(config.out if config.runs == 1 else config.out / "run_01", 1)
         current[:] = [first_run]
         recorder.begin(first_run.writer)
         done.append(first_run)
         # the online analysis first: the loop starts once it is ready (a stepped run can be over within a second)
-        for described in graph if not attach else ():
+        for described in graph if not config.attach else ():
             name = described.name
-            if name != ANALYSIS_NODE[1] and online_analysis and not analysis_ready:
+            if name != ANALYSIS_NODE[1] and config.online_analysis and not analysis_ready:
                 loop.spin_until(lambda: bool(analysis_ready) or processes[ANALYSIS_NODE[1]].poll() is not None,
                                 ANALYSIS_READY_TIMEOUT_S)
-            logs[name] = out / f"{name}.log"
+            logs[name] = config.out / f"{name}.log"
             with logs[name].open("wb") as log:
                 processes[name] = subprocess.Popen(
                     described.command(root),
@@ -347,26 +424,27 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                     stdout=log, stderr=subprocess.STDOUT,
                     # the online analysis is an observer: it yields the CPU to the loop and the recording
                     preexec_fn=functools.partial(os.nice, described.nice) if described.nice else None)
-        if mode == "realtime" and rt_priority > 1:
+        if config.mode == "realtime" and config.rt_priority > 1:
             # the recorder runs just below the loop nodes (after starting them: children inherit the policy),
             # so that nothing else on this host takes the CPU it needs to keep up with the loop topics
             try:
-                recording_scheduling = enter_fifo_scheduling(rt_priority - 1)
+                recording_scheduling = enter_fifo_scheduling(config.rt_priority - 1)
             except OSError as error:
-                print(f"{PROGRAM}: SCHED_FIFO {rt_priority - 1} refused for the recorder ({error})", file=sys.stderr)
-        if managed:
+                print(f"{PROGRAM}: SCHED_FIFO {config.rt_priority - 1} refused for the recorder ({error})",
+                      file=sys.stderr)
+        if config.managed:
             from rtds_bringup.lifecycle import LifecycleManager
 
             manager = LifecycleManager(names)
             missing = manager.wait_for_services(float(limit))
             if missing:
-                raise UsageError(f"no lifecycle services from {', '.join(missing)} (see their logs in {out})")
+                raise UsageError(f"no lifecycle services from {', '.join(missing)} (see their logs in {config.out})")
             # their /diagnostics (a refused transition says why there) must reach this recorder from the start
             diagnostics = [sub for sub in node.subscriptions if sub.topic_name == DIAGNOSTICS]
             loop.spin_until(lambda: all(sub.get_publisher_count() >= len(names) for sub in diagnostics), 10.0)
-        expected = len(NODES) + int(online_analysis)
-        for index in range(1, runs + 1):
-            run = first_run if index == 1 else new_run(out / f"run_{index:02d}", index)
+        expected = len(NODES) + int(config.online_analysis)
+        for index in range(1, config.runs + 1):
+            run = first_run if index == 1 else new_run(config.out / f"run_{index:02d}", index)
             run.recording.scheduling = recording_scheduling
             current[:] = [run]
             if run is not first_run:
@@ -374,7 +452,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 recorder.begin(run.writer)
             if manager is not None:  # downstream first: a node's peers have rebuilt their run before it starts
                 order = list(reversed(names))
-                if index > 1 and reset_between_runs:
+                if index > 1 and config.reset_between_runs:
                     run.recording.notes["safety_reset"] = manager.safety_reset()
                 transitions = ["configure", "activate"] if index == 1 else ["activate"]
                 for transition in transitions:
@@ -388,9 +466,10 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
                 if "lifecycle_refused" in run.recording.notes:
                     loop.spin_until(lambda: False, 0.5)  # the refusal's /diagnostics status
                     break
-            interrupted = _record_run(loop, recorder, run, processes, expected, limit, inject_kill, deactivate,
-                                      restart_after, manager, graph_seen if find_within_s is not None else None,
-                                      find_within_s, learn_parameters if attach else None)
+            interrupted = _record_run(loop, recorder, run, processes, expected, limit, config.inject_kill,
+                                      config.deactivate, config.restart_after, manager,
+                                      graph_seen if find_within_s is not None else None, find_within_s,
+                                      learn_parameters if config.attach else None)
             if manager is not None and not interrupted:  # after the run: nothing left to stop
                 run.recording.notes["lifecycle_deactivate_refused"] = manager.change_all(
                     [name for name in names if manager.state(name) == "active"], "deactivate")
@@ -410,15 +489,7 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
     finally:
         if recording_scheduling != "other":
             enter_fifo_scheduling(0)  # back to normal scheduling (a sweep's next run starts its nodes from here)
-        for process in processes.values():
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        for process in processes.values():
-            try:
-                process.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        _stop_processes(processes)
         if manager is not None:
             manager.close()
         loop.close()
@@ -427,41 +498,77 @@ def run_graph(preset: Path, delay: float | None, mode: str, duration: float, bea
             if run.writer is not None:
                 run.writer.close()
         try_shutdown()
-        in_use = _shm_files_in_use()
-        for name in set(os.listdir("/dev/shm")) - shm_before if os.path.isdir("/dev/shm") else ():
-            if ("fastrtps" in name or "fastdds" in name) and name not in in_use:
-                with contextlib.suppress(OSError):
-                    os.unlink(os.path.join("/dev/shm", name))
-    nominal_delay = delay if delay is not None else float(flat.get(delay_key, (
+        _remove_new_fastdds_files(shm_before)
+    nominal_delay = config.delay if config.delay is not None else float(flat.get(delay_key, (
         params.delay if equation_units else params.delay_s)))  # type: ignore[union-attr]
+    context = {"domain_id": int(os.environ.get("ROS_DOMAIN_ID", "0")) if config.attach else domain,
+               "parameters_from": parameters_from[0],
+               # the monitor stream's copies (rtds_common.monitor), counted since this recorder started
+               "monitor": {"rate_hz": recorder.monitor.rate_hz, "published": dict(recorder.monitor.published)}}
+    lifecycle = [list(entry) for entry in manager.log] if manager is not None else []
+    planned = None if config.attach else run_sample_count(config.duration, flat["sample_period_s"])
+    return _write_summaries(config, done, processes, logs, nominal_delay, equation_units, lifecycle, context, planned)
+
+
+def _write_summaries(config: RunConfig, done: list[_Run], processes: dict[str, Any], logs: dict[str, Path],
+                     nominal_delay: float, equation_units: bool, lifecycle: list[list[Any]], context: dict[str, Any],
+                     planned: int | None) -> dict[str, Any]:
+    """Each recorded run's summary.json (and with ``runs`` > 1 out/runs.json); returns the one summary or the
+    manifest. ``context``: what every summary gets (domain_id, parameters_from, monitor); ``planned``: the
+    samples a run was to have (None: attached, unknown)."""
     summaries = []
     for run in done:
-        summary = _summarise(run.recording, processes, logs, run.out, mode, nominal_delay, equation_units)
+        summary = _summarise(run.recording, processes, logs, run.out, config.mode, nominal_delay, equation_units)
         summary.update(run.recording.notes)
-        if managed:
+        if config.managed:
             summary["run"] = run.index
             summary["pids"] = {name: p.pid for name, p in processes.items()}
-            summary["lifecycle"] = [list(entry) for entry in manager.log] if manager is not None else []
+            summary["lifecycle"] = lifecycle
             summary["ok"] = summary["ok"] and "lifecycle_refused" not in run.recording.notes
         if run.writer is not None:
             summary["bag"] = str(run.writer.path)
             summary["bag_counts"] = dict(run.writer.counts)
-        summary["domain_id"] = int(os.environ.get("ROS_DOMAIN_ID", "0")) if attach else domain
-        summary["parameters_from"] = parameters_from[0]
-        # the monitor stream's copies (rtds_common.monitor), counted since this recorder started
-        summary["monitor"] = {"rate_hz": recorder.monitor.rate_hz, "published": dict(recorder.monitor.published)}
-        outcome = run_outcome(summary, None if attach else run_sample_count(duration, flat["sample_period_s"]))
+        summary.update(context)
+        outcome = run_outcome(summary, planned)
         summary.update(outcome.as_dict())  # ok, stop_reason, next_step, samples_done, samples_planned
         (run.out / "summary.json").write_text(json.dumps(summary, indent=1))
         summaries.append(summary)
-    if runs == 1:
+    if config.runs == 1:
         return summaries[0]
-    manifest = {"runs": summaries, "ok": len(summaries) == runs and all(s["ok"] for s in summaries),
+    manifest = {"runs": summaries, "ok": len(summaries) == config.runs and all(s["ok"] for s in summaries),
                 "same_processes": True, "pids": {name: p.pid for name, p in processes.items()},
-                "out": str(out), "samples": sum(s["samples"] for s in summaries), "mode": mode,
+                "out": str(config.out), "samples": sum(s["samples"] for s in summaries), "mode": config.mode,
                 "delay": nominal_delay}
-    (out / "runs.json").write_text(json.dumps(manifest, indent=1))
+    (config.out / "runs.json").write_text(json.dumps(manifest, indent=1))
     return manifest
+
+
+def _stop_processes(processes: dict[str, Any]) -> None:
+    """SIGINT to each node still running (it stops and reports), then wait for it: SIGKILL after 5 s."""
+    for process in processes.values():
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    for process in processes.values():
+        try:
+            process.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def _shm_files() -> set[str]:
+    """The names in /dev/shm (none without one)."""
+    return set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+
+
+def _remove_new_fastdds_files(before: set[str]) -> None:
+    """Delete the Fast DDS files that appeared in /dev/shm since ``before`` and that no other live process uses
+    (what this run's participants left: a killed node cleans up nothing)."""
+    in_use = _shm_files_in_use()
+    for name in _shm_files() - before:
+        if ("fastrtps" in name or "fastdds" in name) and name not in in_use:
+            with contextlib.suppress(OSError):
+                os.unlink(os.path.join("/dev/shm", name))
 
 
 @dataclass
@@ -641,13 +748,14 @@ def frequency_parameter(params: ExperimentParameters | EquationParameters, frequ
     return {"forcing.frequency_hz": frequency}
 
 
-def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, out: Path,
-              echo: Callable[[str], None] | None = None, **graph: Any) -> dict[str, Any]:
-    """Run the graph once per point of a frequency or delay sweep, each recorded in ``out/point_NN``;
-    write ``out/sweep.json`` (the manifest rtds_analyze reads) and return it."""
+def run_sweep(config: RunConfig, kind: str, values: np.ndarray,
+              echo: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Run the graph of ``config`` once per point of a frequency or delay sweep, each recorded in
+    ``config.out/point_NN``; write ``config.out/sweep.json`` (the manifest rtds_analyze reads) and return it."""
+    preset, out = config.preset, config.out
     params = load_parameters(preset)
     equation_units = isinstance(params, EquationParameters)
-    base_delay = delay if delay is not None else (params.delay if isinstance(params, EquationParameters)
+    base_delay = config.delay if config.delay is not None else (params.delay if isinstance(params, EquationParameters)
                                                     else params.delay_s)
     base_frequency = params.omega / (2.0 * math.pi) if isinstance(params, EquationParameters) \
         else params.forcing_frequency_hz
@@ -658,9 +766,9 @@ def run_sweep(preset: Path, kind: str, values: np.ndarray, delay: float | None, 
     for index, value in enumerate(values):
         frequency = float(value) if kind == "frequency" else base_frequency
         point_delay = float(value) if kind == "delay" else base_delay
-        parameters = {**graph.get("parameters", {}), **frequency_parameter(params, frequency)}
-        summary = run_graph(preset, point_delay, out=out / f"point_{index:02d}", parameters=parameters,
-                            **{k: v for k, v in graph.items() if k != "parameters"})
+        parameters = {**config.parameters, **frequency_parameter(params, frequency)}
+        summary = run_graph(dataclasses.replace(config, delay=point_delay, out=out / f"point_{index:02d}",
+                                                parameters=parameters))
         point = {"index": index, "frequency": frequency, "delay": point_delay, "out": summary["out"],
                  "bag": summary.get("bag"), "samples": summary["samples"], "ok": summary["ok"],
                  "stop_reason": summary["stop_reason"]}
@@ -811,16 +919,18 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"--monitor-rate must be in 0..1e6 Hz, got {args.monitor_rate!r}")
         root = install_root()
         preset = resolve_preset(package_share(root), args.preset)
+        config = RunConfig(preset, args.delay, args.mode, args.duration, args.beam, args.out, domain_id=args.domain_id,
+                           sample_period_s=args.sample_period, extra=tuple(extra), timeout_s=args.timeout,
+                           attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag,
+                           online_analysis=args.online_analysis, parameters=transfer, inject_kill=inject_kill,
+                           managed=args.managed, runs=args.runs, deactivate=deactivate,
+                           restart_after=args.restart_after, reset_between_runs=args.reset_between_runs,
+                           monitor_rate_hz=args.monitor_rate)
         sweep = args.sweep_frequency or args.sweep_delay
         if sweep:
             kind = "frequency" if args.sweep_frequency else "delay"
-            manifest = run_sweep(
-                preset, kind, np.linspace(*sweep), args.delay, args.out,
-                echo=None if args.json else (lambda line: print(line, flush=True)), mode=args.mode,
-                duration=args.duration, beam=args.beam, domain_id=args.domain_id, sample_period=args.sample_period,
-                timeout_s=args.timeout, rt_priority=args.rt_priority, bag=not args.no_bag,
-                online_analysis=args.online_analysis, parameters=transfer, extra=extra,
-                monitor_rate_hz=args.monitor_rate)
+            manifest = run_sweep(config, kind, np.linspace(*sweep),
+                                 echo=None if args.json else (lambda line: print(line, flush=True)))
             failed_points = [point for point in manifest["points"] if not point["ok"]]
             if args.json:
                 print(json.dumps(manifest))
@@ -833,13 +943,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{PROGRAM}: ok: sweep of {len(manifest['points'])} runs; manifest {manifest['manifest']} "
                       f"(analyse with: rtds_analyze {args.out})", flush=True)
             return 0 if manifest["ok"] else 1
-        summary = run_graph(preset, args.delay, args.mode, args.duration, args.beam, args.out,
-                            domain_id=args.domain_id, sample_period=args.sample_period, timeout_s=args.timeout,
-                            attach=args.attach, rt_priority=args.rt_priority, bag=not args.no_bag,
-                            online_analysis=args.online_analysis, parameters=transfer, extra=extra,
-                            inject_kill=inject_kill, managed=args.managed, runs=args.runs,
-                            deactivate=deactivate, restart_after=args.restart_after,
-                            reset_between_runs=args.reset_between_runs, monitor_rate_hz=args.monitor_rate)
+        summary = run_graph(config)
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2

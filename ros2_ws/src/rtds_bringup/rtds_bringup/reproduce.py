@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from rtds_bringup.experiment import run_graph
+from rtds_bringup.experiment import RunConfig, run_graph
 from rtds_bringup.graph import install_root, package_share, resolve_preset
 from rtds_core.characteristic import BETA_1_POW4, MultiModeLoop, SingleModeLoop, msd_polynomial
 from rtds_core.parameters import ExperimentParameters, load_parameters
@@ -71,8 +71,9 @@ class Reproduction:
         folder = self.out / "runs" / key
         # the claims are about the instability itself (its growth, its Hopf frequency) with an emulated beam:
         # the safety stop would end those runs where they become interesting
-        summary = run_graph(self.preset(preset), delay, "stepped", duration, beam, folder, domain_id=self.domain_id,
-                            parameters={"safety.enabled": False, **(parameters or {})})
+        summary = run_graph(RunConfig(self.preset(preset), delay, "stepped", duration, beam, folder,
+                                      domain_id=self.domain_id,
+                                      parameters={"safety.enabled": False, **(parameters or {})}))
         if not summary["ok"] or "bag" not in summary:
             raise RuntimeError(f"graph run {key} failed: {json.dumps(summary)[:1500]}")
         data = read_run(Path(summary["bag"]), progress=False)
