@@ -193,7 +193,7 @@ def run_experiment(out: Path, domain_id: int, preset: str, delay: float, duratio
 _RUN_GRAPH_CODE = """
 import json, sys
 from pathlib import Path
-from rtds_bringup.experiment import RunConfig, run_graph
+from rtds_bringup.graph_runner import RunConfig, run_graph
 a = json.loads(sys.argv[1])
 summary = run_graph(RunConfig(Path(a["preset"]), a["delay"], a["mode"], a["duration"], a["beam"], Path(a["out"]),
                               domain_id=a["domain_id"], extra=tuple(a["extra"]), timeout_s=a["timeout_s"]))
@@ -221,7 +221,7 @@ def run_beside_observer(tmp_path: Path, domain_id: int, observer_code: str, expe
 def run_graph_subprocess(out: Path, domain_id: int, preset: Path, delay: float | None, duration: float,
                          extra: Sequence[str] = (), mode: str = "stepped", beam: str = "single_mode",
                          env: dict[str, str] | None = None, timeout_s: float = STEPPED_TIMEOUT_S) -> GraphRun:
-    """``rtds_bringup.experiment.run_graph(RunConfig(..., extra=(...)))`` in a child process (same isolation)."""
+    """``rtds_bringup.graph_runner.run_graph(RunConfig(..., extra=(...)))`` in a child process (same isolation)."""
     out.mkdir(parents=True, exist_ok=True)
     arguments = {"preset": str(preset), "delay": delay, "mode": mode, "duration": duration, "beam": beam,
                  "out": str(out), "domain_id": domain_id, "extra": list(extra), "timeout_s": timeout_s - 30.0}

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from rtds_bringup.experiment import safety_parameters
+from rtds_bringup.cli import safety_parameters
 from rtds_bringup.graph import UsageError, observer_overrides
 
 pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)

@@ -1,4 +1,4 @@
-"""rtds_bringup.experiment.RunConfig, run_graph's one argument: a run asked for wrongly is refused when the
+"""rtds_bringup.graph_runner.RunConfig, run_graph's one argument: a run asked for wrongly is refused when the
 configuration is made, in one line naming the field, and a valid one describes the graph describe_graph does."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 from harness import CONFIG
 
-from rtds_bringup.experiment import RunConfig
 from rtds_bringup.graph import UsageError, describe_graph
+from rtds_bringup.graph_runner import RunConfig
 from rtds_core.validation import ParameterError
 
 pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rtds_bringup.experiment import Recording, _summarise
+from rtds_bringup.graph_runner import Recording, _summarise
 from rtds_common.topics import JOINT_NAME
 from rtds_common.trajectory_codec import encode_trajectory
 

@@ -22,6 +22,6 @@ setup(
     maintainer_email="rtds@example.org",
     description="Parameter presets for rtds experiments.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["rtds_experiment = rtds_bringup.experiment:main",
+    entry_points={"console_scripts": ["rtds_experiment = rtds_bringup.cli:main",
                                       "rtds_reproduce = rtds_bringup.reproduce:main"]},
 )

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from rtds_bringup.experiment import RunConfig, run_graph
 from rtds_bringup.graph import install_root, package_share, resolve_preset
+from rtds_bringup.graph_runner import RunConfig, run_graph
 from rtds_core.characteristic import BETA_1_POW4, MultiModeLoop, SingleModeLoop, msd_polynomial
 from rtds_core.parameters import ExperimentParameters, load_parameters
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
