@@ -11,6 +11,8 @@
 * ``decode_trajectory`` refuses malformed input with TrajectoryFormatError and nothing else: truncation
   at every length, wrong point counts, two joints, two values per point, points that disagree, other
   message types, non-CDR bytes, and a seeded random fuzz of 4000 byte mutations.
+* ``rtds_common.cdr.align``, the one alignment both codecs walk their layouts with, rounds up to the next
+  multiple (against integer ceiling division).
 * the sensor encoders deserialize to the intended geometry_msgs/WrenchStamped and sensor_msgs/JointState
   (rclpy) and are byte for byte what rosbags serializes for them.
 """
@@ -31,6 +33,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from rtds_common import trajectory_codec
+from rtds_common.cdr import align
 from rtds_common.sensor_codec import (
     JointStateEncoder,
     WrenchStampedEncoder,
@@ -115,6 +118,12 @@ def cases(present: tuple[bool, ...], seed: int, random_count: int = 6) -> list[d
 
 
 # --- encode -> rclpy ------------------------------------------------------------------------------
+
+
+def test_align_rounds_up_to_the_next_multiple() -> None:
+    for size in (1, 2, 4, 8):
+        for offset in range(200):
+            assert align(offset, size) == -(-offset // size) * size, (offset, size)
 
 
 @pytest.mark.parametrize("present", PRESENCE, ids=presence_id)

@@ -12,11 +12,7 @@ import struct
 
 import numpy as np
 
-from rtds_common.trajectory_codec import ENCAPSULATION_CDR_LE, NANOSECONDS_PER_SECOND
-
-
-def _align(offset: int, size: int) -> int:
-    return (offset + size - 1) // size * size
+from rtds_common.cdr import ENCAPSULATION_CDR_LE, NANOSECONDS_PER_SECOND, align, unpack_u32
 
 
 def _header(frame_id: str) -> tuple[bytearray, int]:
@@ -31,7 +27,7 @@ class WrenchStampedEncoder:
 
     def __init__(self, frame_id: str) -> None:
         body, offset = _header(frame_id)
-        self._force_offset = _align(offset, 8)
+        self._force_offset = align(offset, 8)
         body += b"\x00" * (self._force_offset - offset + 48)
         self._template = bytearray(ENCAPSULATION_CDR_LE) + body
 
@@ -51,15 +47,15 @@ def _joint_state_template(names: list[str], frame_id: str, counts: tuple[int, in
     mismatch"); these are the bytes rosbags' ``serialize_cdr`` writes, and rclpy, mcap_ros2 and rosbags read
     them to the intended message (tested)."""
     body, _ = _header(frame_id)
-    body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(names))
+    body += b"\x00" * (align(len(body), 4) - len(body)) + struct.pack("<I", len(names))
     for name in names:
         encoded = name.encode() + b"\x00"
-        body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", len(encoded)) + encoded
+        body += b"\x00" * (align(len(body), 4) - len(body)) + struct.pack("<I", len(encoded)) + encoded
     offsets: list[int] = []
     for count in counts:  # position, velocity, effort
-        body += b"\x00" * (_align(len(body), 4) - len(body)) + struct.pack("<I", count)
+        body += b"\x00" * (align(len(body), 4) - len(body)) + struct.pack("<I", count)
         if count:
-            body += b"\x00" * (_align(len(body), 8) - len(body))
+            body += b"\x00" * (align(len(body), 8) - len(body))
         offsets.append(len(ENCAPSULATION_CDR_LE) + len(body))
         body += b"\x00" * (8 * count)
     return bytearray(ENCAPSULATION_CDR_LE) + body, offsets
@@ -108,9 +104,6 @@ class JointStateArrayEncoder:
         return bytes(self._template)
 
 
-_U32 = struct.Struct("<I").unpack_from
-
-
 def _joint_state_walk(data: bytes, sequences: int) -> tuple[int, list[tuple[int, int]], int]:
     """(header stamp in ns, (count, message offset of the values) of the first ``sequences`` of position,
     velocity and effort, message offset after the last of them) of a little-endian CDR sensor_msgs/JointState.
@@ -121,21 +114,21 @@ def _joint_state_walk(data: bytes, sequences: int) -> tuple[int, list[tuple[int,
         if bytes(data[:2]) != ENCAPSULATION_CDR_LE[:2]:
             raise ValueError("not little-endian CDR")
         sec, nanosec, frame_length = struct.unpack_from("<iII", data, 4)
-        # offsets are relative to the CDR body (after the 4-byte encapsulation); x + 3 & ~3 aligns x to 4
-        offset = 12 + frame_length + 3 & ~3
-        (name_count,) = _U32(data, 4 + offset)
+        # offsets are relative to the CDR body (after the 4-byte encapsulation)
+        offset = align(12 + frame_length, 4)
+        (name_count,) = unpack_u32(data, 4 + offset)
         offset += 4
         for _ in range(name_count):
-            offset = offset + 3 & ~3
-            (length,) = _U32(data, 4 + offset)
+            offset = align(offset, 4)
+            (length,) = unpack_u32(data, 4 + offset)
             offset += 4 + length
         found: list[tuple[int, int]] = []
         for _ in range(sequences):
-            offset = offset + 3 & ~3
-            (count,) = _U32(data, 4 + offset)
+            offset = align(offset, 4)
+            (count,) = unpack_u32(data, 4 + offset)
             offset += 4
             if count:
-                offset = offset + 7 & ~7
+                offset = align(offset, 8)
             found.append((count, 4 + offset))
             offset += 8 * count
     except struct.error as error:

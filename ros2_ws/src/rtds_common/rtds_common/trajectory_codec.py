@@ -47,11 +47,11 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from rtds_common.cdr import ENCAPSULATION_CDR_LE, NANOSECONDS_PER_SECOND, align, unpack_u32
+
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-ENCAPSULATION_CDR_LE = b"\x00\x01\x00\x00"
 FIELDS = ("positions", "velocities", "accelerations", "effort")
-NANOSECONDS_PER_SECOND = 1_000_000_000
 
 
 class TrajectoryFormatError(ValueError):
@@ -93,10 +93,6 @@ class OnePoint(NamedTuple):
     effort: float | None
 
 
-def _align(offset: int, size: int) -> int:
-    return (offset + size - 1) // size * size
-
-
 @functools.lru_cache(maxsize=128)
 def _point_layout(
     present: tuple[bool, bool, bool, bool], start_mod8: int, size_bound: bool = False
@@ -112,19 +108,19 @@ def _point_layout(
     offsets: list[int] = []
     position = start_mod8
     for field, has in zip(FIELDS, present, strict=True):
-        position = _align(position, 4)
+        position = align(position, 4)
         names.append(f"{field}_count")
         formats.append("<u4")
         offsets.append(position - start_mod8)
         position += 4
         if has or size_bound:
-            position = _align(position, 8)
+            position = align(position, 8)
         if has:
             names.append(field)
             formats.append("<f8")
             offsets.append(position - start_mod8)
             position += 8
-    position = _align(position, 4)
+    position = align(position, 4)
     names += ["sec", "nanosec"]
     formats += ["<i4", "<u4"]
     offsets += [position - start_mod8, position + 4 - start_mod8]
@@ -145,7 +141,7 @@ def _size_bound(present: tuple[bool, bool, bool, bool], points_offset: int, coun
 def _string(text: str, offset: int) -> tuple[bytes, int]:
     """CDR string at body offset (aligned to 4): length including NUL, bytes, NUL."""
     data = text.encode("utf-8") + b"\x00"
-    padding = _align(offset, 4) - offset
+    padding = align(offset, 4) - offset
     return b"\x00" * padding + struct.pack("<I", len(data)) + data, offset + padding + 4 + len(data)
 
 
@@ -309,9 +305,9 @@ def _points_offset(message: bytes) -> int:
     """Body offset of the first point of a message written by the general encoder."""
     body = memoryview(message)[4:]
     _, offset = _read_string(body, 8)
-    offset = _align(offset, 4) + 4
+    offset = align(offset, 4) + 4
     _, offset = _read_string(body, offset)
-    return _align(offset, 4) + 4
+    return align(offset, 4) + 4
 
 
 def encode_trajectory(
@@ -386,12 +382,12 @@ def _encode_general(
     head = bytearray(struct.pack("<iI", sec, nanosec))
     piece, offset = _string(frame_id, 8)
     head += piece
-    padding = _align(offset, 4) - offset
+    padding = align(offset, 4) - offset
     head += b"\x00" * padding + struct.pack("<I", 1)
     offset += padding + 4
     piece, offset = _string(joint_name, offset)
     head += piece
-    padding = _align(offset, 4) - offset
+    padding = align(offset, 4) - offset
     head += b"\x00" * padding + struct.pack("<I", count)
     offset += padding + 4
     if count == 0:
@@ -414,7 +410,7 @@ def _encode_general(
 
 
 def _read_string(body: memoryview, offset: int) -> tuple[str, int]:
-    offset = _align(offset, 4)
+    offset = align(offset, 4)
     if offset + 4 > len(body):
         raise TrajectoryFormatError("truncated string length")
     (length,) = struct.unpack_from("<I", body, offset)
@@ -476,9 +472,6 @@ def _remember_decode_template(data: bytes, point_offset: int, present: tuple[boo
     _DECODE_TEMPLATES.setdefault(len(data), []).append(template)
 
 
-_U32 = struct.Struct("<I").unpack_from
-
-
 def _layout(data: bytes) -> tuple[int, int, int, int, int, int, int, tuple[bool, bool, bool, bool]]:
     """Where the parts of ``data`` are, as message offsets: (frame_id start, its end, joint name start, its
     end, points, first point, end of the last field, fields present (FIELDS order; all False without
@@ -489,35 +482,35 @@ def _layout(data: bytes) -> tuple[int, int, int, int, int, int, int, tuple[bool,
     size = len(data)
     if size < 16 or data[:4] != ENCAPSULATION_CDR_LE:
         raise TrajectoryFormatError("not a little-endian CDR message")
-    (length,) = _U32(data, 12)  # frame_id: length with NUL, at body offset 8
+    (length,) = unpack_u32(data, 12)  # frame_id: length with NUL, at body offset 8
     frame_start, frame_end = 16, 16 + length - 1
-    offset = (frame_end + 1 - 4 + 3 & ~3) + 4  # body offsets aligned, message offsets = body + 4
+    offset = align(frame_end + 1 - 4, 4) + 4  # body offsets aligned, message offsets = body + 4
     if length < 1 or offset + 8 > size:
         raise TrajectoryFormatError("bad string length")
-    (name_count,) = _U32(data, offset)
+    (name_count,) = unpack_u32(data, offset)
     if name_count != 1:
         raise TrajectoryFormatError(f"expected exactly one joint name, got {name_count}")
-    (length,) = _U32(data, offset + 4)
+    (length,) = unpack_u32(data, offset + 4)
     joint_start, joint_end = offset + 8, offset + 8 + length - 1
-    offset = (joint_end + 1 - 4 + 3 & ~3) + 4
+    offset = align(joint_end + 1 - 4, 4) + 4
     if length < 1 or offset + 4 > size:
         raise TrajectoryFormatError("truncated point count")
-    (count,) = _U32(data, offset)
+    (count,) = unpack_u32(data, offset)
     offset += 4
     if count == 0:
         return frame_start, frame_end, joint_start, joint_end, 0, offset, offset, (False, False, False, False)
     probe = offset - 4  # body offset
     flags = []
     for _ in range(4):
-        probe = probe + 3 & ~3
+        probe = align(probe, 4)
         if probe + 8 > size:
             raise TrajectoryFormatError("truncated point")
-        (n,) = _U32(data, probe + 4)
+        (n,) = unpack_u32(data, probe + 4)
         if n > 1:
             raise TrajectoryFormatError(f"expected 0 or 1 value per field and point, got {n}")
         probe += 4
         if n:
-            probe = (probe + 7 & ~7) + 8
+            probe = align(probe, 8) + 8
         flags.append(n == 1)
     present = (flags[0], flags[1], flags[2], flags[3])
     body_offset = offset - 4
