@@ -22,7 +22,7 @@ from rtds_analysis.analyze import analyse, envelope_bins, main, read_run, run_pa
 from rtds_analysis.bag import BagWriter
 from rtds_common.sensor_codec import JointStateEncoder
 from rtds_common.topics import JOINT_NAME
-from rtds_common.trajectory_codec import encode_trajectory
+from rtds_common.trajectory_codec import decode_trajectory, encode_trajectory
 
 
 def test_analysis_of_a_known_run(tmp_path: Path) -> None:
@@ -206,6 +206,26 @@ def one_point(k: int, value: float, effort: bool = False) -> bytes:
     if effort:
         return encode_trajectory(k * H_NS - 17 * H_NS, one + 17 * H_NS, JOINT_NAME, positions=x, effort=x)
     return encode_trajectory(k * H_NS, one, JOINT_NAME, positions=x, velocities=x, accelerations=x)
+
+
+def test_one_point_layout_is_the_codecs_and_only_for_its_bytes() -> None:
+    """The batched decoding learns the codec's one-point layout: it reads the fields where decode_trajectory
+    does, and a message whose constant bytes differ (another publisher's padding) is left to the reference."""
+    from rtds_analysis import analyze
+
+    message = encode_trajectory(12 * H_NS, np.array([3 * H_NS]), JOINT_NAME, positions=np.array([0.625]),
+                                effort=np.array([2.0]), frame_id="f")
+    layout = analyze._one_point_layout(message)
+    assert layout is not None
+    record = np.frombuffer(message, layout.dtype)[0]
+    assert (int(record["sec"]) * 10**9 + int(record["nanosec"]), float(record["position"])) == (12 * H_NS, 0.625)
+    assert int(record["point_sec"]) * 10**9 + int(record["point_nanosec"]) == 3 * H_NS
+    padded = bytearray(message)
+    padded[4 + 8 + 4 + 2] = 0x55  # the padding after frame id "f" + NUL
+    assert float(decode_trajectory(bytes(padded)).positions[0]) == 0.625  # type: ignore[index]
+    assert analyze._one_point_layout(bytes(padded)) is None
+    two = encode_trajectory(0, np.array([0, H_NS]), JOINT_NAME, positions=np.ones(2))
+    assert analyze._one_point_layout(two) is None
 
 
 def test_fast_path_multi_point_batches_probes_markers_and_odd_values(tmp_path: Path,

@@ -295,62 +295,43 @@ _MAX_LAYOUTS_PER_LENGTH = 4
 
 
 def _one_point_layout(data: bytes) -> _OnePointLayout | None:
-    """The field offsets of the one-point loop message ``data`` (with positions), or None (other batches).
+    """The field offsets of the one-point loop message ``data`` (with positions), or None: other batches, and
+    bytes that differ from what the codec writes for their layout (e.g. another publisher's padding bytes;
+    such messages are decoded one by one).
 
-    The offsets come from walking the CDR layout; they are accepted only if decode_trajectory (the
-    reference) reads distinct probe values written at them back into the right fields. A message with all
-    other bytes equal to ``data`` has the same layout, so the reference decodes it to these fields."""
-    import struct
-
-    from rtds_common.trajectory_codec import FIELDS, TrajectoryFormatError, decode_trajectory
-
-    def align(offset: int, size: int) -> int:
-        return (offset + size - 1) // size * size
+    The layout is the codec's own (trajectory_codec.one_point_layout): the message ``encode_one_point``
+    writes for data's fields, joint name and frame id, and where its variables are. A message with all the
+    other bytes equal to that one is of that layout, so decode_trajectory (the reference) reads these
+    fields from it; the first message is checked against the reference too."""
+    from rtds_common.trajectory_codec import FIELDS, TrajectoryFormatError, decode_trajectory, one_point_layout
 
     try:
         batch = decode_trajectory(data)
-        if batch.size != 1 or batch.positions is None:
-            return None
-        offset = 8  # CDR body offsets (the message has a 4-byte encapsulation header first)
-        for _ in range(2):  # header.frame_id, then the one joint name after its count
-            offset = align(offset, 4)
-            offset += 4 + struct.unpack_from("<I", data, 4 + offset)[0]
-            offset = align(offset, 4) + 4  # joint_names count, then points count
-        slots: dict[str, int] = {}
-        for field in FIELDS:
-            offset = align(offset, 4)
-            present = struct.unpack_from("<I", data, 4 + offset)[0]
-            offset += 4
-            if present:
-                offset = align(offset, 8)
-                slots[field] = 4 + offset
-                offset += 8
-        point_time = 4 + align(offset, 4)
-        if point_time + 8 > len(data) or "positions" not in slots:
-            return None
-        probe = bytearray(data)
-        struct.pack_into("<iI", probe, 4, 123456789, 987654321)
-        struct.pack_into("<iI", probe, point_time, 7, 11)
-        expected = {}
-        for k, (field, slot) in enumerate(slots.items()):
-            expected[field] = 1000.0 + 0.25 * k
-            struct.pack_into("<d", probe, slot, expected[field])
-        check = decode_trajectory(bytes(probe))
-    except (TrajectoryFormatError, struct.error):
+    except TrajectoryFormatError:
         return None
-    if check.size != 1 or check.stamp_ns != 123456789 * _NS + 987654321 or int(check.offsets_ns[0]) != 7 * _NS + 11:
+    if batch.size != 1 or batch.positions is None:
         return None
-    for field in FIELDS:
-        values = getattr(check, field)
-        if (values is None) != (field not in expected) or (values is not None and float(values[0]) != expected[field]):
-            return None
-    constant = np.full(len(data), 0xFF, np.uint8)
-    for start, width in [(4, 8), (point_time, 8)] + [(slot, 8) for slot in slots.values()]:
-        constant[start:start + width] = 0
+    present = tuple(getattr(batch, field) is not None for field in FIELDS)
+    message, offsets = one_point_layout((present[0], present[1], present[2], present[3]), batch.joint_name,
+                                        batch.frame_id)
+    if len(message) != len(data):
+        return None
+    reference = np.frombuffer(message, np.uint8).copy()
+    constant = np.full(len(message), 0xFF, np.uint8)
+    for name, offset in offsets.items():
+        constant[offset:offset + (8 if name in FIELDS else 4)] = 0
+    if np.any((np.frombuffer(data, np.uint8) ^ reference) & constant):
+        return None
     dtype = np.dtype({"names": ["sec", "nanosec", "position", "point_sec", "point_nanosec"],
                       "formats": ["<i4", "<u4", "<f8", "<i4", "<u4"],
-                      "offsets": [4, 8, slots["positions"], point_time, point_time + 4], "itemsize": len(data)})
-    return _OnePointLayout(np.frombuffer(data, np.uint8).copy(), constant, dtype)
+                      "offsets": [offsets["sec"], offsets["nanosec"], offsets["positions"], offsets["point_sec"],
+                                  offsets["point_nanosec"]], "itemsize": len(message)})
+    record = np.frombuffer(data, dtype)[0]
+    if (int(record["sec"]) * _NS + int(record["nanosec"]) != batch.stamp_ns
+            or int(record["point_sec"]) * _NS + int(record["point_nanosec"]) != int(batch.offsets_ns[0])
+            or np.float64(record["position"]).tobytes() != batch.positions[:1].tobytes()):
+        return None  # never for the codec's layout; the reference decides
+    return _OnePointLayout(reference, constant, dtype)
 
 
 def _decode_loop_messages(raw: bytes, starts: npt.NDArray[np.int64], lengths: npt.NDArray[np.int64],
