@@ -152,7 +152,7 @@ def test_measured_displacement_falls_back_to_the_encoder(tmp_path: Path) -> None
     np.testing.assert_array_equal(data.measured, y)
 
 
-# --- read_run's MCAP fast path (numpy, chunk by chunk) against rosbags' reader (fast=False) -----------------
+# --- read_run on the MCAP file's chunks (numpy) against read_run on rosbags' reader's messages (fast=False) ---
 
 def read_both(path: Path, monkeypatch: pytest.MonkeyPatch, expect_fast: bool = True) -> None:
     """read_run with and without the fast path: bit-identical arrays, same statuses, counts and topic order;
@@ -160,13 +160,13 @@ def read_both(path: Path, monkeypatch: pytest.MonkeyPatch, expect_fast: bool = T
     from rtds_analysis import analyze
 
     calls = []
-    original = analyze._read_rosbags
+    original = analyze.iter_reader_batches
 
     def spy(*args: object) -> object:
         calls.append(1)
         return original(*args)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(analyze, "_read_rosbags", spy)
+    monkeypatch.setattr(analyze, "iter_reader_batches", spy)
     fast = read_run(path, progress=False)
     assert len(calls) == (0 if expect_fast else 1)
     slow = read_run(path, progress=False, fast=False)

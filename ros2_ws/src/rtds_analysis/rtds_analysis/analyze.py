@@ -42,13 +42,22 @@ import dataclasses
 import json
 import math
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from rtds_analysis.bag import BagError, custom_data, open_reader
+from rtds_analysis.bag import (
+    BagError,
+    MessageBatch,
+    custom_data,
+    iter_mcap_batches,
+    iter_reader_batches,
+    open_reader,
+    single_mcap_file,
+)
 from rtds_analysis.profile import profile_outputs
 from rtds_analysis.signals import (
     FIT_POLE_SHIFT_MAX,
@@ -139,9 +148,10 @@ PROGRESS_MIN_MESSAGES = 200_000
 def read_run(path: Path, progress: bool = True, fast: bool = True) -> RunData:
     """Decode the loop topics and final statuses of a bag; BagError/AnalysisError with the reason.
 
-    ``fast``: a one-file MCAP bag is read chunk by chunk with numpy (``_read_mcap``); anything that path does
-    not cover (sqlite3, split or compressed-file bags, MCAP without chunk indexes, messages of a topic not in
-    log-time order) goes through rosbags' reader (``_read_rosbags``). Both give the same arrays."""
+    The messages come in batches (``_read_batches`` decodes them): ``fast``, a one-file MCAP bag's chunks
+    read with numpy (bag.iter_mcap_batches); anything that does not cover (sqlite3, split or compressed-file
+    bags, messages of a topic not in log-time order) rosbags' reader's messages (bag.iter_reader_batches).
+    Both give the same arrays."""
     reader = open_reader(path)
     try:
         connections = list(reader.connections)
@@ -163,11 +173,13 @@ def read_run(path: Path, progress: bool = True, fast: bool = True) -> RunData:
 
             bar = tqdm(total=total, desc="reading bag", unit="msg", file=sys.stderr)
         try:
-            read = _read_mcap(path, reader, loop, bar) if fast else None
+            mcap = single_mcap_file(path, reader) if fast else None
+            read = _read_batches(path, iter_mcap_batches(mcap), loop, bar) if mcap is not None else None
             if read is None:
                 if bar is not None:
                     bar.reset()
-                read = _read_rosbags(path, reader, loop, bar)
+                read = _read_batches(path, iter_reader_batches(reader, loop.wanted, path), loop, bar)
+                assert read is not None  # rosbags yields in log-time order
         finally:
             if bar is not None:
                 bar.close()
@@ -241,43 +253,6 @@ def _append_batch(column: _Column, data: bytes, decode: Any) -> None:
         column.append(int(batch.stamp_ns) + int(batch.offsets_ns[0]), float(batch.positions[0]))
     else:
         column.extend(batch.sample_times_ns(), batch.positions)
-
-
-def _read_rosbags(path: Path, reader: Any, loop: _LoopTopics, bar: Any) -> _ReadResult:
-    """Message by message through rosbags' reader (any storage), in its order (log time)."""
-    from rosbags.typesys import Stores, get_typestore
-
-    from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
-
-    command, force, diagnostics = loop.command, loop.force, loop.diagnostics
-    types = get_typestore(Stores.ROS2_JAZZY)
-    columns = _columns(loop)
-    statuses: dict[str, dict[str, str]] = {}
-    count = 0
-    by_topic: dict[str, int] = {}
-    try:
-        for connection, _, data in reader.messages(connections=loop.wanted):
-            count += 1
-            by_topic[connection.topic] = by_topic.get(connection.topic, 0) + 1
-            if bar is not None and count % 10000 == 0:
-                bar.update(10000)
-            if diagnostics is not None and connection.id == diagnostics.id:
-                _add_statuses(statuses, types.deserialize_cdr(bytes(data), connection.msgtype))
-                continue
-            if force is None and connection.id != command.id:  # measured: encoder (JointState)
-                try:
-                    stamp, position = decode_joint_state_position(bytes(data))
-                except ValueError as error:
-                    raise BagError(f"{path}: malformed {connection.topic} message: {error}") from None
-                columns["measured"].append(stamp, position)
-                continue
-            _append_batch(columns["commanded" if connection.id == command.id else "measured"], bytes(data),
-                          decode_trajectory)
-    except TrajectoryFormatError as error:
-        raise BagError(f"{path}: malformed loop message: {error}") from None
-    except (ValueError, KeyError, OSError) as error:  # truncated / corrupt storage
-        raise BagError(f"{path}: cannot read messages: {str(error).splitlines()[0]}") from None
-    return columns, statuses, count, by_topic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -385,88 +360,78 @@ def _decode_loop_messages(raw: bytes, starts: npt.NDArray[np.int64], lengths: np
     column.extend(times[previous:], values[previous:])
 
 
-def _read_mcap(path: Path, reader: Any, loop: _LoopTopics, bar: Any) -> _ReadResult | None:
-    """The MCAP file of a one-file bag chunk by chunk (bag.iter_mcap_chunks), loop messages decoded in numpy
-    batches; None where this path does not apply (then rosbags' reader is used). The result equals
-    ``_read_rosbags``': rosbags yields messages in log-time order, file order within ties, and only the
-    order of a topic's own messages matters (duplicate samples: the last one wins; statuses: the last
-    wins), so a topic whose log times ever decrease in file order returns None."""
-    from rtds_analysis.bag import iter_mcap_chunks, mcap_chunk_indexes
+def _read_batches(path: Path, batches: Iterator[MessageBatch], loop: _LoopTopics, bar: Any) -> _ReadResult | None:
+    """The wanted topics' messages of ``batches``, loop messages decoded in numpy batches, statuses from the
+    last /diagnostics messages. The result does not depend on how the messages are cut into batches, and only
+    the order of a topic's own messages matters (duplicate samples: the last one wins; statuses: the last
+    wins); rosbags yields messages in log-time order, file order within ties, so None (read it through
+    rosbags' reader instead) when a topic's log times ever decrease."""
     from rtds_common.trajectory_codec import TrajectoryFormatError
 
-    storages = getattr(getattr(reader, "storage", None), "storages", None)
-    if (not storages or len(storages) != 1 or reader.compression_format
-            or not str(getattr(storages[0], "path", "")).endswith(".mcap")):
-        return None
-    storage = storages[0]
-    targets: dict[int, Any] = {}  # MCAP channel id -> wanted connection (rosbags' Reader.messages matching)
-    for x in storage.connections:
-        match = next((y for y in loop.wanted if y.topic == x.topic and y.msgtype == x.msgtype and y.ext == x.ext
-                      and (not x.digest or not y.digest or y.digest == x.digest)), None)
-        if match is not None:
-            targets[x.id] = match
-    indexes = mcap_chunk_indexes(Path(storage.path))
-    if indexes is None or not targets:
-        return None
     command, diagnostics = loop.command, loop.diagnostics
-    kind: dict[int, str] = {}
-    for cid, connection in targets.items():
-        if diagnostics is not None and connection.id == diagnostics.id:
-            kind[cid] = "diagnostics"
-        elif connection.id == command.id:
-            kind[cid] = "commanded"
-        else:
-            kind[cid] = "measured" if loop.force is not None else "encoder"
-    names = sorted(set(kind.values()))
-    group_of = np.full(1 << 16, -1, np.int8)  # channel id -> index in names
-    for cid, name in kind.items():
-        group_of[cid] = names.index(name)
+    names = ["commanded", "diagnostics", "encoder", "measured"]
+    group_of = np.full(1 << 16, -1, np.int8)  # channel id -> index in names (-1: not wanted)
+    matched: set[int] = set()
+    wanted_topics: dict[int, str] = {}  # channel id -> its wanted connection's topic
     columns = _columns(loop)
     layouts: dict[str, dict[int, list[_OnePointLayout | None]]] = {"commanded": {}, "measured": {}}
     last = dict.fromkeys(names, -(2**63))
     diagnostic_messages: list[tuple[int, int, bytes, str]] = []
-    first_seen: dict[str, tuple[int, int, int]] = {}  # topic -> (log time, chunk, index) of its first message
+    first_seen: dict[str, tuple[int, int, int]] = {}  # topic -> (log time, batch, index) of its first message
     counts: dict[str, int] = {}
     count = 0
     try:
-        for number, chunk in enumerate(iter_mcap_chunks(Path(storage.path), indexes, set(targets))):
-            count += chunk.channels.size
+        for number, batch in enumerate(batches):
+            for cid in set(batch.topics) - matched:  # channels named since the last batch
+                matched.add(cid)
+                topic, msgtype = batch.topics[cid]
+                connection = next((c for c in loop.wanted if c.topic == topic and c.msgtype == msgtype), None)
+                if connection is None:
+                    continue
+                wanted_topics[cid] = connection.topic
+                if diagnostics is not None and connection.id == diagnostics.id:
+                    group_of[cid] = names.index("diagnostics")
+                elif connection.id == command.id:
+                    group_of[cid] = names.index("commanded")
+                else:
+                    group_of[cid] = names.index("measured" if loop.force is not None else "encoder")
+            group = group_of[batch.channels]
+            wanted = group >= 0
+            count += int(np.count_nonzero(wanted))
             if bar is not None:
-                bar.update(chunk.channels.size)
-            channels = np.unique(chunk.channels).tolist()
-            for cid in channels:
-                where = np.flatnonzero(chunk.channels == cid) if len(channels) > 1 else np.arange(chunk.channels.size)
-                topic = targets[cid].topic
+                bar.update(int(np.count_nonzero(wanted)))
+            for cid in np.unique(batch.channels[wanted]).tolist():
+                where = np.flatnonzero(batch.channels == cid)
+                topic = wanted_topics[cid]
                 counts[topic] = counts.get(topic, 0) + where.size
-                first = int(where[np.argmin(chunk.log_times[where])])
-                key = (int(chunk.log_times[first]), number, first)
+                first = int(where[np.argmin(batch.log_times[where])])
+                key = (int(batch.log_times[first]), number, first)
                 if topic not in first_seen or key < first_seen[topic]:
                     first_seen[topic] = key
-            group = group_of[chunk.channels]
             for g, name in enumerate(names):
                 select = np.flatnonzero(group == g)
                 if not select.size:
                     continue
-                stamps = chunk.log_times[select]
+                stamps = batch.log_times[select]
                 if stamps[0] < last[name] or np.any(np.diff(stamps) < 0):
                     return None
                 last[name] = int(stamps[-1])
-                starts, lengths = chunk.starts[select], chunk.lengths[select]
+                starts, lengths = batch.starts[select], batch.lengths[select]
                 if name == "diagnostics":
                     for i in range(select.size):
                         s = int(starts[i])
                         diagnostic_messages.append((int(stamps[i]), len(diagnostic_messages),
-                                                    chunk.raw[s:s + int(lengths[i])],
-                                                    targets[int(chunk.channels[select[i]])].msgtype))
+                                                    batch.raw[s:s + int(lengths[i])],
+                                                    batch.topics[int(batch.channels[select[i]])][1]))
                 elif name == "encoder":
                     for s, size in zip(starts.tolist(), lengths.tolist(), strict=True):
                         try:
-                            stamp, position = decode_joint_state_position(chunk.raw[s:s + size])
+                            stamp, position = decode_joint_state_position(batch.raw[s:s + size])
                         except ValueError as error:
                             raise BagError(f"{path}: malformed {loop.measured.topic} message: {error}") from None
                         columns["measured"].append(stamp, position)
                 else:
-                    _decode_loop_messages(chunk.raw, starts, lengths, layouts[name], columns[name])
+                    _decode_loop_messages(batch.raw, starts, lengths, layouts[name], columns[name])
     except TrajectoryFormatError as error:
         raise BagError(f"{path}: malformed loop message: {error}") from None
     statuses: dict[str, dict[str, str]] = {}

@@ -1,5 +1,12 @@
 """rosbag2 bags of raw CDR messages (rosbags, pure Python; no ROS import): write, recover, read.
 
+Reading: one MCAP reader, ``iter_mcap_batches``: the file's records walked in order, each chunk's messages
+split with numpy into a ``MessageBatch``; rtds_analyze reads a one-file MCAP bag with it, and
+``recover_bag`` a killed recorder's file (``iter_raw_mcap``: up to the last complete record). Other bags
+(sqlite3, split or compressed files) are read through rosbags' public reader (``iter_reader_batches``), in
+the same batches. rosbags' ``Reader.messages`` alone takes longer than the analysis may for a 1-hour bag
+(docs/performance.md).
+
 ``BagWriter`` writes the serialized bytes it is given (no decode/encode) into a rosbag2 bag, MCAP storage by
 default (sqlite3 optional), with the message definitions of ROS 2 Jazzy's standard messages (rosbags'
 typestore) so that ``ros2 bag info/play`` and the ``mcap`` tools can read it. The bag folder must not
@@ -201,26 +208,11 @@ def _mcap_file(path: Path) -> Path:
 
 def iter_raw_mcap(mcap_path: Path) -> Iterator[BagMessage]:
     """Messages of an MCAP file read sequentially, stopping at a truncated end (a killed writer)."""
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, str]] = {}
-    with mcap_path.open("rb") as stream:
-        try:  # record by record, in file order (the library's NonSeekingReader buffers to the end first)
-            for record in StreamReader(stream, skip_magic=False, emit_chunks=False, validate_crcs=True).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record.name
-                elif isinstance(record, Channel):
-                    channels[record.id] = (record.topic, schemas.get(record.schema_id, ""))
-                elif isinstance(record, Message) and record.channel_id in channels:
-                    topic, msgtype = channels[record.channel_id]
-                    yield BagMessage(topic, msgtype, record.log_time, bytes(record.data))
-        except (McapError, EOFError, ValueError, struct.error):
-            # the incomplete tail after the last complete record of a killed writer (a record cut inside its
-            # length field ends in struct.error: mcap reads the 8-byte length from what is left)
-            return
+    for batch in iter_mcap_batches(mcap_path, complete=False):
+        for channel, log_time, start, length in zip(batch.channels.tolist(), batch.log_times.tolist(),
+                                                    batch.starts.tolist(), batch.lengths.tolist(), strict=True):
+            topic, msgtype = batch.topics[channel]
+            yield BagMessage(topic, msgtype, log_time, batch.raw[start:start + length])
 
 
 LOOP_TOPICS = ("/interface_command", "/actuator_command", "/interface_force")
@@ -367,18 +359,179 @@ def recover_main(argv: list[str] | None = None) -> int:
 
 
 @dataclass(frozen=True)
-class McapChunk:
-    """The message records of one MCAP chunk, in file order, as arrays over the chunk's uncompressed bytes.
-
-    ``raw``: the uncompressed chunk; per message: ``channels`` (channel id), ``log_times`` (ns) and the data
-    bytes ``raw[starts[i]:starts[i] + lengths[i]]``. Only messages of the wanted channels whose log time is
-    inside the chunk's [message_start_time, message_end_time] (what rosbags' reader yields)."""
+class MessageBatch:
+    """Messages in read order as arrays over one buffer ``raw``: per message ``channels`` (channel id),
+    ``log_times`` (ns) and the data bytes ``raw[starts[i]:starts[i] + lengths[i]]``; ``topics``: channel id
+    -> (topic, message type) of every channel known so far (the batch's among them)."""
 
     raw: bytes
     channels: Any  # npt.NDArray[np.uint16]
     log_times: Any  # npt.NDArray[np.int64]
     starts: Any  # npt.NDArray[np.int64]
     lengths: Any  # npt.NDArray[np.int64]
+    topics: dict[int, tuple[str, str]]
+
+
+#: how many messages ``iter_reader_batches`` puts into one batch
+READER_BATCH = 8192
+
+
+def iter_reader_batches(reader: Reader, connections: list[Any], path: Path) -> Iterator[MessageBatch]:
+    """The messages of ``connections`` through rosbags' reader (any storage), in its order (log time), as
+    MessageBatch (channel ids: the connections' ids); BagError if the storage is truncated or corrupt."""
+    import numpy as np
+
+    topics = {c.id: (c.topic, c.msgtype) for c in connections}
+    raw = bytearray()
+    channels: list[int] = []
+    log_times: list[int] = []
+    starts: list[int] = []
+    lengths: list[int] = []
+
+    def batch() -> MessageBatch:
+        return MessageBatch(bytes(raw), np.array(channels, np.uint16), np.array(log_times, np.int64),
+                            np.array(starts, np.int64), np.array(lengths, np.int64), topics)
+
+    try:
+        for connection, log_time, data in reader.messages(connections=connections):
+            channels.append(connection.id)
+            log_times.append(log_time)
+            starts.append(len(raw))
+            lengths.append(len(data))
+            raw += data
+            if len(channels) == READER_BATCH:
+                yield batch()
+                raw = bytearray()
+                for column in (channels, log_times, starts, lengths):
+                    column.clear()
+    except (ValueError, KeyError, OSError) as error:  # truncated / corrupt storage
+        raise BagError(f"{path}: cannot read messages: {str(error).splitlines()[0]}") from None
+    if channels:
+        yield batch()
+
+
+def single_mcap_file(path: Path, reader: Reader) -> Path | None:
+    """The MCAP file of a bag folder that is one uncompressed MCAP file (what ``iter_mcap_batches`` reads);
+    None otherwise (sqlite3, split or compressed-file bags: rosbags' reader reads them)."""
+    files = sorted(path.glob("*.mcap")) if path.is_dir() else []
+    if len(files) != 1 or reader.compression_format or any(path.glob("*.db3")):
+        return None
+    return files[0]
+
+
+def iter_mcap_batches(mcap_path: Path, complete: bool = True) -> Iterator[MessageBatch]:
+    """The messages of an MCAP file read sequentially, one batch per chunk (one chunk in memory at a time).
+
+    The top-level records are walked by their length fields; a chunk is read with the mcap library,
+    decompressed (zstd, lz4 or none), checked (size, CRC when set) and split into records with numpy; schema
+    and channel records (in chunks or not) name the channels. Only messages whose log time is inside their
+    chunk's [message_start_time, message_end_time] (what rosbags' reader yields). ``complete``: a complete
+    file, BagError at anything truncated or corrupt; False: a killed writer's file, the batches up to the
+    last complete record (``iter_raw_mcap``, recovery)."""
+    import io
+
+    import numpy as np
+    from mcap.data_stream import ReadDataStream
+    from mcap.exceptions import McapError
+    from mcap.opcode import Opcode
+    from mcap.records import Channel, Chunk, Message, Schema
+
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[int, str]] = {}  # id -> (schema id, topic)
+    topics: dict[int, tuple[str, str]] = {}
+
+    def learn(opcode: int, body: bytes) -> None:
+        if opcode == Opcode.SCHEMA:
+            schema = Schema.read(ReadDataStream(io.BytesIO(body)))
+            schemas[schema.id] = schema.name
+        else:
+            channel = Channel.read(ReadDataStream(io.BytesIO(body)))
+            channels[channel.id] = (channel.schema_id, channel.topic)
+        for cid, (schema_id, topic) in channels.items():
+            topics[cid] = (topic, schemas.get(schema_id, ""))
+
+    with mcap_path.open("rb") as stream:
+        size = stream.seek(0, 2)
+        stream.seek(0)
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            if complete:
+                raise BagError(f"{mcap_path}: not an MCAP file")
+            return
+        while True:
+            offset = stream.tell()
+            head = stream.read(9)
+            if len(head) < 9 or offset + 9 + struct.unpack_from("<Q", head, 1)[0] > size:
+                if complete:
+                    raise BagError(f"{mcap_path}: truncated record at offset {offset}")
+                return
+            opcode, length = struct.unpack("<BQ", head)
+            if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                return
+            if opcode not in (Opcode.CHUNK, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+                stream.seek(length, 1)
+                continue
+            body = stream.read(length)
+            where = f"{mcap_path}: cannot read the {'chunk' if opcode == Opcode.CHUNK else 'record'} at offset {offset}"
+            try:
+                if opcode == Opcode.MESSAGE:
+                    message = Message.read(ReadDataStream(io.BytesIO(body)), length)
+                    if message.channel_id in topics:
+                        yield MessageBatch(message.data, np.array([message.channel_id], np.uint16),
+                                           np.array([message.log_time], np.int64), np.zeros(1, np.int64),
+                                           np.array([len(message.data)], np.int64), topics)
+                    continue
+                if opcode != Opcode.CHUNK:
+                    learn(opcode, body)
+                    continue
+                batch = _chunk_batch(Chunk.read(ReadDataStream(io.BytesIO(body))), learn, topics, where)
+            except (McapError, EOFError, ValueError, OSError, MemoryError, struct.error, BagError) as error:
+                if not complete:
+                    return
+                if isinstance(error, BagError):
+                    raise
+                reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+                raise BagError(f"{where}: {reason}") from None
+            if batch is not None:
+                yield batch
+
+
+def _chunk_batch(chunk: Any, learn: Callable[[int, bytes], None], topics: dict[int, tuple[str, str]],
+                 where: str) -> MessageBatch | None:
+    """The messages of one MCAP chunk record (schema and channel records in it go to ``learn``)."""
+    import zlib
+
+    import numpy as np
+    from mcap.opcode import Opcode
+
+    raw = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+    if len(raw) != chunk.uncompressed_size:
+        raise BagError(f"{where}: uncompressed size {len(raw)}, expected {chunk.uncompressed_size}")
+    if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
+        raise BagError(f"{where}: CRC mismatch")
+    try:
+        starts = _record_starts(raw)
+    except BagError as error:
+        raise BagError(f"{where}: {error}") from None
+    u8 = np.frombuffer(raw, np.uint8)
+    opcodes = u8[starts]
+    for start in starts[(opcodes == Opcode.SCHEMA) | (opcodes == Opcode.CHANNEL)].tolist():
+        (length,) = struct.unpack_from("<Q", raw, start + 1)
+        learn(int(u8[start]), raw[start + 9:start + 9 + length])
+    starts = starts[opcodes == Opcode.MESSAGE]
+    if not starts.size:
+        return None
+    if int(starts[-1]) + 31 > u8.size:
+        raise BagError(f"{where}: message record too short")
+    header = byte_windows(u8, 31)[starts].view(np.dtype(_MESSAGE_HEADER)).ravel()  # type: ignore[call-overload]
+    lengths = header["length"].astype(np.int64) - 22
+    if int(lengths.min()) < 0:
+        raise BagError(f"{where}: message record too short")
+    channels, log_times = header["channel"], header["log_time"]
+    known = np.zeros(1 << 16, bool)
+    known[list(topics)] = True
+    keep = known[channels] & (log_times >= chunk.message_start_time) & (log_times <= chunk.message_end_time)
+    return MessageBatch(raw, channels[keep], log_times[keep].astype(np.int64), starts[keep] + 31, lengths[keep],
+                        topics)
 
 
 _RECORD_WALK = 64  # records read one by one before guessing that the record sizes repeat
@@ -445,77 +598,6 @@ def byte_windows(u8: Any, width: int) -> Any:
 
 _MESSAGE_HEADER = {"names": ["opcode", "length", "channel", "log_time"], "formats": ["u1", "<u8", "<u2", "<u8"],
                    "offsets": [0, 1, 9, 15], "itemsize": 31}  # opcode, record length, then the message record
-
-
-def mcap_chunk_indexes(mcap_path: Path) -> list[Any] | None:
-    """The chunk indexes of a complete MCAP file's summary (mcap library), in file order; None without a
-    summary or without chunks (a file that only a sequential scan reads)."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
-    try:
-        with mcap_path.open("rb") as stream:
-            summary = make_reader(stream).get_summary()
-    except (McapError, OSError, ValueError, EOFError) as error:
-        raise BagError(f"{mcap_path}: cannot read the MCAP summary: {str(error).splitlines()[0]}") from None
-    if summary is None or not summary.chunk_indexes:
-        return None
-    return sorted(summary.chunk_indexes, key=lambda index: index.chunk_start_offset)
-
-
-def iter_mcap_chunks(mcap_path: Path, chunk_indexes: list[Any], channel_ids: set[int]) -> Iterator[McapChunk]:
-    """The message records of the wanted channels, chunk by chunk (one chunk in memory at a time).
-
-    Chunks come from ``chunk_indexes`` (``mcap_chunk_indexes``); a chunk without a message index of a wanted
-    channel is skipped (as rosbags does). Chunk records are read with the mcap library, decompressed (zstd,
-    lz4 or none), checked (size, CRC when set) and split into records with numpy. BagError if corrupt."""
-    import zlib
-
-    import numpy as np
-    from mcap.data_stream import ReadDataStream
-    from mcap.exceptions import McapError
-    from mcap.opcode import Opcode
-    from mcap.records import Chunk
-
-    wanted = np.zeros(1 << 16, bool)
-    wanted[list(channel_ids)] = True
-    with mcap_path.open("rb") as stream:
-        for index in chunk_indexes:
-            if not channel_ids.intersection(index.message_index_offsets):
-                continue
-            where = f"{mcap_path}: cannot read the chunk at offset {index.chunk_start_offset}"
-            try:
-                stream.seek(index.chunk_start_offset)
-                records = ReadDataStream(stream)
-                if records.read1() != Opcode.CHUNK:
-                    raise BagError(f"{where}: no chunk record there")
-                records.read8()
-                chunk = Chunk.read(records)
-                raw = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
-            except (McapError, EOFError, ValueError, OSError, MemoryError) as error:
-                reason = str(error).splitlines()[0] if str(error) else type(error).__name__
-                raise BagError(f"{where}: {reason}") from None
-            if len(raw) != chunk.uncompressed_size:
-                raise BagError(f"{where}: uncompressed size {len(raw)}, expected {chunk.uncompressed_size}")
-            if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
-                raise BagError(f"{where}: CRC mismatch")
-            try:
-                starts = _record_starts(raw)
-            except BagError as error:
-                raise BagError(f"{where}: {error}") from None
-            u8 = np.frombuffer(raw, np.uint8)
-            starts = starts[u8[starts] == Opcode.MESSAGE]
-            if starts.size and int(starts[-1]) + 31 > u8.size:
-                raise BagError(f"{where}: message record too short")
-            header = byte_windows(u8, 31)[starts].view(np.dtype(_MESSAGE_HEADER)).ravel()  # type: ignore[call-overload]
-            lengths = header["length"].astype(np.int64) - 22
-            if starts.size and int(lengths.min()) < 0:
-                raise BagError(f"{where}: message record too short")
-            channels, log_times = header["channel"], header["log_time"]
-            keep = (wanted[channels] & (log_times >= chunk.message_start_time)
-                    & (log_times <= chunk.message_end_time))
-            yield McapChunk(raw, channels[keep], log_times[keep].astype(np.int64), starts[keep] + 31,
-                            lengths[keep])
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
