@@ -25,10 +25,10 @@ most the messages of the last ``flush_period_s``. A killed bag has no ``metadata
 complete bag next to it. On a clean close (also SIGINT/SIGTERM in recorder_node) the bag is complete.
 sqlite3 storage commits at close only (rosbags): prefer MCAP where a crash is possible.
 
-Speed (MCAP): ``BagWriter.write`` appends the message record to rosbags' open chunk itself, one
-``struct.pack`` and the bookkeeping rosbags' ``Writer.write`` and ``McapWriter.write`` do (counts, time
-range, chunk index, the 1 MiB chunk limit), in about a quarter of their time; the file is byte for byte the
-one rosbags writes (tested). Chunks, summary and metadata.yaml stay rosbags' own.
+Speed (MCAP): ``BagWriter.write`` appends the message record to rosbags' open chunk itself
+(``rosbags_private.append_message``, which also writes the chunk out for the crash bound), in less time
+than rosbags' public ``Writer.write`` (bench/bench_bag_writer.py); the file is byte for byte the one rosbags
+writes (tested). Chunks, summary and metadata.yaml stay rosbags' own.
 """
 
 from __future__ import annotations
@@ -44,20 +44,16 @@ from pathlib import Path
 from typing import Any
 
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-from rosbags.rosbag2.errors import ReaderError, WriterError
+from rosbags.rosbag2 import Reader, ReaderError, StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from rtds_analysis.rosbags_private import append_message, flush_open_chunk, mcap_storage
 from rtds_common.sensor_codec import joint_state_length
 from rtds_common.trajectory_codec import message_length
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 MCAP_FILE = "{name}_0.mcap"
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # an MCAP file starts and ends with it
-# MCAP message record: opcode 0x05, record length, channel id, sequence, log time, publish time (then data)
-_MESSAGE_RECORD = struct.Struct("<BQHIQQ")
-_MESSAGE_FIELDS = _MESSAGE_RECORD.size - 9  # the record length counts what follows opcode and length
-_CHUNK_LIMIT = 2**20  # rosbags (pinned 0.11.9) closes the open chunk once it is larger than this
 #: message type -> length of a message up to its last field (None: not of that type's layout, kept as it is)
 MESSAGE_LENGTH: dict[str, Callable[[bytes], int | None]] = {
     "trajectory_msgs/msg/JointTrajectory": message_length, "sensor_msgs/msg/JointState": joint_state_length}
@@ -107,10 +103,7 @@ class BagWriter:
             raise BagError(f"cannot create bag {self.path}: {error}") from None
         self._connections: dict[str, Any] = {}
         self._lengths: dict[str, Callable[[bytes], int | None] | None] = {}
-        opened = self._writer.storage
-        # the MCAP fast path needs rosbags' McapWriter as pinned (its open chunk and statistics)
-        self._mcap: Any = opened if opened is not None and all(
-            hasattr(opened, name) for name in ("chunk", "channel_stats", "close_chunk")) else None
+        self._mcap = mcap_storage(self._writer)  # the fast path's target; None: sqlite3, rosbags' Writer.write
         self.counts: dict[str, int] = {}
         self._last_flush_ns = time.monotonic_ns()
         self.closed = False
@@ -137,34 +130,10 @@ class BagWriter:
             end = length(data)
             if end is not None and end < len(data):
                 data = data[:end]
-        mcap = self._mcap
-        if mcap is None:
+        if self._mcap is None:
             self._writer.write(connection, stamp, data)
-        else:  # what rosbags' Writer.write and McapWriter.write do, the record in one pack
-            cid = connection.id
-            writer, chunk = self._writer, mcap.chunk
-            if stamp < writer.min_timestamp:
-                writer.min_timestamp = stamp
-            if stamp > writer.max_timestamp:
-                writer.max_timestamp = stamp
-            if stamp < mcap.message_start_time:
-                mcap.message_start_time = stamp
-            if stamp > mcap.message_end_time:
-                mcap.message_end_time = stamp
-            if stamp < chunk.message_start_time:
-                chunk.message_start_time = stamp
-            if stamp > chunk.message_end_time:
-                chunk.message_end_time = stamp
-            bio = chunk.bio
-            chunk.msgs[cid].append((stamp, bio.tell()))
-            bio.write(_MESSAGE_RECORD.pack(0x05, _MESSAGE_FIELDS + len(data), cid, 0, stamp, stamp))
-            bio.write(data)
-            # counted right after the record is written, as rosbags does: a KeyboardInterrupt (SIGINT in
-            # recorder_node) between the two would leave metadata.yaml counting a message the file lacks
-            mcap.channel_stats[cid] += 1
-            writer.counts[cid] += 1
-            if bio.tell() > _CHUNK_LIMIT:
-                mcap.close_chunk()
+        else:
+            append_message(self._writer, self._mcap, connection.id, stamp, data)
         self.counts[topic] += 1
         self.flush_if_due()
 
@@ -176,13 +145,7 @@ class BagWriter:
     def flush(self) -> None:
         """MCAP: write the pending chunk and flush the file (everything written so far survives a kill)."""
         self._last_flush_ns = time.monotonic_ns()
-        storage = self._writer.storage
-        if self.storage != "mcap" or storage is None:
-            return
-        # rosbags (pinned 0.11.9) keeps the open chunk in memory; close it the way its own close() does
-        if storage.chunk.bio.tell():  # type: ignore[attr-defined]
-            storage.close_chunk()  # type: ignore[attr-defined]
-        storage.bio.flush()  # type: ignore[attr-defined]
+        flush_open_chunk(self._writer)
 
     def close(self) -> None:
         """Write everything, the MCAP summary and metadata.yaml."""
