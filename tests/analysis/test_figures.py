@@ -11,7 +11,10 @@ import numpy as np
 import pytest
 from synthetic import FORCING_HZ, synthetic_bag, synthetic_sweep, write_bag
 
-from rtds_analysis.analyze import MAX_PLOT_POINTS, RunData, analyse, main, write_figures
+from rtds_analysis.analyze import main
+from rtds_analysis.figures import MAX_PLOT_POINTS, envelope_bins, write_figures
+from rtds_analysis.run_analysis import analyse
+from rtds_analysis.run_data import RunData
 from rtds_core.parameters import load_parameters
 
 CONFIG = Path(__file__).resolve().parents[2] / "ros2_ws" / "src" / "rtds_bringup" / "config"
@@ -93,3 +96,18 @@ def test_equation_unit_figures_of_a_long_run_keep_their_titles_inside(tmp_path: 
         titles = figure_check.titles(fig)
         assert "paper_section5" in titles and "0.2 equation time units" in titles and "stepped" in titles, titles
     assert saved_figures["time_series"].axes[0].get_xlabel() == "time t (equation time units)"
+
+
+def test_envelope_bins_keep_every_extreme() -> None:
+    """Long runs are drawn as a min/max envelope (and the spectrum as group maxima): nothing is aliased away."""
+    x = np.arange(10.0)
+    y = np.array([3.0, -1.0, 2.0, 0.0, 5.0, 4.0, -7.0, 1.0, 9.0, 8.0])
+    start, low, high = envelope_bins(x, y, 3)  # groups of 4: [0..3], [4..7], [8, 9]
+    np.testing.assert_array_equal(start, [0.0, 4.0, 8.0])
+    np.testing.assert_array_equal(low, [-1.0, -7.0, 8.0])
+    np.testing.assert_array_equal(high, [3.0, 5.0, 9.0])
+    rng = np.random.default_rng(3)
+    spectrum = rng.random(1_000_003) * 1e-6
+    spectrum[654_321] = 1.0  # one sharp peak
+    _, _, maxima = envelope_bins(np.arange(spectrum.size, dtype=float), spectrum, 20000)
+    assert maxima.max() == 1.0 and 19000 < maxima.size <= 20000 and np.all(np.isfinite(maxima))

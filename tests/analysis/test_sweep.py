@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from synthetic import PARAMETERS, one_line_error, run_cli, synthetic_sweep
 
-from rtds_analysis.analyze import theory_amplitudes
 from rtds_analysis.signals import AnalysisError
 from rtds_analysis.sweep import analyse_sweep, read_manifest, write_sweep_figure, write_sweep_report
+from rtds_analysis.theory_comparison import theory_amplitudes
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.parameters import TIP_VALUE_1, EquationParameters, parameters_from_mapping
 from rtds_core.response import exact_steady_response, multiple_scales_response

@@ -21,7 +21,7 @@ from harness import CONFIG, EXPERIMENT, INSTALL, run_isolated
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from rtds_analysis.analyze import theory
+from rtds_analysis.theory_comparison import theory
 from rtds_core.parameters import load_parameters
 
 SAMPLE_PERIOD_S = 0.002

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from harness import INSTALL, preset_parameters, run_experiment, single_mode_loop
 
-from rtds_analysis.analyze import read_run
+from rtds_analysis.run_data import read_run
 from rtds_core.parameters import EquationParameters
 from rtds_core.response import exact_steady_response
 from rtds_core.stability import rightmost_roots

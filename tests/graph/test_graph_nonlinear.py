@@ -23,7 +23,7 @@ from harness import (
     summary_from,
 )
 
-from rtds_analysis.analyze import spectral_summary
+from rtds_analysis.signals import spectral_summary
 from rtds_core.closed_loop import build_loop, run_closed_loop
 from rtds_core.parameters import EquationParameters
 from rtds_core.stability import cubic_hopf, rightmost_roots

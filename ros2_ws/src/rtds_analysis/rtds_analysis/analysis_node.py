@@ -60,7 +60,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory
 
-from rtds_analysis.analyze import forcing_frequency, theory
 from rtds_analysis.signals import (
     AnalysisError,
     amplitude_spectrum,
@@ -69,6 +68,7 @@ from rtds_analysis.signals import (
     spectral_summary,
     tracking_criteria,
 )
+from rtds_analysis.theory_comparison import forcing_frequency, theory
 from rtds_common.experiment_parameters import declare_experiment
 from rtds_common.loop_node import ABORT_FRAME_ID
 from rtds_common.qos import SENSOR_QOS

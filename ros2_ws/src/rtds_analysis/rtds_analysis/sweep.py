@@ -22,8 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from rtds_analysis.analyze import analyse, read_run, run_parameters, theory_amplitudes
+from rtds_analysis.run_analysis import analyse
+from rtds_analysis.run_data import read_run, run_parameters
 from rtds_analysis.signals import AnalysisError
+from rtds_analysis.theory_comparison import theory_amplitudes
 from rtds_core.parameters import ExperimentParameters
 
 MANIFEST = "sweep.json"  # the manifest rtds_experiment --sweep-* writes

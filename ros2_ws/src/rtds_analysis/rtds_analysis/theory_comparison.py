@@ -1,0 +1,88 @@
+"""The theory a recorded run is compared with: rtds_core's rightmost roots and forced amplitudes at the run's
+loop delay, the run's parameters, and the identified roots matched to the theory's (JSON forms).
+
+Used by the offline analysis (run_analysis, sweep) and by the online analysis_node.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from rtds_analysis.signals import FIT_POLE_SHIFT_MAX, FIT_RESIDUAL_MAX, RootFit, match_roots
+from rtds_core.characteristic import SingleModeLoop
+from rtds_core.parameters import EquationParameters, ExperimentParameters, equation_form
+from rtds_core.response import exact_steady_response, multiple_scales_response
+from rtds_core.stability import rightmost_roots
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def theory_amplitudes(params: ExperimentParameters | EquationParameters, frequencies: npt.ArrayLike,
+                      delays: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """(exact linear, corrected multiple-scales (3.9)) steady forced amplitudes in the run's displacement
+    unit, broadcast over ``frequencies`` (cycles per time unit, Hz for SI runs) and ``delays`` (time units).
+    Meaningful where the loop is stable."""
+    f = np.asarray(frequencies, dtype=np.float64)
+    d = np.asarray(delays, dtype=np.float64)
+    equation, time_unit, length = equation_form(params, 0.0)
+    loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
+    omega, tau = 2.0 * math.pi * f * time_unit, d / time_unit
+    exact = exact_steady_response(loop, equation.alpha_star, omega, tau).amplitude
+    scales = multiple_scales_response(loop, equation.alpha_star, omega, tau).amplitude
+    return length * np.asarray(exact), length * np.asarray(scales)
+
+
+#: how many rightmost theory roots the identified roots are matched against
+THEORY_ROOT_COUNT = 6
+
+
+def theory(params: ExperimentParameters | EquationParameters, delay: float) -> dict[str, Any]:
+    """The THEORY_ROOT_COUNT rightmost roots (rightmost first, Im >= 0; 1/time unit, rad/time unit), the
+    rightmost one, exact forced amplitude (displacement unit) and the forcing frequency at ``delay`` (time
+    units), from the single-mode model of rtds_core."""
+    equation, time_unit, length = equation_form(params, delay)
+    loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
+    roots = [complex(r) / time_unit for r in rightmost_roots(loop, equation.delay, count=THEORY_ROOT_COUNT).roots]
+    root = roots[0]
+    amplitude = float(exact_steady_response(loop, equation.alpha_star, equation.omega, equation.delay).amplitude)
+    return {"root": root, "roots": roots, "stable": root.real < 0.0, "steady_amplitude": length * amplitude,
+            "forcing_frequency": equation.omega / (2.0 * math.pi) / time_unit}
+
+
+def forcing_frequency(params: ExperimentParameters | EquationParameters | None) -> float | None:
+    """Cycles per time unit (Hz for SI runs); None without parameters."""
+    if params is None:
+        return None
+    if isinstance(params, ExperimentParameters):
+        return params.forcing_frequency_hz
+    return params.omega / (2.0 * math.pi)
+
+
+def root_json(value: complex | None) -> dict[str, float] | None:
+    """A root as JSON: {"real", "imag"} (None stays None)."""
+    return None if value is None else {"real": float(value.real), "imag": float(value.imag)}
+
+
+def identified_roots(fit: RootFit | None, theory_roots: list[complex]) -> list[dict[str, Any]] | None:
+    """The JSON list of a trustworthy fit's roots, strongest first: real (1/time unit), imag (rad/time unit),
+    amplitude (displacement unit), the nearest theory root and |s - s_theory| / |s_theory|; None when there
+    is no fit or it is not trustworthy (``fit_quality`` says why)."""
+    if fit is None or not fit.trustworthy:
+        return None
+    roots = [r.root for r in fit.roots]
+    return [{"real": float(s.real), "imag": float(s.imag), "amplitude": r.amplitude, "theory_match": root_json(match),
+             "relative_error": error}
+            for s, r, (match, error) in zip(roots, fit.roots, match_roots(roots, theory_roots), strict=True)]
+
+
+def fit_quality(fit: RootFit | None) -> dict[str, Any]:
+    """The JSON form of a RootFit's quality, with the thresholds it is judged by."""
+    if fit is None:
+        return {"trustworthy": False, "reason": "no free response: the response is its forced part (or too short)"}
+    return {"trustworthy": fit.trustworthy, "reason": fit.reason, "model_order": fit.order,
+            "residual_ratio": fit.residual_ratio, "residual_ratio_max": FIT_RESIDUAL_MAX,
+            "pole_shift": float(fit.pole_shift), "pole_shift_max": FIT_POLE_SHIFT_MAX, "fit_window": fit.span}
