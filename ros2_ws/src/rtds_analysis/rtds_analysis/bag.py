@@ -376,10 +376,12 @@ def iter_reader_batches(reader: Reader, connections: list[Any], path: Path) -> I
 def single_mcap_file(path: Path, reader: Reader) -> Path | None:
     """The MCAP file of a bag folder that is one uncompressed MCAP file (what ``iter_mcap_batches`` reads);
     None otherwise (sqlite3, split or compressed-file bags: rosbags' reader reads them)."""
-    files = sorted(path.glob("*.mcap")) if path.is_dir() else []
-    if len(files) != 1 or reader.compression_format or any(path.glob("*.db3")):
+    if reader.compression_format or any(path.glob("*.db3")):
         return None
-    return files[0]
+    try:
+        return _mcap_file(path)
+    except BagError:  # none or several
+        return None
 
 
 def iter_mcap_batches(mcap_path: Path, complete: bool = True) -> Iterator[MessageBatch]:
