@@ -435,20 +435,23 @@ def iter_mcap_batches(mcap_path: Path, complete: bool = True) -> Iterator[Messag
             if opcode not in (Opcode.CHUNK, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
                 stream.seek(length, 1)
                 continue
-            body = stream.read(length)
             where = f"{mcap_path}: cannot read the {'chunk' if opcode == Opcode.CHUNK else 'record'} at offset {offset}"
             try:
-                if opcode == Opcode.MESSAGE:
-                    message = Message.read(ReadDataStream(io.BytesIO(body)), length)
-                    if message.channel_id in topics:
-                        yield MessageBatch(message.data, np.array([message.channel_id], np.uint16),
-                                           np.array([message.log_time], np.int64), np.zeros(1, np.int64),
-                                           np.array([len(message.data)], np.int64), topics)
+                if opcode == Opcode.CHUNK:  # read from the file itself: the chunk's data is copied once
+                    chunk = Chunk.read(ReadDataStream(stream))
+                    stream.seek(offset + 9 + length)
+                    batch = _chunk_batch(chunk, learn, topics, where)
+                else:
+                    body = stream.read(length)
+                    if opcode == Opcode.MESSAGE:
+                        message = Message.read(ReadDataStream(io.BytesIO(body)), length)
+                        if message.channel_id in topics:
+                            yield MessageBatch(message.data, np.array([message.channel_id], np.uint16),
+                                               np.array([message.log_time], np.int64), np.zeros(1, np.int64),
+                                               np.array([len(message.data)], np.int64), topics)
+                    else:
+                        learn(opcode, body)
                     continue
-                if opcode != Opcode.CHUNK:
-                    learn(opcode, body)
-                    continue
-                batch = _chunk_batch(Chunk.read(ReadDataStream(io.BytesIO(body))), learn, topics, where)
             except (McapError, EOFError, ValueError, OSError, MemoryError, struct.error, BagError) as error:
                 if not complete:
                     return
