@@ -54,13 +54,8 @@ from rtds_analysis.report import public, summary_line, write_report
 from rtds_analysis.run_analysis import analyse
 from rtds_analysis.run_data import read_run, run_parameters
 from rtds_analysis.signals import AnalysisError
-from rtds_analysis.theory_comparison import theory_amplitudes
 from rtds_core.parameters import ExperimentParameters
 from rtds_core.validation import ParameterError
-
-# rtds_bringup.reproduce imports analyse, public, read_run, run_parameters, write_figures and theory_amplitudes
-# from here
-__all__ = ["analyse", "main", "public", "read_run", "run_parameters", "theory_amplitudes", "write_figures"]
 
 PROGRAM = "rtds_analyze"
 

@@ -65,7 +65,10 @@ class Reproduction:
         """One stepped graph run, recorded and analysed like ``rtds_analyze`` (result without arrays)."""
         if key in self.runs:
             return self.runs[key]
-        from rtds_analysis.analyze import analyse, public, read_run, run_parameters, write_figures
+        from rtds_analysis.figures import write_figures
+        from rtds_analysis.report import public
+        from rtds_analysis.run_analysis import analyse
+        from rtds_analysis.run_data import read_run, run_parameters
 
         started = time.monotonic()
         folder = self.out / "runs" / key
@@ -306,7 +309,7 @@ def claim_s6_transition(r: Reproduction) -> None:
 
 def _peak(delay_s: float) -> tuple[float, float, float, float]:
     """(frequency Hz, exact amplitude m, (3.9) frequency Hz, (3.9) amplitude m) of the largest response."""
-    from rtds_analysis.analyze import theory_amplitudes
+    from rtds_analysis.theory_comparison import theory_amplitudes
 
     params, _, _ = _rig(delay_s)
     frequencies = np.linspace(3.0, 5.5, 250001)
@@ -364,7 +367,7 @@ def claim_s6_curve(r: Reproduction) -> None:
 
     matplotlib.use("Agg")
 
-    from rtds_analysis.analyze import theory_amplitudes
+    from rtds_analysis.theory_comparison import theory_amplitudes
     from rtds_core.plots import save_figure
 
     params, _, _ = _rig(0.017)
