@@ -13,7 +13,7 @@ Figures:
   raw bytes forwarded unchanged). Ring and graph runs alternate, the graph variants (``RATIO_VARIANTS``) in an
   order rotated each round; goal: median graph period <= 1.25 x median ring round trip.
 * **executors**: the bare ring alone with each executor in its three processes (``ring_peer.py --executor``): the
-  lean loop's private wait set (``rtds_common.rclpy_private.WaitSet``) against rclpy's public
+  lean loop's private wait set (``rtds_common.rclpy_private``) against rclpy's public
   SingleThreadedExecutor and experimental EventsExecutor on the same raw subscriptions, in an order rotated each
   round; the private path stays only if the fastest public executor is ``EXECUTOR_MARGIN`` slower or more.
 * **throughput** (stepped): samples/s (msd_node's own figure) against the delay d in samples, goal
@@ -595,7 +595,7 @@ EXECUTOR_MARGIN = 1.10
 def part_executors(settings: Settings, work: Path) -> dict[str, Any]:
     """The bare three-process ring (one-sample message, raw bytes, LOOP_QOS, the d = 1 round trip) with the lean
     loop's private wait set and with rclpy's public executors, in an order rotated each round (A B C, B C A, ...):
-    the A/B that justifies or refutes ``rtds_common.rclpy_private.WaitSet``."""
+    the A/B that justifies or refutes ``rtds_common.rclpy_private``."""
     keys = list(RING_EXECUTORS)
     runs: dict[str, list[dict[str, Any]]] = {key: [] for key in keys}
     orders: list[list[str]] = []
@@ -1390,7 +1390,7 @@ def _render_executors(executors: dict[str, Any], number: str) -> tuple[list[tupl
     margin = float(executors.get("margin", EXECUTOR_MARGIN))
     states = [_ring_run_state(r) for key in keys for r in runs[key]]
     stays = slower[fastest] >= margin
-    lines = [f"**The lean loop against rclpy's public executors** (the A/B of `rtds_common.rclpy_private.WaitSet`): "
+    lines = [f"**The lean loop against rclpy's public executors** (the A/B of `rtds_common.rclpy_private`): "
              f"the bare three-process ring of row {number} (one-sample JointTrajectory, raw CDR bytes, `LOOP_QOS`, the "
              "d = 1 round trip) with each executor in every process: " + "; ".join(
                  f"`{key}` = {RING_EXECUTORS[key]}" for key in keys)

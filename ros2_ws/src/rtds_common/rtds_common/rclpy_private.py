@@ -1,9 +1,10 @@
 """The private rclpy paths rtds uses, in one place, for the rclpy versions they were tested with.
 
-* ``WaitSet`` and ``RCLError`` (what the bindings raise): rclpy's wait-set binding
-  (``rclpy.impl.implementation_singleton.rclpy_implementation``). The lean receive loop
-  (``rtds_common.runtime.LeanLoop``) waits on raw subscriptions with it, which rclpy's public executors cost
-  several times more per message (docs/performance.md).
+* ``new_wait_set``, ``fill_wait_set``, ``take_raw``, ``take_request`` and ``RCLError`` (what the bindings
+  raise): rclpy's wait-set binding (``rclpy.impl.implementation_singleton.rclpy_implementation``) and the
+  binding objects behind a subscription, service, guard condition and context (their ``handle``). The lean
+  receive loop (``rtds_common.runtime.LeanLoop``) waits on raw subscriptions with them, which rclpy's public
+  executors cost more per message (BENCHMARKS.md row 6p, docs/performance.md).
 * ``parameter_overrides(node)``: the values a node was started with (``--ros-args -p``, ``--params-file``),
   before or without a declaration. rclpy keeps them in ``Node._parameter_overrides`` and has no public
   accessor. Used to name the refused value of a parameter out of its range, and for beam_node's
@@ -37,9 +38,36 @@ if _INSTALLED not in TESTED_RCLPY:
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy  # noqa: E402
 
-WaitSet = _rclpy.WaitSet
 #: what the bindings raise, e.g. for a call on a context shut down meanwhile
 RCLError = _rclpy.RCLError
+
+
+def new_wait_set(context: Any, subscriptions: int, guard_conditions: int, services: int) -> Any:
+    """A wait set of the context (an rclpy ``Context``) with room for that many entities of each kind."""
+    return _rclpy.WaitSet(subscriptions, guard_conditions, 0, 0, services, 0, context.handle)
+
+
+def fill_wait_set(wait_set: Any, subscriptions: list[Any], services: list[Any], guard_condition: Any) -> None:
+    """The wait set's entities, in order (entity i of a kind is the i-th one given: ``wait_set.is_ready(kind, i)``
+    asks by that index)."""
+    wait_set.clear_entities()
+    for subscription in subscriptions:
+        wait_set.add_subscription(subscription.handle)
+    for service in services:
+        wait_set.add_service(service.handle)
+    wait_set.add_guard_condition(guard_condition.handle)
+
+
+def take_raw(subscription: Any) -> tuple[bytes, Any] | None:
+    """The next message of a raw subscription (its serialized bytes and message info), or None."""
+    taken: tuple[bytes, Any] | None = subscription.handle.take_message(subscription.msg_type, True)
+    return taken
+
+
+def take_request(service: Any) -> tuple[Any, Any] | None:
+    """The next request of a service (the request and its header), or None."""
+    taken: tuple[Any, Any] | None = service.handle.service_take_request(service.srv_type.Request)
+    return taken
 
 
 def parameter_overrides(node: Any) -> dict[str, Any]:

@@ -42,7 +42,14 @@ from rclpy.signals import SignalHandlerGuardCondition
 from rclpy.utilities import try_shutdown
 
 from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
-from rtds_common.rclpy_private import RCLError, WaitSet, parameter_overrides
+from rtds_common.rclpy_private import (
+    RCLError,
+    fill_wait_set,
+    new_wait_set,
+    parameter_overrides,
+    take_raw,
+    take_request,
+)
 from rtds_common.topics import DIAGNOSTICS
 from rtds_core.parameters import read_ros_parameter_file
 from rtds_core.validation import ParameterError
@@ -246,23 +253,18 @@ class LeanLoop:
         if with_services:
             self._services_due = now + SERVICE_WAIT_PERIOD_S
             if self._service_wait_set is None:
-                self._service_wait_set = WaitSet(len(self._subscriptions), 1, 0, 0, len(self._services), 0,
-                                                        self._node.context.handle)
+                self._service_wait_set = new_wait_set(self._node.context, len(self._subscriptions), 1,
+                                                      len(self._services))
             wait_set = self._service_wait_set
         else:
             if self._wait_set is None:
-                self._wait_set = WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, self._node.context.handle)
+                self._wait_set = new_wait_set(self._node.context, len(self._subscriptions), 1, 0)
             wait_set = self._wait_set
             if self._services:  # a wait without them ends by the time they are due
                 timeout_s = min(timeout_s, self._services_due - now)
-        wait_set.clear_entities()
         # entity i of a kind is the i-th one added: readiness is asked by index (no lists of pointers per wait)
-        for subscription, _, _ in self._subscriptions:
-            wait_set.add_subscription(subscription.handle)
-        if with_services:
-            for service, _ in self._services:
-                wait_set.add_service(service.handle)
-        wait_set.add_guard_condition(self._guard.handle)
+        fill_wait_set(wait_set, [subscription for subscription, _, _ in self._subscriptions],
+                      [service for service, _ in self._services] if with_services else [], self._guard)
         wait_set.wait(max(0, int(timeout_s * 1e9)))
         if wait_set.is_ready("guard_condition", 0):
             return False
@@ -278,10 +280,9 @@ class LeanLoop:
         return True  # a shutdown meanwhile: the guard condition woke this wait, or the next call's check sees it
 
     def _take_all(self, subscription: Any, handler: Callable[..., None], with_info: bool) -> None:
-        handle, msg_type = subscription.handle, subscription.msg_type
         checked = self._pinned is None
         while True:
-            taken = handle.take_message(msg_type, True)
+            taken = take_raw(subscription)
             if taken is None:
                 return
             if not checked:  # once per take with something to take: the writers it may come from
@@ -289,7 +290,7 @@ class LeanLoop:
                 if not self._admit(subscription):
                     self._name_intruders(subscription)
                     self.discarded += 1
-                    while handle.take_message(msg_type, True) is not None:
+                    while take_raw(subscription) is not None:
                         self.discarded += 1
                     return
             if with_info:
@@ -305,7 +306,7 @@ class LeanLoop:
             if not any(alive is service for alive in self._node.services):
                 continue  # destroyed by an earlier handler (a lifecycle transition rebuilds a run's entities)
             while True:
-                taken = service.handle.service_take_request(service.srv_type.Request)
+                taken = take_request(service)
                 if taken is None or taken[1] is None:
                     break
                 request, header = taken

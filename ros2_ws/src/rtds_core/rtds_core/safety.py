@@ -215,10 +215,21 @@ class EnvelopeGuard:
         return None
 
 
+def compile_kernels() -> None:
+    """Compile the check kernels (or load them from numba's cache) now: a first call inside a real-time loop
+    would stall it for as long as that takes (up to seconds on a new install)."""
+    limits, window = np.full(3, np.inf), np.zeros(2)
+    motion_crossing(limits, 0.0, 0.0)
+    force_crossed(limits, 0.0)
+    window_completes(window, 2)
+    window_accumulate(window, 2, 0.0)
+
+
 class SafetyMonitor:
     """Checks commands and forces against ``SafetyLimits``; latches the first ``Trip``."""
 
     def __init__(self, limits: SafetyLimits) -> None:
+        compile_kernels()  # before any run starts (a node builds its monitor when it is configured)
         self.limits = limits
         self.guard = EnvelopeGuard(limits.envelope_floor, limits.window_samples, limits.growth_ratio,
                                    limits.growing_windows)
