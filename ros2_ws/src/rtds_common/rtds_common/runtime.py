@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import ctypes
 import faulthandler
 import gc
 import math
@@ -26,7 +25,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, NoReturn
+from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -406,23 +405,9 @@ def _asks_for_help(arguments: Sequence[str]) -> bool:
     return "-h" in own or "--help" in own
 
 
-def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | None = None) -> NoReturn:
-    """main() of an rtds node process: ``--help`` (the usage and the node's module docstring, nothing started),
-    refuse bad parameters in one line (exit 2), run, shut down cleanly, and end the process with that code.
-
-    The process ends with ``os._exit`` once the node, its context and the DDS participant are gone and every
-    output is flushed: what is left then are Fast DDS's static singletons, whose destruction at a normal exit can
-    crash a process that finished cleanly (SIGSEGV, "pure virtual method called"; e.g. ros2/rosbag2#1311,
-    ros2/rmw_fastrtps#761, where a quick exit is the workaround too). Nothing of the run is lost by skipping
-    them: the bag, the statuses and the log are written before."""
-    code = _run_node(program, factory, argv)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    ctypes.CDLL(None).fflush(None)  # and the C streams (rcutils' log lines)
-    os._exit(code)
-
-
-def _run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | None) -> int:
+def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | None = None) -> int:
+    """main() of an rtds node: ``--help`` (the usage and the node's module docstring, nothing started), refuse
+    bad parameters in one line (exit 2), run, shut down cleanly."""
     arguments = list(argv) if argv is not None else sys.argv
     if _asks_for_help(arguments):
         print(node_help(program, sys.modules[factory.__module__].__doc__), end="", flush=True)
