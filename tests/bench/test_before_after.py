@@ -3,30 +3,14 @@ cannot produce is shown (n/a with the reason) and judged (the MISS rule)."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
 pytestmark = pytest.mark.unit
 
-BENCH = Path(__file__).resolve().parents[2] / "bench"
+import before_after  # noqa: E402  (bench/, on the path: tests/bench/conftest.py)
 
-
-def _load(name: str) -> ModuleType:
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-before_after = _load("before_after")
 DOCUMENT = "# Benchmarks\n\n## Summary\n\n| a |\n\n## Details\n\n### 1\n\ntext\n"
 
 

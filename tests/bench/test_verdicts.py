@@ -3,33 +3,14 @@ from a run that did not finish cleanly is never a PASS, and the summary row name
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import pytest
 
 pytestmark = pytest.mark.unit
 
-BENCH = Path(__file__).resolve().parents[2] / "bench"
-
-
-def _load(name: str) -> ModuleType:
-    """A bench module by path (bench/ is no package; bench_graph imports verdicts as a top-level module)."""
-    if str(BENCH) not in sys.path:
-        sys.path.insert(0, str(BENCH))
-    spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-verdicts = _load("verdicts")
-bench_graph = _load("bench_graph")
+import bench_graph  # noqa: E402  (bench/, on the path: tests/bench/conftest.py)
+import verdicts  # noqa: E402  (bench/, on the path: tests/bench/conftest.py)
 
 WATCHDOG_STOP = ("emergency stop at sample 1897: watchdog: no message from beam_node (interface_force) for more "
                  "than 0.01 s")
