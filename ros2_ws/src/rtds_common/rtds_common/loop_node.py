@@ -177,6 +177,14 @@ class LoopNode(RunLifecycle, StartHandshake, PeerMatching):
     def build(self) -> None:
         """The node's own part of a run: steppers, topics, services (the parameters are in ``options``)."""
 
+    def start_run(self) -> int:
+        """RunLifecycle.start_run; afterwards what ``warm_up`` froze is the collector's again. A frozen node is
+        never freed, so its rcl node and DDS participant would outlive the interpreter (run_node refuses that)."""
+        try:
+            return super().start_run()
+        finally:
+            gc.unfreeze()
+
     def enter_realtime_scheduling(self) -> str:
         """Give every thread of this process (the loop and the DDS threads it waits on) SCHED_FIFO at
         ``realtime.sched_priority``; returns the policy in effect ("fifo N" or "other")."""
@@ -192,7 +200,7 @@ class LoopNode(RunLifecycle, StartHandshake, PeerMatching):
         """First-call work before the deadline loop instead of at its first ticks (which it would make 5-15 ms
         late): the codec's layouts and templates for the loop's one-point messages, and
         ``exercise`` (the node's own steppers, run on a copy: numba loads each kernel on its first call).
-        Then the objects made so far are frozen out of the collector's reach."""
+        Then the objects made so far are frozen out of the collector's reach, until the run ends (``start_run``)."""
         if exercise is not None:
             exercise()
         one, at = np.zeros(1), np.zeros(1, np.int64)

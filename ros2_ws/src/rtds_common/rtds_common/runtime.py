@@ -23,6 +23,7 @@ import math
 import os
 import sys
 import time
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -419,33 +420,48 @@ def run_node(program: str, factory: Callable[[], Any], argv: Sequence[str] | Non
     faulthandler.enable(all_threads=True)  # a crash in the middleware still leaves the Python stacks in the log
     rclpy.init(args=arguments)
     node = None
+    released: weakref.ref[Any] | None = None
     try:
         try:
             node = factory()
         except (ParameterError, ValueError) as error:
             print(f"{program}: error: {str(error).splitlines()[0]}", file=sys.stderr, flush=True)
             return 2
-        if not getattr(node, "autostart", True):
-            return int(node.serve_managed())
-        if hasattr(node, "trigger_configure"):  # a lifecycle loop node: configure and activate it itself
-            node.trigger_configure()
-            if node.configure_exception is not None:
-                raise node.configure_exception
-            if node.configure_error is not None:
-                print(f"{program}: error: {node.configure_error}", file=sys.stderr, flush=True)
-                return 2
-            node.trigger_activate()
-            result = node.start_run()
-        else:
-            result = node.run()
-        return int(result) if result is not None else 0
+        status = _serve(program, node)
     except KeyboardInterrupt:
-        return 0
+        status = 0
     finally:
         if node is not None:
             node.close()
             node.destroy_node()
+            released = weakref.ref(node)
         node = None  # the last reference to the node: its handles, and with them the context's, go below
         try_shutdown()
         # the DDS participant and its threads end here, while the interpreter is whole, not in its teardown
         gc.collect()
+    if released is not None and released() is not None:
+        # A node the collector cannot free keeps its rcl node, so its participant is deleted by Fast DDS's static
+        # destructors at exit, while rmw_fastrtps's graph thread still waits on it: a crash after a good run.
+        print(f"{program}: error: the node was not freed after its shutdown (a reference the collector cannot "
+              "reach), so its DDS participant would outlive the interpreter", file=sys.stderr, flush=True)
+        return 1
+    return status
+
+
+def _serve(program: str, node: Any) -> int:
+    """Run a made node as it asks: managed (it waits for its lifecycle transitions), a lifecycle loop node
+    configured and activated here, or a plain node; its exit status."""
+    if not getattr(node, "autostart", True):
+        return int(node.serve_managed())
+    if hasattr(node, "trigger_configure"):  # a lifecycle loop node: configure and activate it itself
+        node.trigger_configure()
+        if node.configure_exception is not None:
+            raise node.configure_exception
+        if node.configure_error is not None:
+            print(f"{program}: error: {node.configure_error}", file=sys.stderr, flush=True)
+            return 2
+        node.trigger_activate()
+        result = node.start_run()
+    else:
+        result = node.run()
+    return int(result) if result is not None else 0
