@@ -194,7 +194,8 @@ def run_experiment(out: Path, domain_id: int, preset: str, delay: float, duratio
 _RUN_GRAPH_CODE = """
 import json, sys
 from pathlib import Path
-from rtds_bringup.graph_runner import RunConfig, run_graph
+from rtds_bringup.graph_runner import run_graph
+from rtds_bringup.run_config import RunConfig
 a = json.loads(sys.argv[1])
 summary = run_graph(RunConfig(Path(a["preset"]), a["delay"], a["mode"], a["duration"], a["beam"], Path(a["out"]),
                               domain_id=a["domain_id"], extra=tuple(a["extra"]), timeout_s=a["timeout_s"]))

@@ -120,7 +120,8 @@ import json, os, subprocess, sys
 os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
 os.environ.update(OPENBLAS_NUM_THREADS="4", PYTHONUNBUFFERED="")
 from pathlib import Path
-from rtds_bringup.graph_runner import RunConfig, run_graph
+from rtds_bringup.graph_runner import run_graph
+from rtds_bringup.run_config import RunConfig
 started = []
 class Refused:
     returncode = 2

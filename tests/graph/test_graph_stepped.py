@@ -157,7 +157,8 @@ def test_runner_json_reports_samples_mode_delay_and_csv(graph_runs: GraphRuns, r
 _FOREIGN_SHM_CODE = """
 import json, os, subprocess, sys, threading
 from pathlib import Path
-from rtds_bringup.graph_runner import RunConfig, run_graph
+from rtds_bringup.graph_runner import run_graph
+from rtds_bringup.run_config import RunConfig
 a = json.loads(sys.argv[1])
 name = "/dev/shm/fastrtps_port99999"  # a Fast DDS-looking file of another (live) process, made mid-run
 holder = []

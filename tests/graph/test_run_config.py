@@ -8,11 +8,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from harness import CONFIG
+from harness import CONFIG, INSTALL
 
 from rtds_bringup.graph import UsageError, describe_graph
-from rtds_bringup.graph_runner import RunConfig
-from rtds_core.validation import ParameterError
+from rtds_bringup.run_config import RunConfig
 
 pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
 
@@ -46,8 +45,43 @@ def test_a_wrong_field_is_refused_in_one_line_naming_it(changes: dict[str, Any],
 
 
 def test_a_duration_without_a_sample_is_refused_naming_the_field() -> None:
-    with pytest.raises(ParameterError, match=r"^RunConfig\.duration "):
+    with pytest.raises(UsageError, match=r"^RunConfig\.duration must be > 0, got 0"):
         RunConfig(PRESET, 0.017, duration=0.0)
+
+
+@pytest.mark.parametrize(("arguments", "message"), [
+    (["--delay", "0"], "--delay must be a finite number > 0, got 0.0"),
+    (["--duration", "nan"], "--duration must be finite"),
+    (["--sample-period=-1e-3"], "--sample-period must be a finite number > 0"),
+    (["--rt-priority", "99"], "--rt-priority must be in 0..98, got 99"),
+    (["--monitor-rate=-1"], "--monitor-rate must be in 0..1e6 Hz"),
+    (["--runs", "2"], "--runs needs --managed"),
+    (["--managed", "--runs", "0"], "--runs must be >= 1, got 0"),
+    (["--reset-between-runs"], "--reset-between-runs needs --managed"),
+    (["--managed", "--deactivate", "recorder:1"], "--deactivate must be (one of beam_node, msd_node, transfer_node"),
+    (["--managed", "--deactivate", "beam_node:1", "--restart-after=-1"], "--restart-after needs --deactivate and"),
+    (["--inject-kill", "msd_node:1", "--attach"], "--inject-kill needs a graph started here (not --attach)"),
+    (["--managed", "--attach"], "--managed starts the graph here: not with --attach"),
+    (["--inject-kill", "msd_node"], "--inject-kill expects NODE:SECONDS, got 'msd_node'"),
+    (["--managed", "--sweep-delay", "0.01:0.02:2"], "--managed is one run: not with a sweep"),
+    (["--compensation-adaptation-gain", "2", "--compensation-order", "1"],
+     "--compensation-adaptation-gain: parameter compensation.adaptation_gain = 2.0 is outside [0, 1]"),
+    (["--actuator-lag", "inf"], "--actuator-lag: parameter actuator.time_constant_s must be finite, got inf"),
+    (["--compensation-spacing-samples", "0", "--compensation-order", "1"],
+     "--compensation-spacing-samples: parameter compensation.point_spacing_samples = 0 is outside [1, 100000]"),
+    (["--compensation-horizon", "0.01"], "--compensation-horizon/-spacing-samples/-adaptation-gain need "
+                                         "--compensation-order"),
+])
+def test_rtds_experiment_refuses_what_runconfig_refuses_naming_its_options(
+        arguments: list[str], message: str, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The command line makes a RunConfig and shows its refusal with the options' names (one set of checks)."""
+    from rtds_bringup.cli import main
+
+    monkeypatch.setenv("RTDS_INSTALL", str(INSTALL))
+    assert main(["--preset", "paper_experiment", *arguments]) == 2
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last.startswith(f"rtds_experiment: error: {message}"), last
 
 
 def test_a_valid_configuration_is_frozen_and_describes_the_graph_of_its_fields(tmp_path: Path) -> None:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -23,13 +22,14 @@ from typing import NoReturn
 
 import numpy as np
 
-from rtds_bringup.graph import NODES, UsageError, install_root, package_share, resolve_preset
-from rtds_bringup.graph_runner import PROGRAM, RunConfig, run_graph, run_sweep
+from rtds_bringup.graph import UsageError, install_root, package_share, resolve_preset
+from rtds_bringup.graph_runner import PROGRAM, run_graph, run_sweep
 from rtds_bringup.outcome import outcome_line, run_outcome
+from rtds_bringup.run_config import RunConfig, RunConfigError
+from rtds_common.experiment_parameters import TRANSFER_DYNAMICS_SPECS
 from rtds_common.monitor import DEFAULT_MONITOR_RATE_HZ
 from rtds_core.cli import parse_range
 from rtds_core.parameters import ParameterError
-from rtds_core.validation import run_sample_count
 
 
 class _Parser(argparse.ArgumentParser):
@@ -49,30 +49,38 @@ def safety_parameters(no_safety: bool, ros_params: Sequence[str]) -> dict[str, b
     return {"safety.independent_force_check": True} if lab_driver else {}
 
 
+# the transfer_node parameter each --compensation-* / --actuator-lag option sets (checked by its declared range)
+TRANSFER_OPTIONS = {"compensation_order": "compensation.order", "compensation_horizon": "compensation.horizon_s",
+                    "compensation_spacing_samples": "compensation.point_spacing_samples",
+                    "compensation_adaptation_gain": "compensation.adaptation_gain",
+                    "actuator_lag": "actuator.time_constant_s"}
+
+# the rtds_experiment option of each RunConfig field whose option is not --field-name
+OPTION_OF_FIELD = {"sample_period_s": "--sample-period", "timeout_s": "--timeout", "monitor_rate_hz": "--monitor-rate",
+                   "bag": "--no-bag", "parameters": "--ros-param", "extra": "--ros-param"}
+
+
+def option_of_field(name: str) -> str:
+    """The rtds_experiment option that sets RunConfig field ``name``."""
+    return OPTION_OF_FIELD.get(name, "--" + name.replace("_", "-"))
+
+
 def _transfer_parameters(args: argparse.Namespace) -> dict[str, float | int | bool]:
-    """The transfer_node parameters of the --compensation-* and --actuator-lag options (checked here)."""
+    """The transfer_node parameters of the --compensation-* and --actuator-lag options, each checked against the
+    range the node declares for it (the node would refuse the same values at its start)."""
+    specs = {spec.name: spec for spec in TRANSFER_DYNAMICS_SPECS}
     chosen: dict[str, float | int | bool] = {}
-    if args.compensation_order is not None:
-        chosen["compensation.order"] = args.compensation_order
-    elif (args.compensation_horizon is not None or args.compensation_spacing_samples is not None
-          or args.compensation_adaptation_gain is not None):
+    for option, name in TRANSFER_OPTIONS.items():
+        value = getattr(args, option)
+        if value is None:
+            continue
+        try:
+            specs[name].check(value)
+        except ParameterError as error:
+            raise UsageError(f"--{option.replace('_', '-')}: {error}") from None
+        chosen[name] = value
+    if "compensation.order" not in chosen and any(name.startswith("compensation.") for name in chosen):
         raise UsageError("--compensation-horizon/-spacing-samples/-adaptation-gain need --compensation-order")
-    if args.compensation_adaptation_gain is not None:
-        if not (math.isfinite(args.compensation_adaptation_gain) and 0 <= args.compensation_adaptation_gain <= 1):
-            raise UsageError("--compensation-adaptation-gain must be in 0..1")
-        chosen["compensation.adaptation_gain"] = float(args.compensation_adaptation_gain)
-    if args.compensation_horizon is not None:
-        if not (math.isfinite(args.compensation_horizon) and args.compensation_horizon >= 0):
-            raise UsageError("--compensation-horizon must be >= 0")
-        chosen["compensation.horizon_s"] = float(args.compensation_horizon)
-    if args.compensation_spacing_samples is not None:
-        if args.compensation_spacing_samples < 1:
-            raise UsageError("--compensation-spacing-samples must be >= 1")
-        chosen["compensation.point_spacing_samples"] = int(args.compensation_spacing_samples)
-    if args.actuator_lag is not None:
-        if not (math.isfinite(args.actuator_lag) and args.actuator_lag >= 0):
-            raise UsageError("--actuator-lag must be >= 0")
-        chosen["actuator.time_constant_s"] = float(args.actuator_lag)
     return chosen
 
 
@@ -140,35 +148,16 @@ def main(argv: list[str] | None = None) -> int:
             if ":=" not in assignment or not assignment.split(":=", 1)[0]:
                 raise UsageError(f"--ros-param expects NAME:=VALUE, got {assignment!r}")
             extra += ["-p", assignment]
-        inject_kill = None
-        if args.inject_kill is not None:
-            inject_kill = _node_and_seconds("--inject-kill", args.inject_kill)
-            if args.attach or args.sweep_frequency or args.sweep_delay:
-                raise UsageError("--inject-kill needs one run started here (no --attach, no sweep)")
-        if (args.runs != 1 or args.deactivate is not None or args.reset_between_runs) and not args.managed:
-            raise UsageError("--runs, --deactivate and --reset-between-runs need --managed")
-        if args.runs < 1:
-            raise UsageError("--runs must be >= 1")
+        inject_kill = _node_and_seconds("--inject-kill", args.inject_kill) if args.inject_kill is not None else None
         deactivate = _node_and_seconds("--deactivate", args.deactivate) if args.deactivate is not None else None
-        if args.restart_after is not None and (deactivate is None or not args.restart_after >= 0):
-            raise UsageError("--restart-after needs --deactivate and must be >= 0")
-        if args.managed and (args.attach or args.sweep_frequency or args.sweep_delay):
-            raise UsageError("--managed starts one graph here (no --attach, no sweep)")
         if args.sweep_frequency and args.sweep_delay:
             raise UsageError("--sweep-frequency and --sweep-delay cannot be combined")
-        if args.attach and (args.sweep_frequency or args.sweep_delay):
-            raise UsageError("--attach records one run: no sweep")
-        if args.sweep_frequency and args.sweep_frequency[0] <= 0:
-            raise UsageError("--sweep-frequency must start above 0")
-        if args.sweep_delay and args.sweep_delay[0] <= 0:
-            raise UsageError("--sweep-delay must start above 0")
-        run_sample_count(args.duration, name="--duration")
-        if args.delay is not None and not (args.delay > 0):
-            raise UsageError("--delay must be > 0")
-        if not 0 <= args.rt_priority <= 98:
-            raise UsageError("--rt-priority must be in 0..98")
-        if not (0 <= args.monitor_rate <= 1e6):
-            raise UsageError(f"--monitor-rate must be in 0..1e6 Hz, got {args.monitor_rate!r}")
+        for option, sweep in (("--sweep-frequency", args.sweep_frequency), ("--sweep-delay", args.sweep_delay)):
+            if sweep and sweep[0] <= 0:
+                raise UsageError(f"{option} must start above 0")
+        for option, asked in (("--inject-kill", inject_kill), ("--managed", args.managed), ("--attach", args.attach)):
+            if asked and (args.sweep_frequency or args.sweep_delay):  # RunConfig is one run: it checks the rest
+                raise UsageError(f"{option} is one run: not with a sweep")
         root = install_root()
         preset = resolve_preset(package_share(root), args.preset)
         config = RunConfig(preset, args.delay, args.mode, args.duration, args.beam, args.out, domain_id=args.domain_id,
@@ -196,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
                       f"(analyse with: rtds_analyze {args.out})", flush=True)
             return 0 if manifest["ok"] else 1
         summary = run_graph(config)
+    except RunConfigError as error:  # named by the options that set the fields
+        print(f"{PROGRAM}: error: {error.named(option_of_field)}", file=sys.stderr)
+        return 2
     except (UsageError, ParameterError) as error:
         print(f"{PROGRAM}: error: {str(error).splitlines()[0]}", file=sys.stderr)
         return 2
@@ -221,15 +213,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _node_and_seconds(option: str, value: str) -> tuple[str, float]:
-    """NODE:SECONDS of --inject-kill / --deactivate, checked."""
+    """NODE:SECONDS of --inject-kill / --deactivate (RunConfig checks the node and the seconds)."""
     node_name, _, seconds = value.partition(":")
     try:
-        parsed = (node_name, float(seconds))
+        return node_name, float(seconds)
     except ValueError:
         raise UsageError(f"{option} expects NODE:SECONDS, got {value!r}") from None
-    if node_name not in {name for _, name in NODES} or not parsed[1] >= 0:
-        raise UsageError(f"{option}: NODE is one of {', '.join(n for _, n in NODES)}, SECONDS >= 0")
-    return parsed
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,9 +32,7 @@ from rtds_bringup.graph import (
     ANALYSIS_NODE,
     FASTDDS_PROFILE_VARIABLE,
     NODES,
-    NodeDescription,
     UsageError,
-    describe_graph,
     fastdds_profile,
     install_root,
     package_share,
@@ -42,7 +40,7 @@ from rtds_bringup.graph import (
 )
 from rtds_bringup.node_parameters import running_parameters
 from rtds_bringup.outcome import run_outcome
-from rtds_common.monitor import DEFAULT_MONITOR_RATE_HZ
+from rtds_bringup.run_config import RunConfig
 from rtds_core.parameters import (
     EquationParameters,
     ExperimentParameters,
@@ -159,106 +157,6 @@ def _new_bag_path(out: Path) -> Path:
         n += 1
         path = base.with_name(f"{base.name}_{n}")
     return path
-
-
-MODES = ("stepped", "realtime")
-BEAMS = ("single_mode", "fe")
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """One graph run as asked (run_graph's argument), checked when made: each error one line naming the field.
-
-    ``preset``: its YAML file. ``delay``: the transfer delay (s for an SI preset, equation time units for an
-    equation one; None: the preset's). ``mode``, ``duration`` (same unit as ``delay``), ``beam``: the run.
-    ``out``: its folder. ``domain_id``: its ROS_DOMAIN_ID (None: random in 120-220). ``sample_period_s``: overrides
-    the preset's. ``extra``: further ROS arguments for every node (``-p name:=value``). ``timeout_s``: give up after
-    this long (wall clock; None: 60 s plus 3 x ``duration`` in real time, 660 s stepped).
-    ``rt_priority``: real time: the nodes' SCHED_FIFO priority (0: normal scheduling). ``bag``: record a bag.
-    ``online_analysis``: also start analysis_node (its spectra go into the bag).
-    ``attach``: start nothing; record a graph started elsewhere (e.g. one node per host with ``ros2 run``)
-    on the current ROS_DOMAIN_ID and discovery settings, until every node has reported its final status.
-    ``parameters``: further ROS parameter overrides (flat names, e.g. ``forcing.frequency_hz``; an int stays an
-    integer parameter), given to every node and recorded in the bag with the preset.
-    ``inject_kill``: (node, seconds): a fault test: SIGKILL that node this long after its first loop sample was
-    recorded (the summary's ``injected_kill`` says when, as the sample index the MSD had reached).
-    ``managed``: the loop nodes start unconfigured (``autostart:=false``) and this process drives their lifecycle
-    (rtds_bringup.lifecycle): configure and activate (beam, transfer, msd), and after the run deactivate and
-    shutdown; ``runs`` > 1: that many runs in the same processes (each re-activated: a new run from rest), each
-    recorded in ``out/run_NN``, the list in ``out/runs.json``. ``deactivate`` (managed): (node, seconds):
-    deactivate that node this long after the loop started (the transfer node: the safe stop of a lifecycle
-    deactivate; the beam: a stopped rig), and with ``restart_after`` activate it again that much later (the loop
-    must not resume by itself).
-    ``reset_between_runs`` (managed): call the transfer node's safety_reset before each later run (what an
-    operator does after an emergency stop, once the rig is checked); without it a latched stop refuses the next run.
-    ``monitor_rate_hz``: republish each recorded topic at most this often on ``monitor/<topic>`` (rtds_common.monitor;
-    0: no monitor topics).
-    """
-
-    preset: Path
-    delay: float | None = None
-    mode: str = "stepped"
-    duration: float = 10.0
-    beam: str = "single_mode"
-    out: Path = Path("out/experiment")
-    domain_id: int | None = None
-    sample_period_s: float | None = None
-    extra: tuple[str, ...] = ()
-    timeout_s: float | None = None
-    attach: bool = False
-    rt_priority: int = 0
-    bag: bool = True
-    online_analysis: bool = False
-    parameters: Mapping[str, float | int | bool] = field(default_factory=dict)
-    inject_kill: tuple[str, float] | None = None
-    managed: bool = False
-    runs: int = 1
-    deactivate: tuple[str, float] | None = None
-    restart_after: float | None = None
-    reset_between_runs: bool = False
-    monitor_rate_hz: float = DEFAULT_MONITOR_RATE_HZ
-
-    def __post_init__(self) -> None:
-        def positive(name: str, value: float | None) -> None:
-            if value is not None and not (math.isfinite(value) and value > 0):
-                raise UsageError(f"RunConfig.{name} must be a finite number > 0, got {value!r}")
-
-        if self.mode not in MODES:
-            raise UsageError(f"RunConfig.mode must be one of {', '.join(MODES)}, got {self.mode!r}")
-        if self.beam not in BEAMS:
-            raise UsageError(f"RunConfig.beam must be one of {', '.join(BEAMS)}, got {self.beam!r}")
-        run_sample_count(self.duration, name="RunConfig.duration")
-        for name in ("delay", "sample_period_s", "timeout_s"):
-            positive(name, getattr(self, name))
-        if not 0 <= self.rt_priority <= 98:
-            raise UsageError(f"RunConfig.rt_priority must be in 0..98, got {self.rt_priority!r}")
-        if not 0 <= self.monitor_rate_hz <= 1e6:
-            raise UsageError(f"RunConfig.monitor_rate_hz must be in 0..1e6 Hz, got {self.monitor_rate_hz!r}")
-        if self.runs < 1:
-            raise UsageError(f"RunConfig.runs must be >= 1, got {self.runs!r}")
-        loop_nodes = {name for _, name in NODES}
-        for name in ("inject_kill", "deactivate"):
-            chosen = getattr(self, name)
-            if chosen is not None and (chosen[0] not in loop_nodes or not chosen[1] >= 0):
-                raise UsageError(f"RunConfig.{name} must be (one of {', '.join(sorted(loop_nodes))}, seconds >= 0), "
-                                 f"got {chosen!r}")
-        if self.inject_kill is not None and self.attach:
-            raise UsageError("RunConfig.inject_kill needs a graph started here (attach=False)")
-        for name, asked in (("runs", self.runs != 1), ("deactivate", self.deactivate is not None),
-                            ("reset_between_runs", self.reset_between_runs)):
-            if asked and not self.managed:
-                raise UsageError(f"RunConfig.{name} needs managed=True")
-        if self.restart_after is not None and (self.deactivate is None or not self.restart_after >= 0):
-            raise UsageError(f"RunConfig.restart_after needs deactivate and must be >= 0, got {self.restart_after!r}")
-        if self.managed and self.attach:
-            raise UsageError("RunConfig.managed starts the graph here: not with attach=True")
-
-    def graph(self, profile: Path | None) -> list[NodeDescription]:
-        """The nodes this run starts (rtds_bringup.graph.describe_graph), with Fast DDS ``profile``."""
-        return describe_graph(self.preset, self.mode, self.duration, self.beam, delay=self.delay,
-                              sample_period_s=self.sample_period_s, rt_priority=self.rt_priority,
-                              parameters=self.parameters, extra=self.extra, online_analysis=self.online_analysis,
-                              bag=self.bag, managed=self.managed, profile=profile)
 
 
 def run_graph(config: RunConfig) -> dict[str, Any]:

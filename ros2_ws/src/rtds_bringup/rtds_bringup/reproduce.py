@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 
 from rtds_bringup.graph import install_root, package_share, resolve_preset
-from rtds_bringup.graph_runner import RunConfig, run_graph
+from rtds_bringup.graph_runner import run_graph
+from rtds_bringup.run_config import RunConfig
 from rtds_core.characteristic import BETA_1_POW4, MultiModeLoop, SingleModeLoop, msd_polynomial
 from rtds_core.parameters import ExperimentParameters, load_parameters
 from rtds_core.stability import crossings, rightmost_roots, stability_chart

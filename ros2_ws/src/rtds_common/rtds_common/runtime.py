@@ -82,6 +82,16 @@ class ParameterSpec:
     low: float | None = None
     high: float | None = None
 
+    def check(self, value: object) -> None:
+        """ParameterError, one line naming the parameter, for a number that is not finite or outside [low, high]
+        (what a declare or set_parameters refuses; the node refuses the same values its callers check here)."""
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            return
+        if not math.isfinite(value):
+            raise ParameterError(f"parameter {self.name} must be finite, got {value!r}")
+        if self.low is not None and self.high is not None and not self.low <= value <= self.high:
+            raise ParameterError(f"parameter {self.name} = {value!r} is outside [{self.low:g}, {self.high:g}]")
+
 
 def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, Any]:
     """Declare all ``specs`` (with ranges) and return their values; ParameterError names a bad one."""
@@ -102,15 +112,13 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, 
             else:
                 value = node.declare_parameter(spec.name, spec.default, descriptor).value
         except InvalidParameterValueException:
-            shown = parameter_overrides(node).get(spec.name, "?")
-            raise ParameterError(
-                f"parameter {spec.name} = {shown!r} is outside [{spec.low:g}, {spec.high:g}]") from None
+            spec.check(parameter_overrides(node).get(spec.name))
+            raise ParameterError(f"parameter {spec.name} is outside [{spec.low:g}, {spec.high:g}]") from None
         except (InvalidParameterTypeException, ParameterUninitializedException) as error:
             raise ParameterError(f"parameter {spec.name} has the wrong type: {error}") from None
         if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ParameterError(f"parameter {spec.name} must be finite, got {value!r}")
+        spec.check(value)
         values[spec.name] = value
     return values
 
