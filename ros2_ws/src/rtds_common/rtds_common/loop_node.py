@@ -91,10 +91,9 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
                   "realtime: SCHED_FIFO priority (1-98) of all the node's threads, 0 = normal scheduling; "
                   "needs CAP_SYS_NICE (else a warning and normal scheduling)", 0, 98),
     ParameterSpec("realtime.busy_poll_s", 0.0,
-                  "realtime: poll the subscriptions without sleeping for this last part of each tick (s); the rcl "
-                  "wait wakes up 0.1-0.4 ms late, a busy tail is on time but burns that CPU: only for a node alone on "
-                  "its (isolated) core. 0 = sleep until the deadline (measured on a shared 2-core host: as many "
-                  "ticks on time, fewer stale forces)", 0.0, 0.001),
+                  "realtime: poll the subscriptions without sleeping for this last part of each tick (s): on time "
+                  "where the rcl wait wakes up late, but it burns that CPU, so only for a node alone on its (isolated) "
+                  "core (docs/architecture.md, real time). 0 = sleep until the deadline", 0.0, 0.001),
     ParameterSpec("idle_timeout_s", 10.0, "finish with an error after this long without input from the peer (s)",
                   0.1, 3600.0),
     ParameterSpec("fault.clock_offset_s", 0.0,
@@ -107,8 +106,7 @@ COMMON_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("realtime.max_clock_uncertainty_fraction", 0.5,
                   "realtime: transfer and beam refuse the run when their offset to the MSD's clock is less certain "
                   "than this fraction of the sample period after 2 s of exchanges (0.5: each release then stays nearer "
-                  "its own tick than the neighbouring one; at 1 kHz 0.5 ms, the scale of the rcl wait's own late "
-                  "wake-ups, 0.1-0.4 ms); raise it to run anyway", 0.0, 1e6),
+                  "its own tick than the neighbouring one); raise it to run anyway", 0.0, 1e6),
     ParameterSpec("watchdog_timeout_s", 0.0,
                   "realtime: a peer whose loop messages stop for this long is gone: the test is stopped (the transfer "
                   f"node ramps the actuator to safety.safe_position) (s); 0 = {WATCHDOG_SAMPLES} sample periods",
