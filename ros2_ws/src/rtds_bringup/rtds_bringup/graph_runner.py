@@ -32,6 +32,7 @@ from rtds_bringup.graph import (
     ANALYSIS_NODE,
     FASTDDS_PROFILE_VARIABLE,
     NODES,
+    NodeDescription,
     UsageError,
     fastdds_profile,
     install_root,
@@ -163,23 +164,12 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
     """Run the graph of ``config`` (its nodes as processes, or attached to one started elsewhere), record it,
     and return the summary (also written to ``config.out``; with ``runs`` > 1 the manifest of the runs)."""
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.serialization import deserialize_message
     from rclpy.utilities import try_shutdown
 
     from rtds_analysis.bag import BagWriter
     from rtds_analysis.recorder import Recorder
-    from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS, SENSOR_QOS
     from rtds_common.runtime import LeanLoop, enter_fifo_scheduling
-    from rtds_common.topics import (
-        ACTUATOR_COMMAND,
-        BEAM_PROFILE,
-        DIAGNOSTICS,
-        ENCODER,
-        INTERFACE_COMMAND,
-        INTERFACE_FORCE,
-        LOAD_CELL,
-    )
+    from rtds_common.topics import ACTUATOR_COMMAND, DIAGNOSTICS, INTERFACE_COMMAND, INTERFACE_FORCE
 
     params = load_parameters(config.preset)
     equation_units = isinstance(params, EquationParameters)
@@ -223,40 +213,8 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
     current: list[_Run] = []  # the run being recorded (what the hooks keep the loop messages for)
     recorder = Recorder(node, loop, config.monitor_rate_hz)
 
-    def kept(messages: str) -> Callable[[bytes], None]:
-        """The hook that keeps a loop topic's messages in the current run's ``Recording.<messages>``."""
-        def keep(data: bytes) -> None:
-            getattr(current[0].recording, messages).append(data)
-        return keep
-
-    trajectory = "trajectory_msgs/msg/JointTrajectory"
-    for topic, messages in ((INTERFACE_COMMAND, "commands"), (ACTUATOR_COMMAND, "actuator"),
-                            (INTERFACE_FORCE, "forces")):
-        recorder.subscribe(topic, trajectory, LOOP_QOS, end_marked=True, hook=kept(messages))  # the writer's QoS
-    if config.bag:
-        recorder.subscribe(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", SENSOR_QOS)
-        recorder.subscribe(ENCODER, "sensor_msgs/msg/JointState", SENSOR_QOS)
-        recorder.subscribe(BEAM_PROFILE, "sensor_msgs/msg/JointState", SENSOR_QOS)
-    if config.bag and config.online_analysis:
-        recorder.subscribe("tip_spectrum", "std_msgs/msg/Float64MultiArray", LOOP_QOS)
-
-    def on_diagnostics(data: bytes) -> None:
-        message = deserialize_message(data, DiagnosticArray)
-        run = current[0]
-        for status in message.status:
-            name = status.name.rsplit("/", 1)[-1]
-            level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
-            if name == ANALYSIS_NODE[1] and status.message == "ready":
-                analysis_ready.append(True)
-            if status.message == "finished" or level >= 2 or status.message.startswith("deactivated"):
-                values = {kv.key: kv.value for kv in status.values}
-                run.recording.statuses[name] = {"level": str(level), "message": status.message, **values}
-                if config.managed:  # every final status, in order (a node restarted within a run reports twice)
-                    run.recording.notes.setdefault("statuses_seen", []).append([name, str(level), status.message])
-
     analysis_ready: list[bool] = []  # analysis_node said "ready" (it is started first and waited for)
-    recorder.subscribe(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS, monitored=False,
-                       hook=on_diagnostics)
+    _subscribe_recording(recorder, config, current, analysis_ready)
     processes: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
     done: list[_Run] = []
@@ -296,28 +254,9 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
         recorder.begin(first_run.writer)
         done.append(first_run)
         # the online analysis first: the loop starts once it is ready (a stepped run can be over within a second)
-        for described in graph if not config.attach else ():
-            name = described.name
-            if name != ANALYSIS_NODE[1] and config.online_analysis and not analysis_ready:
-                loop.spin_until(lambda: bool(analysis_ready) or processes[ANALYSIS_NODE[1]].poll() is not None,
-                                ANALYSIS_READY_TIMEOUT_S)
-            logs[name] = config.out / f"{name}.log"
-            with logs[name].open("wb") as log:
-                processes[name] = subprocess.Popen(
-                    described.command(root),
-                    env=dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                             **described.environment),
-                    stdout=log, stderr=subprocess.STDOUT,
-                    # the online analysis is an observer: it yields the CPU to the loop and the recording
-                    preexec_fn=functools.partial(os.nice, described.nice) if described.nice else None)
-        if config.mode == "realtime" and config.rt_priority > 1:
-            # the recorder runs just below the loop nodes (after starting them: children inherit the policy),
-            # so that nothing else on this host takes the CPU it needs to keep up with the loop topics
-            try:
-                recording_scheduling = enter_fifo_scheduling(config.rt_priority - 1)
-            except OSError as error:
-                print(f"{PROGRAM}: SCHED_FIFO {config.rt_priority - 1} refused for the recorder ({error})",
-                      file=sys.stderr)
+        if not config.attach:
+            _start_nodes(graph, root, domain, config.out, loop, analysis_ready, processes, logs)
+        recording_scheduling = _recorder_scheduling(config)
         if config.managed:
             from rtds_bringup.lifecycle import LifecycleManager
 
@@ -336,22 +275,8 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
             if run is not first_run:
                 done.append(run)
                 recorder.begin(run.writer)
-            if manager is not None:  # downstream first: a node's peers have rebuilt their run before it starts
-                order = list(reversed(names))
-                if index > 1 and config.reset_between_runs:
-                    run.recording.notes["safety_reset"] = manager.safety_reset()
-                transitions = ["configure", "activate"] if index == 1 else ["activate"]
-                for transition in transitions:
-                    refused = manager.change_all(order, transition)
-                    if refused:
-                        run.recording.notes["lifecycle_refused"] = {"transition": transition, "nodes": refused}
-                        # those already started end their run (a deactivate while waiting for their peers)
-                        manager.change_all([n for n in names if manager.state(n) == "active"], "deactivate")
-                        break
-                run.recording.notes["lifecycle_states"] = {name: manager.state(name) for name in names}
-                if "lifecycle_refused" in run.recording.notes:
-                    loop.spin_until(lambda: False, 0.5)  # the refusal's /diagnostics status
-                    break
+            if manager is not None and not _start_managed_run(manager, run, config.reset_between_runs, loop):
+                break
             interrupted = _record_run(loop, recorder, run, processes, expected, limit, config.inject_kill,
                                       config.deactivate, config.restart_after, manager,
                                       graph_seen if find_within_s is not None else None, find_within_s,
@@ -367,11 +292,10 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
         if manager is not None and not interrupted:
             for name in names:  # inactive (or unconfigured after a refusal) -> finalized: the process exits 0
                 manager.change(name, "shutdown")
-        # the nodes exit by themselves after their final status (or shutdown); give them the time to do so
-        end = time.monotonic() + (0.0 if any("refused_to_start" in run.recording.notes for run in done) else 10.0)
-        while not interrupted and any(p.poll() is None for p in processes.values()) and time.monotonic() < end:
-            if not loop.spin_once(0.02):
-                break
+        if not interrupted:  # the nodes exit by themselves after their final status (or shutdown)
+            refused = any("refused_to_start" in run.recording.notes for run in done)
+            loop.spin_until(lambda: all(p.poll() is not None for p in processes.values()), 0.0 if refused else 10.0,
+                            poll_s=0.02)
     finally:
         if recording_scheduling != "other":
             enter_fifo_scheduling(0)  # back to normal scheduling (a sweep's next run starts its nodes from here)
@@ -394,6 +318,116 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
     lifecycle = [list(entry) for entry in manager.log] if manager is not None else []
     planned = None if config.attach else run_sample_count(config.duration, flat["sample_period_s"])
     return _write_summaries(config, done, processes, logs, nominal_delay, equation_units, lifecycle, context, planned)
+
+
+def _subscribe_recording(recorder: Recorder, config: RunConfig, current: list[_Run],
+                         analysis_ready: list[bool]) -> None:
+    """What rtds_experiment records: the loop topics (kept in the current run's Recording too), the sensors and
+    the online analysis's spectrum (into the bag), and /diagnostics, whose final statuses go into the Recording
+    (and analysis_node's "ready" into ``analysis_ready``)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS, SENSOR_QOS
+    from rtds_common.topics import (
+        ACTUATOR_COMMAND,
+        BEAM_PROFILE,
+        DIAGNOSTICS,
+        ENCODER,
+        INTERFACE_COMMAND,
+        INTERFACE_FORCE,
+        LOAD_CELL,
+    )
+
+    def kept(messages: str) -> Callable[[bytes], None]:
+        """The hook that keeps a loop topic's messages in the current run's ``Recording.<messages>``."""
+        def keep(data: bytes) -> None:
+            getattr(current[0].recording, messages).append(data)
+        return keep
+
+    trajectory = "trajectory_msgs/msg/JointTrajectory"
+    for topic, messages in ((INTERFACE_COMMAND, "commands"), (ACTUATOR_COMMAND, "actuator"),
+                            (INTERFACE_FORCE, "forces")):
+        recorder.subscribe(topic, trajectory, LOOP_QOS, end_marked=True, hook=kept(messages))  # the writer's QoS
+    if config.bag:
+        recorder.subscribe(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", SENSOR_QOS)
+        recorder.subscribe(ENCODER, "sensor_msgs/msg/JointState", SENSOR_QOS)
+        recorder.subscribe(BEAM_PROFILE, "sensor_msgs/msg/JointState", SENSOR_QOS)
+    if config.bag and config.online_analysis:
+        recorder.subscribe("tip_spectrum", "std_msgs/msg/Float64MultiArray", LOOP_QOS)
+
+    def on_diagnostics(data: bytes) -> None:
+        message = deserialize_message(data, DiagnosticArray)
+        run = current[0]
+        for status in message.status:
+            name = status.name.rsplit("/", 1)[-1]
+            level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
+            if name == ANALYSIS_NODE[1] and status.message == "ready":
+                analysis_ready.append(True)
+            if status.message == "finished" or level >= 2 or status.message.startswith("deactivated"):
+                values = {kv.key: kv.value for kv in status.values}
+                run.recording.statuses[name] = {"level": str(level), "message": status.message, **values}
+                if config.managed:  # every final status, in order (a node restarted within a run reports twice)
+                    run.recording.notes.setdefault("statuses_seen", []).append([name, str(level), status.message])
+
+    recorder.subscribe(DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DIAGNOSTICS_QOS, monitored=False,
+                       hook=on_diagnostics)
+
+
+def _start_nodes(graph: list[NodeDescription], root: Path, domain: int, out: Path, loop: Any,
+                 analysis_ready: list[bool], processes: dict[str, Any], logs: dict[str, Path]) -> None:
+    """Start the described nodes as processes (into ``processes``, each logging to ``out/<name>.log``); the
+    online analysis first, and the loop once it said it is ready (a stepped run can be over within a second)."""
+    for described in graph:
+        name = described.name
+        if name != ANALYSIS_NODE[1] and ANALYSIS_NODE[1] in processes and not analysis_ready:
+            loop.spin_until(lambda: bool(analysis_ready) or processes[ANALYSIS_NODE[1]].poll() is not None,
+                            ANALYSIS_READY_TIMEOUT_S)
+        logs[name] = out / f"{name}.log"
+        with logs[name].open("wb") as log:
+            processes[name] = subprocess.Popen(
+                described.command(root),
+                env=dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                         **described.environment),
+                stdout=log, stderr=subprocess.STDOUT,
+                # the online analysis is an observer: it yields the CPU to the loop and the recording
+                preexec_fn=functools.partial(os.nice, described.nice) if described.nice else None)
+
+
+def _recorder_scheduling(config: RunConfig) -> str:
+    """Real time: this recorder runs just below the loop nodes (entered after starting them: children inherit the
+    policy), so that nothing else on this host takes the CPU it needs to keep up with the loop topics. The policy
+    in effect ("fifo N" or "other")."""
+    from rtds_common.runtime import enter_fifo_scheduling
+
+    if config.mode != "realtime" or config.rt_priority <= 1:
+        return "other"
+    try:
+        return enter_fifo_scheduling(config.rt_priority - 1)
+    except OSError as error:
+        print(f"{PROGRAM}: SCHED_FIFO {config.rt_priority - 1} refused for the recorder ({error})", file=sys.stderr)
+        return "other"
+
+
+def _start_managed_run(manager: Any, run: _Run, reset_between_runs: bool, loop: Any) -> bool:
+    """Configure (first run) and activate the managed nodes, downstream first (a node's peers have rebuilt their
+    run before it starts); a later run after the safety reset when asked. False when a transition was refused
+    (noted in the run, and the nodes already active deactivated)."""
+    names = [name for _, name in NODES]
+    if run.index > 1 and reset_between_runs:
+        run.recording.notes["safety_reset"] = manager.safety_reset()
+    for transition in ["configure", "activate"] if run.index == 1 else ["activate"]:
+        refused = manager.change_all(list(reversed(names)), transition)
+        if refused:
+            run.recording.notes["lifecycle_refused"] = {"transition": transition, "nodes": refused}
+            # those already started end their run (a deactivate while waiting for their peers)
+            manager.change_all([n for n in names if manager.state(n) == "active"], "deactivate")
+            break
+    run.recording.notes["lifecycle_states"] = {name: manager.state(name) for name in names}
+    if "lifecycle_refused" in run.recording.notes:
+        loop.spin_until(lambda: False, 0.5)  # the refusal's /diagnostics status
+        return False
+    return True
 
 
 def _write_summaries(config: RunConfig, done: list[_Run], processes: dict[str, Any], logs: dict[str, Path],
