@@ -23,7 +23,6 @@ import math
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import brentq
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -41,8 +40,25 @@ def clamped_free_eigenvalue(mode_number: int) -> float:
     if mode_number < 1:
         raise ValueError(f"mode_number must be >= 1, got {mode_number}")
     low = 0.5 if mode_number == 1 else (mode_number - 1) * math.pi
-    high = mode_number * math.pi
-    return float(brentq(_frequency_equation_scaled, low, high, xtol=1e-15, rtol=4 * np.finfo(float).eps))
+    return _bisected_root(low, mode_number * math.pi)
+
+
+def _bisected_root(low: float, high: float) -> float:
+    """The root of the frequency equation in [low, high] (one sign change there), by bisection down to adjacent
+    floats: the float of smaller |residual| (about 60 halvings; pure Python, so that the nodes, which all compute
+    beta_1 when they start, do not import scipy.optimize for it: 0.4 s of each process's start-up)."""
+    f_low = _frequency_equation_scaled(low)
+    while True:
+        mid = 0.5 * (low + high)
+        if not low < mid < high:  # low and high are adjacent floats
+            return low if abs(f_low) <= abs(_frequency_equation_scaled(high)) else high
+        f_mid = _frequency_equation_scaled(mid)
+        if f_mid == 0.0:
+            return mid
+        if (f_mid > 0.0) == (f_low > 0.0):
+            low, f_low = mid, f_mid
+        else:
+            high = mid
 
 
 def clamped_free_eigenvalues(mode_count: int) -> FloatArray:
