@@ -97,6 +97,47 @@ def test_a_node_without_its_final_status_is_named_with_its_exit_code() -> None:
     assert outcome.next_step == "its log: /tmp/run/beam_node.log"
 
 
+FAULTHANDLER_LOG = """Fatal Python error: Segmentation fault
+
+Thread 0x00007f (most recent call first):
+  File "/opt/rtds/rtds_common/runtime.py", line 449 in run_node
+"""
+TRACEBACK_LOG = """[INFO] [analysis_node]: ready
+Traceback (most recent call last):
+  File "/opt/rtds/analysis_node", line 33, in <module>
+    sys.exit(load_entry_point('rtds-analysis', 'console_scripts', 'analysis_node')())
+  File "/opt/rtds/rtds_analysis/analysis_node.py", line 290, in analyse
+    raise ValueError("zero-size array to reduction operation maximum which has no identity")
+ValueError: zero-size array to reduction operation maximum which has no identity
+"""
+
+
+@pytest.mark.parametrize(("log", "said"), [
+    (TRACEBACK_LOG, "ValueError: zero-size array to reduction operation maximum which has no identity"),
+    (FAULTHANDLER_LOG, "Fatal Python error: Segmentation fault"),
+    ("beam_node: error: the node was not freed after its shutdown\n", "the node was not freed after its shutdown"),
+])
+def test_a_node_that_died_without_its_final_status_is_quoted_from_its_log(tmp_path: Path, log: str,
+                                                                         said: str) -> None:
+    path = tmp_path / "beam_node.log"
+    path.write_text(log)
+    summary = _summary(ok=False, missing_statuses=["beam_node"], logs={"beam_node": str(path)},
+                       exit_codes={"msd_node": 0, "transfer_node": 0, "beam_node": 1})
+    del summary["nodes"]["beam_node"]
+    outcome = run_outcome(summary)
+    assert outcome.stop_reason == f"no final status from beam_node (beam_node exit 1: its log ends with {said})"
+    assert outcome.next_step == f"its log: {path}"
+
+
+def test_a_node_that_crashed_after_its_final_status_is_quoted_from_its_log(tmp_path: Path) -> None:
+    path = tmp_path / "transfer_node.log"
+    path.write_text(FAULTHANDLER_LOG)
+    summary = _summary(ok=False, logs={"transfer_node": str(path)},
+                       exit_codes={"msd_node": 0, "transfer_node": -11, "beam_node": 0})
+    outcome = run_outcome(summary)
+    assert outcome.stop_reason == "transfer_node exited with status -11 (Fatal Python error: Segmentation fault)"
+
+
 def test_an_injected_kill_comes_before_the_consequences() -> None:
     summary = _summary(ok=False, missing_statuses=["msd_node"], injected_kill={"node": "msd_node", "after_s": 2.5},
                        samples=2700)

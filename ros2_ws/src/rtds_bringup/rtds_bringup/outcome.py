@@ -33,12 +33,25 @@ class Outcome:
         return asdict(self)
 
 
-def _log_error_line(path: str | None) -> str | None:
-    """The node's own one-line refusal (``<node>: error: ...``) from its log, if there is one."""
+def _last_words(path: str | None) -> str | None:
+    """What a node that ended badly said last in its log: its own one-line refusal (``<node>: error: ...``),
+    else the interpreter's fatal error (``Fatal Python error: Segmentation fault``), else the last line of a
+    Python traceback (``ValueError: ...``); None without a log or any of these."""
     if not path or not Path(path).is_file():
         return None
-    lines = [line.strip() for line in Path(path).read_text(errors="replace").splitlines() if ": error: " in line]
-    return lines[-1].split(": error: ", 1)[1] if lines else None
+    lines = [line.rstrip() for line in Path(path).read_text(errors="replace").splitlines()]
+    refusals = [line for line in lines if ": error: " in line]
+    if refusals:
+        return refusals[-1].split(": error: ", 1)[1].strip()
+    fatal = [line.strip() for line in lines if line.startswith("Fatal Python error:")]
+    if fatal:
+        return fatal[-1]
+    starts = [i for i, line in enumerate(lines) if line.startswith("Traceback (most recent call last):")]
+    if starts:
+        raised = [line.strip() for line in lines[starts[-1] + 1:] if line and not line[0].isspace()]
+        if raised:
+            return raised[-1]
+    return None
 
 
 def _planned(summary: dict[str, Any], nodes: dict[str, dict[str, str]]) -> int | None:
@@ -103,7 +116,7 @@ def run_outcome(summary: dict[str, Any], samples_planned: int | None = None) -> 
 
     refused = summary.get("refused_to_start")
     if refused:
-        detail = "; ".join(f"{name}: {_log_error_line(logs.get(name)) or 'see ' + logs.get(name, 'its log')}"
+        detail = "; ".join(f"{name}: {_last_words(logs.get(name)) or 'see ' + logs.get(name, 'its log')}"
                            for name in refused)
         return result(f"refused to start: {detail}", "correct that parameter (or preset) and run again")
     lifecycle = summary.get("lifecycle_refused")
@@ -123,9 +136,10 @@ def run_outcome(summary: dict[str, Any], samples_planned: int | None = None) -> 
                       None)
     silent = list(summary.get("missing_statuses", []))
     if silent:
-        codes = ", ".join(f"{name} exit {exit_codes.get(name, '?')}" for name in silent)
-        return result(f"no final status from {', '.join(silent)} ({codes}: crashed, killed or cut off from "
-                      "this recorder)", "; ".join(log_of(name) for name in silent))
+        ends = "; ".join(f"{name} exit {exit_codes.get(name, '?')}: " + (
+            f"its log ends with {words}" if (words := _last_words(logs.get(name))) else
+            "crashed, killed or cut off from this recorder") for name in silent)
+        return result(f"no final status from {', '.join(silent)} ({ends})", "; ".join(log_of(name) for name in silent))
     if tripped:
         reason = transfer.get("message", "emergency stop")
         named = f" (named at the end of the run: {transfer['intruders']})" if "intruders" in transfer else ""
@@ -146,7 +160,8 @@ def run_outcome(summary: dict[str, Any], samples_planned: int | None = None) -> 
         return result(f"{name}: {message}", hint)
     crashed = [name for name, code in exit_codes.items() if code not in (0, None)]
     if crashed:
-        return result(", ".join(f"{name} exited with status {exit_codes[name]}" for name in crashed),
+        return result(", ".join(f"{name} exited with status {exit_codes[name]}" + (
+            f" ({words})" if (words := _last_words(logs.get(name))) else "") for name in crashed),
                       "; ".join(log_of(name) for name in crashed))
     recording = summary.get("recording", {})
     if not recording.get("complete", False):
