@@ -11,8 +11,8 @@ import pytest
 
 from rtds_analysis.bag import BagWriter, open_reader
 from rtds_analysis.recorder import Recorder
-from rtds_common.loop_node import ABORT_MARKER, END_MARKER
 from rtds_common.qos import DIAGNOSTICS_QOS, LOOP_QOS
+from rtds_common.run_markers import ABORT_MARKER, END_MARKER
 
 pytestmark = pytest.mark.unit  # no process, namespace or ROS graph (tests/conftest.py)
 

@@ -4,6 +4,9 @@ configuration is made, in one line naming the field, and a valid one describes t
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -96,3 +99,16 @@ def test_a_valid_configuration_is_frozen_and_describes_the_graph_of_its_fields(t
         parameters={"forcing.frequency_hz": 1.5}, extra=("-p", "delay.model:=jitter"), online_analysis=True,
         bag=False, managed=True)
     assert dataclasses.replace(config, delay=0.03).graph(None) != config.graph(None)
+
+
+def test_the_runner_loads_no_numerics_before_it_starts_the_nodes() -> None:
+    """rtds_experiment's own modules (command line, runner, recorder, bag writer, lifecycle client) import neither
+    numba nor scipy: a run starts its nodes after these imports, and the nodes load the numerics themselves."""
+    probe = ("import sys\n"
+             "import rtds_bringup.cli, rtds_bringup.graph_runner, rtds_bringup.lifecycle\n"
+             "import rtds_analysis.bag, rtds_analysis.recorder\n"
+             "loaded = [name for name in ('numba', 'scipy', 'matplotlib') if name in sys.modules]\n"
+             "assert not loaded, loaded\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]

@@ -70,8 +70,8 @@ from rtds_analysis.signals import (
 )
 from rtds_analysis.theory_comparison import forcing_frequency, theory
 from rtds_common.experiment_parameters import declare_experiment
-from rtds_common.loop_node import ABORT_FRAME_ID
 from rtds_common.qos import SENSOR_QOS
+from rtds_common.run_markers import ABORT_FRAME_ID
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
 from rtds_common.topics import ENCODER, ESTIMATED_LOOP_DELAY, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
 from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory

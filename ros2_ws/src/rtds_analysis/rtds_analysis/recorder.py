@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from rtds_analysis.bag import BagWriter, reliable_keep_last_qos
-from rtds_common.loop_node import ABORT_MARKER, END_MARKER
 from rtds_common.monitor import MonitorRelay
+from rtds_common.run_markers import ABORT_MARKER, END_MARKER
 
 _MARKER_LENGTHS = (len(END_MARKER), len(ABORT_MARKER))
 

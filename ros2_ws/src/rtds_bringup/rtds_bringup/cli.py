@@ -26,9 +26,8 @@ from rtds_bringup.graph import UsageError, install_root, package_share, resolve_
 from rtds_bringup.graph_runner import PROGRAM, run_graph, run_sweep
 from rtds_bringup.outcome import outcome_line, run_outcome
 from rtds_bringup.run_config import RunConfig, RunConfigError
-from rtds_common.experiment_parameters import TRANSFER_DYNAMICS_SPECS
 from rtds_common.monitor import DEFAULT_MONITOR_RATE_HZ
-from rtds_core.cli import parse_range
+from rtds_core.arguments import parse_range
 from rtds_core.parameters import ParameterError
 
 
@@ -68,12 +67,16 @@ def option_of_field(name: str) -> str:
 def _transfer_parameters(args: argparse.Namespace) -> dict[str, float | int | bool]:
     """The transfer_node parameters of the --compensation-* and --actuator-lag options, each checked against the
     range the node declares for it (the node would refuse the same values at its start)."""
+    given = {option: getattr(args, option) for option in TRANSFER_OPTIONS if getattr(args, option) is not None}
+    if not given:
+        return {}
+    # the node's own declarations (numba and scipy come with them: loaded only when these options are given)
+    from rtds_common.experiment_parameters import TRANSFER_DYNAMICS_SPECS
+
     specs = {spec.name: spec for spec in TRANSFER_DYNAMICS_SPECS}
     chosen: dict[str, float | int | bool] = {}
-    for option, name in TRANSFER_OPTIONS.items():
-        value = getattr(args, option)
-        if value is None:
-            continue
+    for option, value in given.items():
+        name = TRANSFER_OPTIONS[option]
         try:
             specs[name].check(value)
         except ParameterError as error:

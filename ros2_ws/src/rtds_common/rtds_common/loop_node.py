@@ -45,6 +45,7 @@ from rtds_common.experiment_parameters import ExperimentSetup, declare_experimen
 from rtds_common.peer_matching import PeerMatching
 from rtds_common.qos import LOOP_QOS
 from rtds_common.run_lifecycle import RunLifecycle
+from rtds_common.run_markers import ABORT_FRAME_ID, ABORT_MARKER, END_MARKER
 from rtds_common.runtime import LeanLoop, ParameterSpec, declare_parameters, enter_fifo_scheduling
 from rtds_common.start_handshake import PROBE_FRAME_ID, StartHandshake
 from rtds_common.topics import JOINT_NAME
@@ -61,11 +62,6 @@ from rtds_common.trajectory_codec import (
 from rtds_core.validation import ParameterError
 
 NS = 1_000_000_000
-#: the serialized end-of-run marker (an empty JointTrajectory): observers compare received bytes with it
-END_MARKER = bytes(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME))
-ABORT_FRAME_ID = "rtds/abort"
-#: ... of a run that failed (module doc)
-ABORT_MARKER = bytes(encode_trajectory(0, np.zeros(0, np.int64), JOINT_NAME, frame_id=ABORT_FRAME_ID))
 #: header.frame_id of the transfer node's safe-stop motion (after an emergency stop) and of the beam's forces
 #: answering it: the MSD stops at the first one and never integrates them
 SAFE_STOP_FRAME_ID = "rtds/safe_stop"

@@ -24,6 +24,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from rtds_core.arguments import parse_range
 from rtds_core.characteristic import BETA_1_POW4, CompensatedLoop, Loop, MultiModeLoop, SingleModeLoop
 from rtds_core.compensation import TransferDynamics
 from rtds_core.parameters import (
@@ -83,20 +84,6 @@ def _finite(text: str) -> float:
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}")
     return value
-
-
-def parse_range(text: str) -> tuple[float, float, int]:
-    """'A:B:N' -> (A, B, N)."""
-    parts = text.split(":")
-    if len(parts) != 3:
-        raise argparse.ArgumentTypeError(f"expected START:STOP:COUNT, got {text!r}")
-    try:
-        start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected START:STOP:COUNT, got {text!r}") from None
-    if not (math.isfinite(start) and math.isfinite(stop)) or count < 2 or stop <= start:
-        raise argparse.ArgumentTypeError(f"need finite START < STOP and COUNT >= 2, got {text!r}")
-    return start, stop, count
 
 
 def _add_loop_options(parser: argparse.ArgumentParser, need_mu: bool = True) -> None:
