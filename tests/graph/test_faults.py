@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from conftest import TEST_WATCHDOG_TIMEOUT_S
+from conftest import TEST_IDLE_TIMEOUT_S, TEST_WATCHDOG_TIMEOUT_S
 from harness import CONFIG, EXPERIMENT, run_isolated
 
 from rtds_analysis.bag import RecordedSamples, recorded_samples
@@ -32,7 +32,8 @@ def _run_and_kill(victim: str, tmp_path: Path, domain: int) -> tuple[dict[str, A
     out = tmp_path / "run"
     argv = [str(EXPERIMENT), "--preset", str(CONFIG / "paper_experiment.yaml"), "--mode", "realtime",
             "--duration", "12", "--domain-id", str(domain), "--out", str(out), "--json",
-            "--inject-kill", f"{victim}:2.5", "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
+            "--inject-kill", f"{victim}:2.5", "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}",
+            "--ros-param", f"idle_timeout_s:={TEST_IDLE_TIMEOUT_S!r}"]
     result = run_isolated(argv, 150.0, listing=tmp_path / "shm_after.txt")
     assert not result.leftovers and not result.shm_left, (result.leftovers, result.shm_left)
     summary = json.loads((out / "summary.json").read_text())
