@@ -56,6 +56,10 @@ def _runs(run: GraphRun) -> list[dict[str, Any]]:
     for summary in runs:  # the same processes served every run, and each ended with exit status 0 at shutdown
         assert summary["pids"] == run.summary["pids"]
         assert summary["exit_codes"] == {name: 0 for name in NODES}, (summary["exit_codes"], run.describe())
+    # every node finalized by its shutdown transition, as rtds_experiment saw it (an answer lost at the node's
+    # exit made it wait CALL_TIMEOUT_S and report the shutdown refused)
+    shutdowns = [entry for entry in runs[-1]["lifecycle"] if entry[1] == "shutdown"]
+    assert shutdowns == [[name, "shutdown", True] for name in NODES], shutdowns
     return runs
 
 

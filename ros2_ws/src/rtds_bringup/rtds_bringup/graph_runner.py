@@ -291,7 +291,9 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
                 break
         if manager is not None and not interrupted:
             for name in names:  # inactive (or unconfigured after a refusal) -> finalized: the process exits 0
-                manager.change(name, "shutdown")
+                process = processes.get(name)
+                manager.change(name, "shutdown", exited_cleanly=None if process is None else (
+                    lambda p=process: p.poll() == 0))
         if not interrupted:  # the nodes exit by themselves after their final status (or shutdown)
             refused = any("refused_to_start" in run.recording.notes for run in done)
             loop.spin_until(lambda: all(p.poll() is not None for p in processes.values()), 0.0 if refused else 10.0,

@@ -8,7 +8,8 @@ callback before it answers: after ``activate`` the node has built its run and is
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from typing import Any
 
 #: a transition's answer can wait for a run's entities to be rebuilt; a stalled host answers late
@@ -37,20 +38,30 @@ class LifecycleManager:
         return [name for name in self.names if not (self._change[name].wait_for_service(timeout_sec=timeout_s)
                                                     and self._state[name].wait_for_service(timeout_sec=timeout_s))]
 
-    def _call(self, client: Any, request: Any, timeout_s: float) -> Any:
+    def _call(self, client: Any, request: Any, timeout_s: float, stop: Callable[[], bool] | None = None) -> Any:
+        """The service's response, or None after ``timeout_s`` (or once ``stop()`` is true)."""
         future = client.call_async(request)
-        self._rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while not future.done() and (remaining := deadline - time.monotonic()) > 0:
+            self._rclpy.spin_until_future_complete(self.node, future, timeout_sec=min(remaining, 0.05))
+            if stop is not None and stop():
+                break
         if not future.done():
             client.remove_pending_request(future)
             return None
         return future.result()
 
-    def change(self, name: str, transition: str, timeout_s: float = CALL_TIMEOUT_S) -> bool:
-        """Request ``transition`` (a label) of node ``name``; True when the node reports success."""
+    def change(self, name: str, transition: str, timeout_s: float = CALL_TIMEOUT_S,
+               exited_cleanly: Callable[[], bool] | None = None) -> bool:
+        """Request ``transition`` (a label) of node ``name``; True when the node reports success. For ``shutdown``,
+        ``exited_cleanly`` (its process ended with status 0) also counts as success: a node finalized by it ends
+        its process, and the answer may go down with its participant before it reached this client."""
         request = self._change_state.Request()
         request.transition.label = transition
-        response = self._call(self._change[name], request, timeout_s)
-        success = bool(response is not None and response.success)
+        ended = exited_cleanly if transition == "shutdown" else None
+        response = self._call(self._change[name], request, timeout_s, ended)
+        success = bool(response is not None and response.success) or (response is None and ended is not None
+                                                                         and ended())
         self.log.append((name, transition, success))
         return success
 

@@ -8,6 +8,7 @@ itself for one run; else a lifecycle manager does and the process serves runs un
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -15,6 +16,9 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters
 from rtds_core.validation import ParameterError
+
+#: after the shutdown transition: how long the node still serves (its answer reaches the caller) before it ends
+SHUTDOWN_ANSWER_LINGER_S = 0.25
 
 AUTOSTART_SPEC = ParameterSpec(
     "autostart", True, "configure and activate at start-up, run once and exit (false: a managed lifecycle node that "
@@ -174,6 +178,12 @@ class RunLifecycle(LifecycleNode):
                     break
                 if self._activation_pending:
                     self.start_run()
+            if idle is not None and self._shutdown_requested:
+                # the shutdown's answer is sent, not yet taken: a participant deleted now takes it along, and the
+                # caller (rtds_experiment, ros2 lifecycle set) waits for it until its timeout
+                linger_until = time.monotonic() + SHUTDOWN_ANSWER_LINGER_S
+                while time.monotonic() < linger_until and idle.spin_once(0.02):
+                    pass
         finally:
             if idle is not None:
                 idle.close()
