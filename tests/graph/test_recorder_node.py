@@ -1,4 +1,4 @@
-"""recorder_node: nothing lost at 1 kHz on three topics, a clean bag on SIGINT, no overwriting.
+"""recorder_node: nothing lost of 60 000 messages on each of three topics, a clean bag on SIGINT, no overwriting.
 
 ``sample_publisher.py`` publishes interface_command, load_cell and encoder (one message each per tick,
 value i in message i), counts what it published and prints it; recorder_node (the installed executable
@@ -27,12 +27,12 @@ TOPICS = ("/interface_command", "/load_cell", "/encoder")
 
 DRIVER = r"""
 import json, signal, subprocess, sys, time
-recorder, publisher, bag, duration = sys.argv[1:5]
-interrupt_after = float(sys.argv[5])
+recorder, publisher, bag, duration, rate = sys.argv[1:6]
+interrupt_after = float(sys.argv[6])
 rec = subprocess.Popen([recorder, "--ros-args", "-p", f"bag_path:={bag}",
                         "-p", "topics:=['interface_command', 'load_cell', 'encoder']"],
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-pub = subprocess.Popen([sys.executable, publisher, "--duration-s", duration], stdout=subprocess.PIPE)
+pub = subprocess.Popen([sys.executable, publisher, "--duration-s", duration, "--rate-hz", rate], stdout=subprocess.PIPE)
 if interrupt_after > 0:
     time.sleep(interrupt_after)
     rec.send_signal(signal.SIGINT)
@@ -43,10 +43,11 @@ print(json.dumps({"publisher": json.loads(pub_out.decode().strip().splitlines()[
 """
 
 
-def record(tmp_path: Path, domain_id: int, duration_s: float, interrupt_after_s: float = 0.0) -> dict[str, object]:
+def record(tmp_path: Path, domain_id: int, duration_s: float, interrupt_after_s: float = 0.0,
+           rate_hz: float = 1000.0) -> dict[str, object]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     argv = [str(PYTHON), "-c", DRIVER, str(RECORDER), str(HERE / "sample_publisher.py"), str(tmp_path / "bag"),
-            repr(duration_s), repr(interrupt_after_s)]
+            repr(duration_s), repr(rate_hz), repr(interrupt_after_s)]
     result = run_isolated(argv, 120.0 + 2 * duration_s, env=env, listing=tmp_path / "shm_after.txt")
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert not result.leftovers and not result.shm_left, (result.leftovers, result.shm_left)
@@ -83,10 +84,13 @@ def read_values(bag: Path) -> dict[str, list[float]]:
     return values
 
 
-def test_recorder_loses_nothing_at_1khz_on_three_topics_for_60_s(tmp_path: Path, ros_domain_id: int) -> None:
+def test_recorder_loses_nothing_of_60000_messages_on_three_topics_at_3khz(tmp_path: Path, ros_domain_id: int) -> None:
+    """The messages of a 60 s run at 1 kHz, published three times as fast (9000 msg/s in all, 20 s): the volume
+    of that run at three times its rate. The recorder's highest loss-free rate is benchmarked (BENCHMARKS.md
+    row 7)."""
     from mcap.reader import make_reader
 
-    report = record(tmp_path, ros_domain_id, 60.0)
+    report = record(tmp_path, ros_domain_id, 20.0, rate_hz=3000.0)
     published = report["publisher"]
     assert isinstance(published, dict) and "error" not in published, report
     assert report["recorder_exit"] == 0, report["recorder_log"]
