@@ -68,7 +68,7 @@ from rtds_analysis.signals import (
     spectral_summary,
     tracking_criteria,
 )
-from rtds_analysis.theory_comparison import forcing_frequency, theory
+from rtds_analysis.theory_comparison import forcing_frequency, theory_at_loop_delay
 from rtds_common.experiment_parameters import declare_experiment
 from rtds_common.qos import SENSOR_QOS
 from rtds_common.run_markers import ABORT_FRAME_ID
@@ -300,11 +300,14 @@ class AnalysisNode(Node):
         if self.delays:
             lag = float(np.median(self.lateness)) if self.lateness else 0.0
             delay = float(np.median(self.delays)) + max(lag, 0.0)
-            predicted = theory(self.setup.parameters, delay)
-            values.update({"loop_delay": delay, "theory_root.real": predicted["root"].real,
-                           "theory_root.imag": predicted["root"].imag,
-                           "theory_stable": predicted["stable"],
-                           "theory_steady_amplitude": predicted["steady_amplitude"]})
+            predicted, note = theory_at_loop_delay(self.setup.parameters, delay)
+            values["loop_delay"] = delay
+            if predicted is None:
+                values["theory"] = note
+            else:
+                values.update({"theory_root.real": predicted["root"].real, "theory_root.imag": predicted["root"].imag,
+                               "theory_stable": predicted["stable"],
+                               "theory_steady_amplitude": predicted["steady_amplitude"]})
         return values
 
     def _publish_spectrum(self, frequencies: np.ndarray, amplitudes: np.ndarray) -> None:

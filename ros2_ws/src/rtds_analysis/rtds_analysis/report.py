@@ -54,7 +54,8 @@ def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Pat
                          f"{fmt(root['real'])}{root['imag']:+.6g}i, {fmt(root['amplitude'])}; " + (
                              f"{fmt(match['real'])}{match['imag']:+.6g}i, {100 * root['relative_error']:.3g}"
                              if match is not None else "no theory")))
-    rows += [("theory rightmost root", result["theory_root"]),
+    rows += [("theory rightmost root", result["theory_root"] if result.get("theory_note") is None
+              else result["theory_note"]),
              ("tracking J1 (ms) / J2 (%) / J3 (%)", result["tracking"])]
     lines = [f"# Analysis of `{bag}`", "", "| quantity | value |", "|---|---|"]
     lines += [f"| {name} | {fmt(value)} |" for name, value in rows]

@@ -11,7 +11,13 @@ import numpy as np
 
 from rtds_analysis.run_data import RunData
 from rtds_analysis.signals import AnalysisError, RootFit, spectral_summary, tracking_criteria
-from rtds_analysis.theory_comparison import fit_quality, forcing_frequency, identified_roots, root_json, theory
+from rtds_analysis.theory_comparison import (
+    fit_quality,
+    forcing_frequency,
+    identified_roots,
+    root_json,
+    theory_at_loop_delay,
+)
 from rtds_core.parameters import EquationParameters, ExperimentParameters
 
 
@@ -51,7 +57,7 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
             "diagnostics (injected delay + median execution lag)"
     else:
         loop_delay, delay_source = tracking.delay, "J1 (no diagnostics in the bag)"
-    predicted = theory(params, loop_delay) if params is not None else None
+    predicted, theory_note = theory_at_loop_delay(params, loop_delay) if params is not None else (None, None)
     fit: RootFit | None = window["root_fit"]
     identified = identified_roots(fit, predicted["roots"] if predicted else [])
     free = window["free_oscillation"]
@@ -75,6 +81,7 @@ def analyse(data: RunData, params: ExperimentParameters | EquationParameters | N
         "theory_roots": [root_json(r) for r in predicted["roots"]] if predicted else None,
         "theory_stable": predicted["stable"] if predicted else None,
         "theory_steady_amplitude": predicted["steady_amplitude"] if predicted else None,
+        "theory_note": theory_note,
         "tracking": {"J1_ms": tracking.delay * 1e3, "J2_percent": tracking.rms_error_percent,
                      "J3_percent": tracking.peak_error_percent},
         "peaks": [{"frequency": p.frequency, "amplitude": p.amplitude} for p in peaks],

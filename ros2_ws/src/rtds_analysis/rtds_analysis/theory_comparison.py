@@ -53,6 +53,16 @@ def theory(params: ExperimentParameters | EquationParameters, delay: float) -> d
             "forcing_frequency": equation.omega / (2.0 * math.pi) / time_unit}
 
 
+def theory_at_loop_delay(params: ExperimentParameters | EquationParameters,
+                         delay: float) -> tuple[dict[str, Any] | None, str | None]:
+    """``(theory(params, delay), None)``, or ``(None, why)`` for a loop delay the theory refuses (not finite, or
+    not > 0: a tracking delay J1 of zero samples, say), so that an analysis reports it instead of ending."""
+    try:
+        return theory(params, delay), None
+    except ValueError as error:
+        return None, f"no theory at the loop delay {delay:g}: {str(error).splitlines()[0]}"
+
+
 def forcing_frequency(params: ExperimentParameters | EquationParameters | None) -> float | None:
     """Cycles per time unit (Hz for SI runs); None without parameters."""
     if params is None:
