@@ -71,6 +71,7 @@ REPO = Path(__file__).resolve().parent.parent
 INSTALL = REPO / "ros2_ws" / "install"
 PYTHON = sys.executable
 RING_PEER = Path(__file__).resolve().parent / "ring_peer.py"
+MESSAGE_INFO_PROBE = Path(__file__).resolve().parent / "message_info_probe.py"
 FASTDDS_PROFILE = INSTALL / "rtds_bringup" / "share" / "rtds_bringup" / "config" / "fastdds_profile.xml"
 # Fast DDS refuses ids above 232 ("Calculated port number is too high"), so 230-250 leaves only 230-232, where
 # other graphs on this machine were seen (cross-talk); the runner's default is 120-220, tests use 150-200.
@@ -608,7 +609,24 @@ def part_executors(settings: Settings, work: Path) -> dict[str, Any]:
               + ", ".join(f"{key} {runs[key][-1].get('mean_round_trip_us', math.nan):.0f} us" for key in keys),
               file=sys.stderr, flush=True)
     return {"round_trips": settings.executor_round_trips, "rounds": settings.executor_rounds, "orders": orders,
-            "runs": runs, "margin": EXECUTOR_MARGIN}
+            "runs": runs, "margin": EXECUTOR_MARGIN, "message_info": {key: message_info(key) for key in keys}}
+
+
+def message_info(executor: str) -> dict[str, Any]:
+    """bench/message_info_probe.py: whether ``executor`` delivers the message info with raw messages (what the
+    lean loop's ``subscribe_raw_with_info`` gives the clock offset exchanges)."""
+    env = ros_env(next_domain())
+    try:
+        done = subprocess.run([PYTHON, str(MESSAGE_INFO_PROBE), "--executor", executor], capture_output=True,
+                              text=True, env=env, timeout=60, check=False)
+    except subprocess.TimeoutExpired:
+        return {"executor": executor, "message_info": False, "detail": "the probe timed out"}
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+    if not lines:
+        return {"executor": executor, "message_info": False,
+                "detail": f"the probe printed nothing (exit {done.returncode}): {done.stderr.strip()[-200:]}"}
+    result: dict[str, Any] = json.loads(lines[-1])
+    return result
 
 
 #: transfer_node's chain in the compensation part: first-order prediction over the delay + lag from points
@@ -1386,10 +1404,15 @@ def _render_executors(executors: dict[str, Any], number: str) -> tuple[list[tupl
                     for key in ratios}
     # how much slower each public executor is, by the weaker of the two ratios (of the medians; of each round's)
     slower = {key: min(ratios[key], round_ratios[key]) for key in ratios}
-    fastest = min(slower, key=lambda key: slower[key] if math.isfinite(slower[key]) else math.inf)
+    # a candidate must also deliver the message info with raw messages (no probe in the results: every one is)
+    probes: dict[str, dict[str, Any]] = executors.get("message_info", {})
+    unable = {key: probes[key].get("detail", "?") for key in slower
+              if key in probes and not probes[key].get("message_info", False)}
+    candidates = {key: value for key, value in slower.items() if key not in unable} or slower
+    fastest = min(candidates, key=lambda key: candidates[key] if math.isfinite(candidates[key]) else math.inf)
     margin = float(executors.get("margin", EXECUTOR_MARGIN))
     states = [_ring_run_state(r) for key in keys for r in runs[key]]
-    stays = slower[fastest] >= margin
+    stays = slower[fastest] >= margin or len(unable) == len(slower)
     lines = [f"**The lean loop against rclpy's public executors** (the A/B of `rtds_common.rclpy_private`): "
              f"the bare three-process ring of row {number} (one-sample JointTrajectory, raw CDR bytes, `LOOP_QOS`, the "
              "d = 1 round trip) with each executor in every process: " + "; ".join(
@@ -1410,11 +1433,21 @@ def _render_executors(executors: dict[str, Any], number: str) -> tuple[list[tupl
         f"{_f(round_ratios[key], '.2f')}x, p50 of single trips {_f(p50_ratios[key], '.2f')}x" for key in ratios)
         + ". The verdict uses the weaker of the first two (the round trip is the like-for-like figure of the "
         f"graph's sample period, as row {number}); the p50 shows the typical trip without the stalls.", ""]
+    if probes:
+        lines += ["Message info with raw messages (bench/message_info_probe.py; the lean loop's "
+                  "`subscribe_raw_with_info`, which the clock offset exchanges need): " + "; ".join(
+                      f"{key}: {'yes' if probe.get('message_info') else 'no'} ({probe.get('detail', '?')})"
+                      for key, probe in probes.items()) + ".", ""]
+    cannot = "".join(f" {key} cannot replace it: it does not deliver the message info ({detail})."
+                     for key, detail in unable.items())
     if not all(state["ok"] for state in states):
         sentence = ("Verdict: not decided, some ring runs did not finish cleanly (the summary row names them); "
                     f"median round trip against the lean loop: {compared}.")
+    elif len(unable) == len(slower):
+        sentence = f"Verdict: the private wait set stays.{cannot} No public executor tried here delivers it."
     elif stays:
-        sentence = (f"Verdict: the private wait set stays. The fastest public executor ({fastest}) takes "
+        which = "The fastest public executor that does" if unable else "The fastest public executor"
+        sentence = (f"Verdict: the private wait set stays.{cannot} {which} ({fastest}) takes "
                     f"{_f(slower[fastest], '.2f')}x the lean loop's round trip (the weaker ratio; medians "
                     f"{_f(median(means[fastest]), '.0f')} us against {_f(lean, '.0f')} us; all: {compared}), "
                     f"above the {margin:g}x that makes it measurably faster on this noisy machine.")
@@ -1426,11 +1459,13 @@ def _render_executors(executors: dict[str, Any], number: str) -> tuple[list[tupl
                     f"could wait with {fastest} instead (a change in ros2_ws/src, not made by this benchmark).")
     lines += [sentence, ""]
     measured = (f"lean {_f(lean, '.0f')} us; " + "; ".join(
-        f"{key} {_f(median(means[key]), '.0f')} us ({_f(ratio, '.2f')}x; rounds' own {_f(round_ratios[key], '.2f')}x)"
-        for key, ratio in ratios.items()))
+        f"{key} {_f(median(means[key]), '.0f')} us ({_f(ratio, '.2f')}x; rounds' own {_f(round_ratios[key], '.2f')}x"
+        + ("; no message info" if key in unable else "") + ")" for key, ratio in ratios.items()))
     rows = [(number + "p", "bare ring at d = 1, round trip: rclpy's public executors (raw subscriptions) against the "
-             "lean loop's private wait set (medians; the private path stays only if measurably faster)",
-             verdicts.with_reasons(measured, states), f"fastest public >= {margin:g}x lean (both ratios)",
+             "lean loop's private wait set (medians; the private path stays only if measurably faster than every "
+             "public executor that delivers the message info)",
+             verdicts.with_reasons(measured, states),
+             f"fastest public with message info >= {margin:g}x lean (both ratios)",
              verdicts.status(stays, states))]
     return rows, lines
 

@@ -62,6 +62,15 @@ class PublicLoop:
 
         self._node.create_subscription(msg_type, topic, handler, LOOP_QOS, raw=True)
 
+    def subscribe_raw_with_info(self, msg_type: Any, topic: str, handler: Callable[[bytes, Any], None]) -> None:
+        """The callback takes the message info too (rclpy passes it to a two-argument callback)."""
+        from rtds_common.qos import LOOP_QOS
+
+        def with_info(data: bytes, info: Any) -> None:
+            handler(data, info)
+
+        self._node.create_subscription(msg_type, topic, with_info, LOOP_QOS, raw=True)
+
     def spin_once(self, timeout_s: float) -> bool:
         if not self._node.context.ok():
             return False

@@ -3,8 +3,10 @@
 * ``new_wait_set``, ``fill_wait_set``, ``take_raw``, ``take_request`` and ``RCLError`` (what the bindings
   raise): rclpy's wait-set binding (``rclpy.impl.implementation_singleton.rclpy_implementation``) and the
   binding objects behind a subscription, service, guard condition and context (their ``handle``). The lean
-  receive loop (``rtds_common.runtime.LeanLoop``) waits on raw subscriptions with them, which rclpy's public
-  executors cost more per message (BENCHMARKS.md row 6p, docs/performance.md).
+  receive loop (``rtds_common.runtime.LeanLoop``) waits on raw subscriptions with them and takes each message
+  with its message info. Of rclpy's public executors, SingleThreadedExecutor costs 2.7x the round trip, and the
+  experimental EventsExecutor, as fast, raises SystemError for a raw subscription whose callback takes the message
+  info (BENCHMARKS.md row 6p, bench/message_info_probe.py, docs/performance.md).
 * ``parameter_overrides(node)``: the values a node was started with (``--ros-args -p``, ``--params-file``),
   before or without a declaration. rclpy keeps them in ``Node._parameter_overrides`` and has no public
   accessor. Used to name the refused value of a parameter out of its range, and for beam_node's
