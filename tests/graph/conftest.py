@@ -35,10 +35,6 @@ DOMAIN_ID_RANGE = (150, 200)
 #: BENCHMARKS 6d) shows every process stalled for up to 100 ms at times, and the default (10 sample periods)
 #: stopped a separate-hosts run here once without any fault; on a real-time host the default is the right one
 TEST_WATCHDOG_TIMEOUT_S = 0.25
-#: after an emergency stop with the MSD gone (killed, or stopped by the stop), the transfer and beam nodes hold still
-#: until no input came for idle_timeout_s (10 s by default, two such waits in a row): the fault tests that check the
-#: stop, not that wait, end their runs with this one
-TEST_IDLE_TIMEOUT_S = 2.0
 
 
 #: how many real-time tests may skip for a loaded machine in one session before the session fails

@@ -16,15 +16,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from conftest import TEST_IDLE_TIMEOUT_S, TEST_WATCHDOG_TIMEOUT_S
+from conftest import TEST_WATCHDOG_TIMEOUT_S
 from harness import CONFIG, EXPERIMENT, run_isolated
 
 from rtds_analysis.bag import RecordedSamples, recorded_samples
+from rtds_common.loop_node import COMMON_SPECS
 
 H_NS = 1_000_000
 WATCHDOG_SAMPLES = round(TEST_WATCHDOG_TIMEOUT_S * 1e9 / H_NS)
 #: samples a VM stall may add to the detection (measured here: stalls of up to 100 ms hit every process)
 STALL_ALLOWANCE_SAMPLES = 150
+#: the victim is killed this long after the loop started (s)
+KILL_AT_S = 2.5
 
 
 def _run_and_kill(victim: str, tmp_path: Path, domain: int) -> tuple[dict[str, Any], dict[str, RecordedSamples]]:
@@ -32,8 +35,8 @@ def _run_and_kill(victim: str, tmp_path: Path, domain: int) -> tuple[dict[str, A
     out = tmp_path / "run"
     argv = [str(EXPERIMENT), "--preset", str(CONFIG / "paper_experiment.yaml"), "--mode", "realtime",
             "--duration", "12", "--domain-id", str(domain), "--out", str(out), "--json",
-            "--inject-kill", f"{victim}:2.5", "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}",
-            "--ros-param", f"idle_timeout_s:={TEST_IDLE_TIMEOUT_S!r}"]
+            "--inject-kill", f"{victim}:{KILL_AT_S!r}",
+            "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
     result = run_isolated(argv, 150.0, listing=tmp_path / "shm_after.txt")
     assert not result.leftovers and not result.shm_left, (result.leftovers, result.shm_left)
     summary = json.loads((out / "summary.json").read_text())
@@ -74,6 +77,10 @@ def test_killed_msd_node_the_transfer_node_ramps_the_actuator_to_safety(tmp_path
     detection = first_ramp - commands.index[-1]  # ticks from the last command to the stop
     assert WATCHDOG_SAMPLES <= detection <= WATCHDOG_SAMPLES + STALL_ALLOWANCE_SAMPLES, detection
     assert beam["safe_stop_seen"] == "True" and beam["level"] == "0", beam  # it followed the ramp, then the end
+    # nothing more can come from an MSD the watchdog declared gone: the transfer node ends after the ramp, without
+    # waiting idle_timeout_s for it (and the beam ends at the transfer node's end marker)
+    idle_timeout_s = next(float(spec.default) for spec in COMMON_SPECS if spec.name == "idle_timeout_s")
+    assert float(transfer["wall_time_s"]) < KILL_AT_S + idle_timeout_s, transfer["wall_time_s"]
     assert samples["/interface_force"].contiguous()
     assert len(samples["/load_cell"].index) == int(beam["applied"]) and samples["/load_cell"].contiguous()
 

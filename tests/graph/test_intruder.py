@@ -15,7 +15,7 @@ import shlex
 from pathlib import Path
 
 import numpy as np
-from conftest import TEST_IDLE_TIMEOUT_S, TEST_WATCHDOG_TIMEOUT_S
+from conftest import TEST_WATCHDOG_TIMEOUT_S
 from harness import CONFIG, EXPERIMENT, PYTHON, run_isolated
 
 from rtds_analysis.bag import recorded_samples
@@ -29,8 +29,7 @@ def test_a_second_writer_on_interface_command_moves_nothing_and_is_named(tmp_pat
     out = tmp_path / "run"
     experiment = [str(EXPERIMENT), "--preset", str(CONFIG / "paper_experiment.yaml"), "--mode", "realtime",
                   "--duration", "8", "--domain-id", str(ros_domain_id), "--out", str(out), "--json",
-                  "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}",
-                  "--ros-param", f"idle_timeout_s:={TEST_IDLE_TIMEOUT_S!r}"]
+                  "--ros-param", f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"]
     intruder = [str(PYTHON), str(INTRUDER), "--topic", "interface_command", "--after-samples", "1000",
                 "--position-m", repr(INTRUDER_POSITION_M), "--duration-s", "3"]
     script = (f"export ROS_DOMAIN_ID={ros_domain_id} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; "

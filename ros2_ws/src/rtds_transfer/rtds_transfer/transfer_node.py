@@ -89,6 +89,7 @@ from rtds_core.transfer_models import Resequencer
 from rtds_core.transfer_system import TransferSystem
 
 ABORTED = "msd_node aborted the run (its reason is on /diagnostics)"
+MSD_SILENT = "msd_node (interface_command)"
 
 
 #: transfer_node's own parameters (besides LoopNode's and the experiment's)
@@ -143,6 +144,7 @@ class TransferNode(LoopNode):
         self.guarded = GuardedTransfer(self.transfer, self.monitor, self.safety.safe_position,
                                        self.safety.ramp_duration)
         self.last_command_ns: int | None = None  # monotonic arrival of the newest accepted MSD command
+        self.silent_at_stop: str | None = None  # the peer whose silence the watchdog stopped the run for
         self.last_force_ns: int | None = None  # ... of the newest measured force
         self.forces_checked = 0  # measured forces checked: carried in the commands or read on interface_force
         self.load_cell_forces_checked = 0  # ... of them read on interface_force
@@ -410,7 +412,7 @@ class TransferNode(LoopNode):
         """Real time: the peer whose messages stopped for longer than the watchdog, or None."""
         now = time.monotonic_ns()
         if self.last_command_ns is not None and now - self.last_command_ns > self.watchdog_ns and not self.end_seen:
-            return "msd_node (interface_command)"
+            return MSD_SILENT
         if self.last_force_ns is not None and now - self.last_force_ns > self.watchdog_ns and not self.end_seen:
             return "beam_node (interface_force)"
         return None
@@ -462,13 +464,14 @@ class TransferNode(LoopNode):
                 self._stop_or_fail(FAULT, self.guarded.released, self.failure)  # e.g. no input: the actuator to safety
         else:
             timing = self._run_realtime()
+        # the end marker first: the beam's watchdog allows one watchdog period after the last sample, and the
+        # tick statistics of a long run take longer than that (17 ms for 60 000 ticks). After a safe stop the
+        # beam's stream is complete once the ramp is out: it ends now, not after the MSD.
+        self.publish_end(self.publisher)
         if self.guarded.ramp is not None:
             self._serve_while_stopped()
         if self.monitor is not None:
             self.monitor.stream_ended()
-        # the end marker first: the beam's watchdog allows one watchdog period after the last sample, and the
-        # tick statistics of a long run take longer than that (17 ms for 60 000 ticks)
-        self.publish_end(self.publisher)
         if timing is not None:
             values = {**timing[0].summary(), "scheduling": timing[1]}
         values.update({
@@ -579,6 +582,7 @@ class TransferNode(LoopNode):
                 continue
             silent = self._silent_peer()
             if silent is not None:
+                self.silent_at_stop = silent
                 self._stop_or_fail(WATCHDOG, k, f"watchdog: no message from {silent} for more than "
                                                  f"{self.watchdog_ns / NS:.6g} s")
                 continue
@@ -626,15 +630,18 @@ class TransferNode(LoopNode):
             self.failure = self.failure or detail
 
     def _serve_while_stopped(self) -> None:
-        """After an emergency stop: hold still (nothing is sent), answer resets, until the MSD's end marker, no
-        input for idle_timeout_s, or shutdown."""
+        """After an emergency stop: hold still (nothing is sent), answer resets, until the MSD's end marker (it
+        stops at the safe-stop force), shutdown, or nothing more can come from the MSD: its writer is gone, the
+        watchdog stopped the run because the MSD fell silent, or no command for idle_timeout_s."""
+        if self.silent_at_stop == MSD_SILENT:
+            return
         idle = float(self.options["idle_timeout_s"])
-        last, before = time.monotonic(), self.received
-        while not self.end_seen and time.monotonic() - last <= idle:
+        last, before = time.monotonic(), self.last_command_ns
+        while not self.end_seen and time.monotonic() - last <= idle and self.count_publishers(INTERFACE_COMMAND):
             if not self.loop.spin_once(0.1):
                 break
-            if self.received != before:
-                last, before = time.monotonic(), self.received
+            if self.last_command_ns != before:  # the MSD's commands only: the beam's forces say nothing of it
+                last, before = time.monotonic(), self.last_command_ns
 
 
 def main(argv: list[str] | None = None) -> int:
