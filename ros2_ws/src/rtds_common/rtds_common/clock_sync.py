@@ -13,8 +13,9 @@ a bound that holds whatever the paths' asymmetry. "Its clock" is ``LoopNode.wall
 message info's received_timestamp (the host's clock) plus the node's injected error, so an injected clock error
 is seen exactly as a host clock that is off. Reception times from the middleware leave out how long a message
 then waited for the node to take it (a node in its deadline wait takes it at once, one that is busy later).
-Requests go out every ``START_INTERVAL_S`` until a full filter window of exchanges with every peer is in (the
-start), then every ``RUN_INTERVAL_S`` (the refresh during the run): one request and two replies per node and
+Requests go out every ``START_INTERVAL_S`` until a full filter window of exchanges with every peer is in and
+the node's clock gate (``rtds_common.start_handshake``) no longer waits for a tighter offset (the start), then
+every ``RUN_INTERVAL_S`` (the refresh during the run): one request and two replies per node and
 interval, a few tens of microseconds each.
 The loop's time base is the MSD's clock: ``offset_to_reference_ns`` is this node's clock minus msd_node's.
 """
@@ -64,14 +65,16 @@ class ClockSync:
         self.requests = 0
         self._next_request_ns = 0
         self._starting = True
+        #: set by the start handshake while its clock gate waits for the offset to settle: the start's rate
+        self.gate_waiting = False
 
     def poll(self) -> None:
         """Send a request when one is due (cheap otherwise: the nodes call it once per tick or wake-up)."""
         now = time.monotonic_ns()
         if now < self._next_request_ns:
             return
-        if self._starting and all(self.filters.get(p) is not None and self.filters[p].exchanges >= DEFAULT_WINDOW
-                                  for p in self.peers):
+        if self._starting and not self.gate_waiting and all(
+                self.filters.get(p) is not None and self.filters[p].exchanges >= DEFAULT_WINDOW for p in self.peers):
             self._starting = False
         self._next_request_ns = now + round((START_INTERVAL_S if self._starting else RUN_INTERVAL_S) * NS)
         message = TimeReference(source=self.name)

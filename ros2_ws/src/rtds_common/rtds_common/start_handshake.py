@@ -66,9 +66,11 @@ class StartHandshake(LifecycleNode):
             return True
         assert self.clock is not None
         estimate = self.clock.estimate(REFERENCE_NODE)
+        settled = estimate is not None and estimate.uncertainty_ns <= self.max_clock_uncertainty_ns
+        self.clock.gate_waiting = not settled and self.failure is None  # the start's exchange rate meanwhile
         if estimate is None:
             return False
-        if estimate.uncertainty_ns <= self.max_clock_uncertainty_ns:
+        if settled:
             return True
         if self.clock.filters[REFERENCE_NODE].exchanges >= CLOCK_GATE_EXCHANGES and self.failure is None:
             fraction = float(self.options["realtime.max_clock_uncertainty_fraction"])
@@ -79,6 +81,7 @@ class StartHandshake(LifecycleNode):
                             f"({bound_ms:.3g} ms): synchronise the hosts' clocks or raise "
                             "realtime.max_clock_uncertainty_fraction")
             self.get_logger().error(self.failure)
+            self.clock.gate_waiting = False
         return False
 
     def publish_probe(self, publisher: Any, number: int) -> None:
