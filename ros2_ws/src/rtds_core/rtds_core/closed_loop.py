@@ -40,6 +40,7 @@ from rtds_core.steppers import (
     Command,
     DelayLine,
     MsdStepper,
+    NumericalStepper,
     SingleModeBeamStepper,
     delay_read,
     delay_source_index,
@@ -118,7 +119,7 @@ class LoopComponents:
     beam: BeamStepper
 
 
-def _check_loop(msd: MsdStepper, delay_line: DelayLine, sample_count: int) -> None:
+def _check_loop(msd: NumericalStepper, delay_line: DelayLine, sample_count: int) -> None:
     if isinstance(sample_count, bool) or not isinstance(sample_count, (int, np.integer)) or sample_count < 0:
         raise ValueError(f"sample_count must be an integer >= 0, got {sample_count!r}")
     if not math.isclose(msd.sample_period_s, delay_line.sample_period_s, rel_tol=1e-12):
@@ -131,7 +132,7 @@ def _check_loop(msd: MsdStepper, delay_line: DelayLine, sample_count: int) -> No
         )
 
 
-def run_closed_loop(msd: MsdStepper, delay_line: DelayLine, beam: BeamStepper, sample_count: int, *,
+def run_closed_loop(msd: NumericalStepper, delay_line: DelayLine, beam: BeamStepper, sample_count: int, *,
                     predictor: PolynomialPredictor | None = None,
                     actuator: FirstOrderActuator | SecondOrderActuator | None = None,
                     delay_profile: DelayProfile | None = None,

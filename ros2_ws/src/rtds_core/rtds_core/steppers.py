@@ -76,6 +76,21 @@ class BeamStepper(Protocol):
     def reset(self) -> None: ...
 
 
+class NumericalStepper(Protocol):
+    """The numerical substructure as seen by the loop (MsdStepper, rtds_core.linear_stepper.LinearModelStepper):
+    ``start(F_0)`` gives command_0, then ``advance(F_{k+1})`` command_{k+1} of the interface DOF, once per sample."""
+
+    @property
+    def index(self) -> int: ...
+
+    @property
+    def sample_period_s(self) -> float: ...
+
+    def start(self, force_n: float) -> Command: ...
+
+    def advance(self, next_force_n: float) -> Command: ...
+
+
 # --- numerical substructure (MSD) ----------------------------------------------------------------
 
 # Layout of MsdStepper.coefficients, shape (MSD_COEFFICIENT_COUNT,):
