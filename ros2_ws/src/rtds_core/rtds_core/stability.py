@@ -42,12 +42,15 @@ from rtds_core.characteristic import (
     SingleModeLoop,
     msd_polynomial,
 )
+from rtds_core.linear_loop import LinearLoop
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
 Direction = Literal["destabilising", "stabilising"]
-#: a plain loop, or one whose transfer system predicts and lags
-AnyLoop = Loop | CompensatedLoop
+#: a plain loop, one whose transfer system predicts and lags, or an n-DOF numerical substructure's
+AnyLoop = Loop | CompensatedLoop | LinearLoop
+#: the loops whose crossings ``crossings`` finds
+CrossingLoop = Loop | LinearLoop
 
 
 def _require_neutral_well_posed(loop: AnyLoop) -> None:
@@ -114,13 +117,16 @@ def crossing_frequency_bound(loop: Loop) -> float:
     return 4.0 * base
 
 
-def crossing_frequencies(loop: Loop, samples: int = 20000) -> FloatArray:
+def crossing_frequencies(loop: CrossingLoop, samples: int = 20000) -> FloatArray:
     """Positive crossing frequencies psi of any loop, by bracketing |P| = |Z| on a fine grid (sorted).
 
     For the single mode this reproduces ``single_mode_crossing_frequencies`` (tested); it is the
-    method used for the multi-mode loop, whose Z(i psi) = mu / G(i psi) has poles.
+    method used for the multi-mode loop, whose Z(i psi) = mu / G(i psi) has poles. An n-DOF loop:
+    |Z_P G_N| = 1 (``LinearLoop.crossing_frequencies``).
     """
     _require_neutral_well_posed(loop)
+    if isinstance(loop, LinearLoop):
+        return loop.crossing_frequencies()
     if isinstance(loop, SingleModeLoop):
         return single_mode_crossing_frequencies(loop)
     top = crossing_frequency_bound(loop)
@@ -136,16 +142,23 @@ def crossing_frequencies(loop: Loop, samples: int = 20000) -> FloatArray:
     return np.array(found)
 
 
-def crossing_phase(loop: Loop, psi: float) -> float:
-    """theta in [0, 2 pi) with exp(-i theta) = -P(i psi) / Z(i psi): the n = 0 value of psi tau."""
+def crossing_phase(loop: CrossingLoop, psi: float) -> float:
+    """theta in [0, 2 pi) with exp(-i theta) = -P(i psi) / Z(i psi) (n-DOF: -1 / (Z_P G_N)): the n = 0 value of
+    psi tau."""
     s = 1j * psi
-    ratio = -complex(msd_polynomial(s, loop.zeta, loop.kappa)) / complex(loop.delayed_stiffness(s))
+    if isinstance(loop, LinearLoop):
+        ratio = -1.0 / complex(loop.loop_gain(s))
+    else:
+        ratio = -complex(msd_polynomial(s, loop.zeta, loop.kappa)) / complex(loop.delayed_stiffness(s))
     # exp(-i theta) = ratio  =>  theta = -arg(ratio)
     return float(np.mod(-np.angle(ratio), 2.0 * np.pi))
 
 
-def root_velocity(loop: Loop, root: complex, delay: float) -> complex:
+def root_velocity(loop: CrossingLoop, root: complex, delay: float) -> complex:
     """ds/dtau along a root branch: -(dh/dtau) / (dh/ds), with dh/dtau = -s Z(s) exp(-s tau)."""
+    if isinstance(loop, LinearLoop):
+        return complex(-complex(loop.characteristic_delay_derivative(root, delay))
+                       / complex(loop.characteristic_derivative(root, delay)))
     dh_dtau = -root * complex(loop.delayed_stiffness(root)) * complex(np.exp(-root * delay))
     scale = 1.0
     if isinstance(loop, MultiModeLoop):  # characteristic() is G(s) h(s): same zeros, scale dh/dtau by G
@@ -153,7 +166,7 @@ def root_velocity(loop: Loop, root: complex, delay: float) -> complex:
     return complex(-(scale * dh_dtau) / complex(loop.characteristic_derivative(root, delay)))
 
 
-def crossings(loop: Loop, max_delay: float) -> list[Crossing]:
+def crossings(loop: CrossingLoop, max_delay: float) -> list[Crossing]:
     """All imaginary-axis crossings with 0 < delay <= max_delay, sorted by delay, with direction."""
     if not (math.isfinite(max_delay) and max_delay > 0.0):
         raise ValueError(f"max_delay must be a finite number > 0, got {max_delay!r}")
@@ -186,6 +199,8 @@ def right_half_plane_root_bound(loop: AnyLoop) -> float:
     """
     if isinstance(loop, CompensatedLoop):
         return _compensated_root_bound(loop)
+    if isinstance(loop, LinearLoop):
+        return loop.root_bound()
     mu = abs(loop.neutral_coefficient)
     if isinstance(loop, SingleModeLoop):
         a = 1.0 - mu
@@ -299,6 +314,8 @@ def generator_eigenvalues(loop: AnyLoop, delay: float, degree: int | None = None
     n = degree or collocation_degree(loop, delay)
     if isinstance(loop, CompensatedLoop):
         return _multi_delay_generator_eigenvalues(loop, delay, n)
+    if isinstance(loop, LinearLoop):
+        return _delayed_components_generator_eigenvalues(loop, delay, n)
     d_mat, a0, a1 = loop.state_space()
     dim = a0.shape[0]
     # nodes theta_j = tau (x_j - 1) / 2 in [-tau, 0]: theta_0 = 0, theta_N = -tau; d/dtheta = (2 / tau) d/dx
@@ -310,6 +327,27 @@ def generator_eigenvalues(loop: AnyLoop, delay: float, degree: int | None = None
     big[:dim, n * dim :] = a1
     # B^-1 A: block row 0 += D * (block row N)
     big[:dim, :] += d_mat @ big[n * dim :, :]
+    return np.asarray(np.linalg.eigvals(big), dtype=np.complex128)
+
+
+def _delayed_components_generator_eigenvalues(loop: LinearLoop, delay: float, degree: int) -> ComplexArray:
+    """The collocation of ``generator_eigenvalues`` with only the delayed components w = S X in the history
+    (``LinearLoop.delayed_components``: the interface's (u, u') of an n-DOF model): unknowns X(0) (dim) and
+    w at the nodes theta_1..theta_N, w(0) = S X(0). Rows 1..N: lambda w_j = (D_N w)_j; row 0:
+    lambda (X(0) - D_S w(-tau)) = A0 X(0) + A1_S w(-tau). The eigenfunctions exp(lambda theta) v are those of
+    the full history, so the eigenvalues are; the matrix has dim + k N rows instead of dim (N + 1)."""
+    _, a0, _ = loop.state_space()
+    select, d_s, a1_s = loop.delayed_components()
+    dim, k = a0.shape[0], select.shape[0]
+    _, diff = _chebyshev_differentiation(degree)
+    scale = 2.0 / delay
+    size = dim + k * degree
+    big = np.zeros((size, size))
+    big[dim:, :dim] = scale * np.kron(diff[1:, :1], select)
+    big[dim:, dim:] = scale * np.kron(diff[1:, 1:], np.eye(k))
+    big[:dim, :dim] = a0
+    big[:dim, size - k:] = a1_s
+    big[:dim, :] += d_s @ big[size - k:, :]  # B^-1 A as in generator_eigenvalues (E^2 = 0)
     return np.asarray(np.linalg.eigvals(big), dtype=np.complex128)
 
 
@@ -402,7 +440,10 @@ def argument_principle_count(
     phi = np.linspace(-np.pi / 2, np.pi / 2, half)
     segment_arc = real_offset + big_r * np.exp(1j * phi)
     contour = np.concatenate([segment_axis, segment_arc[1:], segment_axis[:1]])
-    values = loop.characteristic(contour, delay)
+    if isinstance(loop, LinearLoop):  # the determinant form: entire, so the count is of zeros only
+        values = loop.determinant_characteristic(contour, delay)
+    else:
+        values = loop.characteristic(contour, delay)
     base = loop.base if isinstance(loop, CompensatedLoop) else loop
     if isinstance(base, MultiModeLoop):
         # G(s) has poles at s = +-i beta_k^2 on the axis; multiplying by prod(s^2 + beta_k^4) gives an

@@ -1,0 +1,278 @@
+"""The coupled loop of an n-DOF numerical substructure (rtds_core.linear_model) and the single-mode beam.
+
+Equation (SI), with u = x_i the interface displacement and the beam's tip dynamic stiffness
+Z_P(s) = m_b s^2 + k_b (tip mass and stiffness of the first mode, rtds_core.parameters.BeamProperties):
+
+    M x'' + C x' + K x + b (m_b u''(t - tau) + k_b u(t - tau)) = A l sin(omega t),     b = e_i.
+
+Its characteristic function, in two forms (docs/theory.md derives both):
+
+* determinant form   h_D(s) = det(D(s) + exp(-s tau) Z_P(s) b b^T) / det(M),   D(s) = M s^2 + C s + K:
+  entire (Z_P is a polynomial), its zeros are the loop's roots;
+* receptance form    h_R(s) = 1 + exp(-s tau) Z_P(s) G_N(s),   G_N(s) = b^T D(s)^-1 b,
+  h_D = h_R det(D) / det(M) (matrix determinant lemma): the same zeros where det D(s) != 0; it has poles at
+  the numerical model's own roots (on the imaginary axis when C = 0).
+
+Large |s|: G_N(s) ~ (M^-1)_ii / s^2, so Z_P G_N -> mu_eff = m_b (M^-1)_ii: the loop is neutral and its roots
+accumulate along Re s = ln|mu_eff| / tau; |mu_eff| < 1 is needed (strong stability of the difference operator).
+For n = 1 this is eq. (2.6): mu_eff = m_b / M = mu*.
+
+``LinearLoop`` holds the loop in the equation's time unit 1 / omega_0 (omega_0 of the beam, as eq. 2.6) and the
+mass unit M_ii (the interface DOF's mass), so n = 1 gives SingleModeLoop's numbers: M = 1, C = 2 zeta,
+K = kappa^2, m_b = mu*, k_b = v. Roots s (per time unit) are s_SI / omega_0; delays tau omega_0.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import scipy.linalg
+from scipy.optimize import brentq
+
+from rtds_core.linear_model import LinearModel
+from rtds_core.parameters import BeamProperties
+
+FloatArray = npt.NDArray[np.float64]
+ComplexArray = npt.NDArray[np.complex128]
+
+#: points per interval of the crossing-frequency scan, and the relative distances 2^-j (j = 1..) of the points
+#: clustered around each resonance and antiresonance (a lightly damped peak can be narrower than any fixed grid)
+SCAN_POINTS = 4000
+CLUSTER_LEVELS = 48
+#: ``LinearLoop.root_bound``: the radii tried (times the highest feature frequency), the points on each part of
+#: the boundary, and the largest |Z_P G_N| allowed there
+ROOT_BOUND_FACTORS = (1.1, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0)
+ROOT_BOUND_POINTS = 2000
+ROOT_BOUND_MARGIN = 0.99
+
+
+@dataclass(frozen=True, eq=False)
+class LinearLoop:
+    """The loop of the module doc in equation units: matrices (n, n), interface index, load (n,), beam tip.
+
+    ``time_unit_s`` (1 / omega_0) and ``mass_unit_kg`` (M_ii) convert back to SI.
+    """
+
+    mass: FloatArray
+    damping: FloatArray
+    stiffness: FloatArray
+    interface: int
+    load: FloatArray
+    tip_mass: float
+    tip_stiffness: float
+    time_unit_s: float = 1.0
+    mass_unit_kg: float = 1.0
+
+    @classmethod
+    def from_experiment(cls, model: LinearModel, beam: BeamProperties) -> LinearLoop:
+        """The loop of ``model`` and the single-mode ``beam`` (tip mass m L / 4, tip stiffness of mode 1)."""
+        time_unit = 1.0 / beam.reference_angular_frequency_rad_per_s
+        mass_unit = float(model.mass_matrix_kg[model.interface_dof, model.interface_dof])
+        return cls(model.mass_matrix_kg / mass_unit, model.damping_matrix_n_s_per_m * time_unit / mass_unit,
+                   model.stiffness_matrix_n_per_m * time_unit**2 / mass_unit, model.interface_dof,
+                   model.load_vector.copy(), beam.tip_mass_kg / mass_unit,
+                   beam.tip_stiffness_n_per_m * time_unit**2 / mass_unit, time_unit, mass_unit)
+
+    @property
+    def size(self) -> int:
+        return int(self.mass.shape[0])
+
+    @property
+    def interface_vector(self) -> FloatArray:
+        b = np.zeros(self.size)
+        b[self.interface] = 1.0
+        return b
+
+    @property
+    def neutral_coefficient(self) -> float:
+        """mu_eff = m_b (M^-1)_ii = lim Z_P(s) G_N(s)."""
+        return float(self.tip_mass * np.linalg.inv(self.mass)[self.interface, self.interface])
+
+    # --- the two forms of the characteristic function ---------------------------------------------------
+
+    def dynamic_matrix(self, s: npt.ArrayLike) -> ComplexArray:
+        """D(s) = M s^2 + C s + K, shape s.shape + (n, n)."""
+        z = np.asarray(s, dtype=np.complex128)[..., None, None]
+        return np.asarray(self.mass * z * z + self.damping * z + self.stiffness, dtype=np.complex128)
+
+    def tip_stiffness_of(self, s: npt.ArrayLike) -> tuple[ComplexArray, ComplexArray]:
+        """(Z_P(s), Z_P'(s)) = (m_b s^2 + k_b, 2 m_b s)."""
+        z = np.asarray(s, dtype=np.complex128)
+        return self.tip_mass * z * z + self.tip_stiffness, 2.0 * self.tip_mass * z
+
+    def receptance(self, s: npt.ArrayLike) -> tuple[ComplexArray, ComplexArray]:
+        """(G_N(s), G_N'(s)): the numerical model's interface receptance and its derivative,
+        G' = -y^T D'(s) y with y = D(s)^-1 b (D symmetric), D' = 2 M s + C."""
+        z = np.asarray(s, dtype=np.complex128)
+        matrices = self.dynamic_matrix(z)
+        b = np.broadcast_to(self.interface_vector.astype(np.complex128), (*z.shape, self.size))
+        y = np.linalg.solve(matrices, b[..., None])[..., 0]
+        g = y[..., self.interface]
+        derivative = 2.0 * self.mass * z[..., None, None] + self.damping
+        dg = -np.einsum("...j,...jk,...k->...", y, derivative, y)
+        return np.asarray(g, dtype=np.complex128), np.asarray(dg, dtype=np.complex128)
+
+    def loop_gain(self, s: npt.ArrayLike) -> ComplexArray:
+        """Z_P(s) G_N(s): the loop's gain without its delay."""
+        z, _ = self.tip_stiffness_of(s)
+        g, _ = self.receptance(s)
+        return np.asarray(z * g, dtype=np.complex128)
+
+    def characteristic(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """h_R(s) = 1 + exp(-s tau) Z_P(s) G_N(s) (receptance form)."""
+        z = np.asarray(s, dtype=np.complex128)
+        return np.asarray(1.0 + np.exp(-z * delay) * self.loop_gain(z), dtype=np.complex128)
+
+    def characteristic_derivative(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """dh_R/ds = exp(-s tau) (Z' G + Z G' - tau Z G)."""
+        z = np.asarray(s, dtype=np.complex128)
+        zp, dzp = self.tip_stiffness_of(z)
+        g, dg = self.receptance(z)
+        return np.asarray(np.exp(-z * delay) * (dzp * g + zp * dg - delay * zp * g), dtype=np.complex128)
+
+    def characteristic_delay_derivative(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """dh_R/dtau = -s exp(-s tau) Z_P G_N."""
+        z = np.asarray(s, dtype=np.complex128)
+        return np.asarray(-z * np.exp(-z * delay) * self.loop_gain(z), dtype=np.complex128)
+
+    def determinant_characteristic(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
+        """h_D(s) = det(D(s) + exp(-s tau) Z_P(s) b b^T) / det(M) (determinant form: entire)."""
+        z = np.asarray(s, dtype=np.complex128)
+        zp, _ = self.tip_stiffness_of(z)
+        matrices = self.dynamic_matrix(z)
+        i = self.interface
+        matrices[..., i, i] += np.exp(-z * delay) * zp
+        return np.asarray(np.linalg.det(matrices) / np.linalg.det(self.mass), dtype=np.complex128)
+
+    # --- state space and the delayed components (the collocation in rtds_core.stability) -------------------
+
+    def state_space(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(D, A0, A1) of d/dt [X - D X(t - tau)] = A0 X + A1 X(t - tau), X = (x, x') (2n,)."""
+        n, i = self.size, self.interface
+        column = np.linalg.solve(self.mass, self.interface_vector)  # M^-1 b
+        a0 = np.zeros((2 * n, 2 * n))
+        a0[:n, n:] = np.eye(n)
+        a0[n:, :n] = -np.linalg.solve(self.mass, self.stiffness)
+        a0[n:, n:] = -np.linalg.solve(self.mass, self.damping)
+        d = np.zeros((2 * n, 2 * n))
+        d[n:, n + i] = -self.tip_mass * column
+        a1 = np.zeros((2 * n, 2 * n))
+        a1[n:, i] = -self.tip_stiffness * column
+        return d, a0, a1
+
+    def delayed_components(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(S, D_S, A1_S): only w = S X = (u, u') is delayed, D X(t - tau) = D_S w(t - tau) and
+        A1 X(t - tau) = A1_S w(t - tau); S (2, 2n), D_S and A1_S (2n, 2)."""
+        n, i = self.size, self.interface
+        d, _, a1 = self.state_space()
+        select = np.zeros((2, 2 * n))
+        select[0, i] = 1.0
+        select[1, n + i] = 1.0
+        return select, d @ select.T, a1 @ select.T
+
+    # --- frequencies ---------------------------------------------------------------------------------------
+
+    def _feature_frequencies(self) -> FloatArray:
+        """Where |Z_P G_N| on the imaginary axis has its narrow features (> 0): the model's resonances (poles of
+        G_N), its antiresonances (zeros of G_N: the model with the interface DOF held), and the beam's own."""
+        n, i = self.size, self.interface
+        found = [abs(_model_roots(self.mass, self.damping, self.stiffness).imag)]
+        if n > 1:
+            keep = [j for j in range(n) if j != i]
+            held = np.ix_(keep, keep)
+            found.append(abs(_model_roots(self.mass[held], self.damping[held], self.stiffness[held]).imag))
+        if self.tip_mass > 0.0 and self.tip_stiffness > 0.0:
+            found.append(np.array([math.sqrt(self.tip_stiffness / self.tip_mass)]))
+        values = np.concatenate(found)
+        return np.unique(values[values > 0.0])
+
+    def crossing_frequency_bound(self) -> float:
+        """psi beyond which no crossing lies: well past every feature frequency, where |Z_P G_N| is near its
+        limit mu_eff < 1 (checked by the scan's last points)."""
+        features = self._feature_frequencies()
+        top = float(features[-1]) if features.size else 1.0
+        rate = float(np.max(np.abs(_model_roots(self.mass, self.damping, self.stiffness).real), initial=0.0))
+        return 20.0 * (top + rate + 1.0)
+
+    def crossing_frequencies(self) -> FloatArray:
+        """Every psi > 0 with |Z_P(i psi) G_N(i psi)| = 1 (sorted): sign changes of ln|Z_P G_N| on a scan that is
+        linear up to ``crossing_frequency_bound`` and clustered around each feature frequency, each refined by
+        Brent's method. A crossing is where the loop can have a root on the imaginary axis for some delay."""
+        top = self.crossing_frequency_bound()
+        features = self._feature_frequencies()
+        offsets = 2.0 ** -np.arange(1, CLUSTER_LEVELS + 1)
+        clustered = (features[:, None] * (1.0 + np.concatenate([offsets, -offsets])[None, :])).ravel()
+        grid = np.unique(np.concatenate([np.linspace(top * 1e-9, top, SCAN_POINTS), clustered, features]))
+        grid = grid[(grid > 0.0) & (grid <= top)]
+
+        def mismatch(psi: npt.ArrayLike) -> FloatArray:
+            with np.errstate(all="ignore"):
+                return np.asarray(np.log(np.abs(self.loop_gain(1j * np.asarray(psi)))), dtype=np.float64)
+
+        values = mismatch(grid)
+        found: list[float] = []
+        ok = np.isfinite(values)
+        for j in np.flatnonzero(ok[:-1] & ok[1:] & (np.sign(values[:-1]) * np.sign(values[1:]) < 0.0)):
+            root = float(brentq(lambda p: float(mismatch(p)), grid[j], grid[j + 1], xtol=1e-14, rtol=1e-15))
+            found.append(root)
+        return np.array(found)
+
+    @functools.cached_property
+    def _root_bound(self) -> float:
+        features = self._feature_frequencies()
+        top = float(features[-1]) if features.size else 1.0
+        limit = self.crossing_frequency_bound()
+        axis_from = np.geomspace(1.0, limit / top, ROOT_BOUND_POINTS)
+        arc = np.exp(1j * np.linspace(-0.5 * np.pi, 0.5 * np.pi, ROOT_BOUND_POINTS))
+        for factor in ROOT_BOUND_FACTORS:
+            radius = factor * top
+            boundary = np.concatenate([radius * arc, 1j * radius * axis_from[axis_from >= 1.0]])
+            with np.errstate(all="ignore"):
+                gain = np.abs(self.loop_gain(boundary))
+            if np.all(np.isfinite(gain)) and float(np.max(gain)) < ROOT_BOUND_MARGIN:
+                return radius
+        return limit
+
+    def root_bound(self) -> float:
+        """R with every root of Re s >= 0 in |s| <= R. There |exp(-s tau)| <= 1, so a root needs
+        |Z_P G_N| >= 1. Z_P G_N is analytic in Re s > 0 (the model's roots have Re <= 0) and tends to mu_eff
+        (|mu_eff| < 1) as |s| -> infinity, so by the maximum modulus principle |Z_P G_N| < 1 on all of
+        {Re s >= 0, |s| > R} once it holds on that region's boundary: the arc |s| = R and the imaginary axis beyond
+        R (to ``crossing_frequency_bound``). The smallest R of a few multiples of the highest feature frequency
+        for which the sampled boundary stays below ROOT_BOUND_MARGIN; checked in the tests by argument-principle
+        counts on larger disks."""
+        return self._root_bound
+
+    # --- forced response ------------------------------------------------------------------------------------
+
+    def forced_response(self, angular_frequency: float, delay: float) -> ComplexArray:
+        """Complex amplitudes X (n,) of every DOF in the steady state under l sin(omega t) (per unit amplitude, in
+        equation units): x(t) = Im(X exp(i omega t)), X = (D(i omega) + exp(-i omega tau) Z_P(i omega) b b^T)^-1 l.
+        The interface's is X_i; only meaningful for a stable loop."""
+        s = 1j * angular_frequency
+        zp, _ = self.tip_stiffness_of(s)
+        matrix = self.dynamic_matrix(s)
+        matrix[self.interface, self.interface] += np.exp(-s * delay) * zp
+        return np.asarray(np.linalg.solve(matrix, self.load.astype(np.complex128)), dtype=np.complex128)
+
+
+def forced_response_m(loop: LinearLoop, frequency_hz: float, delay_s: float, amplitude_n: float) -> ComplexArray:
+    """``LinearLoop.forced_response`` in SI: complex amplitudes (m) of every DOF under A l sin(2 pi f t), A in N
+    (x_j(t) = Im(X_j exp(i omega t)) in the steady state of a stable loop)."""
+    unit = loop.time_unit_s
+    scaled = loop.forced_response(2.0 * math.pi * frequency_hz * unit, delay_s / unit)
+    return np.asarray(scaled * amplitude_n * unit**2 / loop.mass_unit_kg, dtype=np.complex128)
+
+
+def _model_roots(mass: FloatArray, damping: FloatArray, stiffness: FloatArray) -> ComplexArray:
+    """Roots of det(M s^2 + C s + K) (the model alone): eigenvalues of its first-order form."""
+    n = mass.shape[0]
+    first_order = np.zeros((2 * n, 2 * n))
+    first_order[:n, n:] = np.eye(n)
+    first_order[n:, :n] = -np.linalg.solve(mass, stiffness)
+    first_order[n:, n:] = -np.linalg.solve(mass, damping)
+    return np.asarray(scipy.linalg.eigvals(first_order), dtype=np.complex128)
