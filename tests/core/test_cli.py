@@ -12,7 +12,10 @@ import pytest
 
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.cli import main
+from rtds_core.linear_loop import LinearLoop
+from rtds_core.linear_model import LinearModel
 from rtds_core.parameters import ExperimentParameters, load_parameters
+from rtds_core.stability import rightmost_roots
 
 REPO = Path(__file__).resolve().parents[2]
 EXECUTABLE = REPO / "ros2_ws" / "install" / "rtds_core" / "lib" / "rtds_core" / "rtds_theory"
@@ -201,3 +204,57 @@ def test_compensated_chart_agrees_with_roots_point_by_point(tmp_path: Path, caps
             stable.append(rightmost_roots(loop, float(delay), 1).unstable_count == 0)
     assert payload["stable_fraction"] == pytest.approx(np.mean(stable))
     assert 0.0 < payload["stable_fraction"] < 1.0
+
+
+THREE_STOREY_PRESET = """# a three-storey shear frame (2 kg floors, 4 kN/m storeys), the beam on its roof
+/**:
+  ros__parameters:
+    sample_period_s: 0.001
+    beam: {youngs_modulus_pa: 2.1e+11, density_kg_per_m3: 7850.0, length_m: 1.0, width_m: 0.05, thickness_m: 0.005}
+    numerical:
+      mass_matrix_kg: [2.0, 0.0, 0.0,  0.0, 2.0, 0.0,  0.0, 0.0, 2.0]
+      damping_matrix_n_s_per_m: [%s]
+      stiffness_matrix_n_per_m: [8000.0, -4000.0, 0.0,  -4000.0, 8000.0, -4000.0,  0.0, -4000.0, 4000.0]
+      interface_dof: 2
+      load_vector: [1.0, 0.75, 0.5]
+    forcing: {amplitude_n: 3.0, frequency_hz: 2.0}
+    transfer: {delay_s: 0.017}
+"""
+
+
+def _three_storey(tmp_path: Path) -> tuple[Path, LinearLoop]:
+    mass = np.eye(3) * 2.0
+    stiffness = np.array([[8000.0, -4000.0, 0.0], [-4000.0, 8000.0, -4000.0], [0.0, -4000.0, 4000.0]])
+    damping = 0.5 * mass + 1e-4 * stiffness
+    path = tmp_path / "three_storey.yaml"
+    path.write_text(THREE_STOREY_PRESET % ", ".join(repr(float(v)) for v in damping.ravel()))
+    model = LinearModel(mass, damping, stiffness, 2, np.array([1.0, 0.75, 0.5]))
+    return path, LinearLoop.from_experiment(model, load_parameters(PRESETS / "paper_experiment.yaml").beam)
+
+
+def test_an_n_dof_preset_answers_crossings_and_roots_in_seconds(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    path, loop = _three_storey(tmp_path)
+    assert main(["crossings", "--params", str(path), "--max-delay", "0.03", "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["units"]["delay"] == "s" and payload["crossings"]
+    for c in payload["crossings"]:  # each a root on the imaginary axis, in SI
+        s = 1j * c["angular_frequency"] * loop.time_unit_s
+        assert abs(complex(loop.characteristic(s, c["delay"] / loop.time_unit_s))) < 1e-9
+        assert c["frequency_hz"] == pytest.approx(c["angular_frequency"] / (2 * math.pi))
+    assert main(["roots", "--params", str(path), "--count", "2", "--json"]) == 0  # at the preset's 17 ms
+    roots = json.loads(capsys.readouterr().out)
+    assert roots["delay"] == pytest.approx(0.017)
+    report = rightmost_roots(loop, 0.017 / loop.time_unit_s, 2)
+    assert roots["unstable_count"] == report.unstable_count
+    assert roots["roots"][0]["real"] == pytest.approx(report.roots[0].real / loop.time_unit_s, rel=1e-12)
+
+
+@pytest.mark.parametrize("command", ["chart", "response", "report"])
+def test_an_n_dof_preset_is_refused_in_one_line_where_it_is_not_modelled(
+        command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path, _ = _three_storey(tmp_path)
+    assert main([command, "--params", str(path), "--out", str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err
+    assert error == (f"rtds_theory: error: {command} supports msd.* presets and the equation options; for a "
+                     "numerical.* (n-DOF) preset use crossings and roots\n")

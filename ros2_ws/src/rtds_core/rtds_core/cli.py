@@ -3,7 +3,9 @@
 Subcommands: ``crossings``, ``roots``, ``chart``, ``response`` (and ``report``, the main job's stability
 report). Parameters come from options in the equation's own time unit (``--zeta --kappa --mu-star
 [--v]``) or from a ROS 2 parameter YAML file (``--params FILE.yaml``, the file the nodes load). With a
-physical experiment file the answers are in seconds and rad/s and carry ``frequency_hz``.
+physical experiment file the answers are in seconds and rad/s and carry ``frequency_hz``. A preset with an n-DOF
+numerical substructure (``numerical.*``, rtds_core.linear_model) is analysed by ``crossings`` and ``roots``
+(rtds_core.linear_loop, the single-mode beam); the other subcommands refuse it in one line.
 Bad arguments print one line ``rtds_theory: error: ...`` and exit with status 2.
 
 ``roots`` and ``chart`` also take the transfer system's compensation (``--compensation-order N
@@ -27,7 +29,11 @@ import numpy as np
 from rtds_core.arguments import parse_range
 from rtds_core.characteristic import BETA_1_POW4, CompensatedLoop, Loop, MultiModeLoop, SingleModeLoop
 from rtds_core.compensation import TransferDynamics
+from rtds_core.linear_loop import LinearLoop
+from rtds_core.linear_model import linear_model_from_mapping
 from rtds_core.parameters import (
+    PHYSICAL_KEYS,
+    BeamProperties,
     EquationParameters,
     ExperimentParameters,
     ParameterError,
@@ -36,6 +42,7 @@ from rtds_core.parameters import (
 )
 from rtds_core.response import exact_steady_response, multiple_scales_response
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
+from rtds_core.validation import checked_number
 
 PROGRAM = "rtds_theory"
 
@@ -56,9 +63,17 @@ class Problem:
     ``time_unit_s`` is None for the equation's own unit, else seconds per equation time unit (1/omega_0).
     """
 
-    equation: EquationParameters
-    loop: Loop
+    equation: EquationParameters | None  # None: an n-DOF numerical substructure (``numerical.*``)
+    loop: Loop | LinearLoop
     time_unit_s: float | None
+    delay: float  # the preset's delay (equation units)
+
+    def single_mode(self, command: str) -> EquationParameters:
+        """The eq. (2.6) parameters, or a UsageError for an n-DOF preset (``command`` does not support it)."""
+        if self.equation is None:
+            raise UsageError(f"{command} supports msd.* presets and the equation options; for a numerical.* (n-DOF) "
+                             "preset use crossings and roots")
+        return self.equation
 
     def delay_out(self, delay: float) -> float:
         return delay if self.time_unit_s is None else delay * self.time_unit_s
@@ -97,11 +112,30 @@ def _add_loop_options(parser: argparse.ArgumentParser, need_mu: bool = True) -> 
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _linear_problem(args: argparse.Namespace) -> Problem | None:
+    """The n-DOF loop of a ``numerical.*`` preset with the single-mode beam (None: the preset has no such model)."""
+    flat = read_ros_parameter_file(args.params)
+    model = linear_model_from_mapping(flat, str(args.params))
+    if model is None:
+        return None
+    if getattr(args, "modes", 1) != 1:
+        raise UsageError("--modes > 1 is not modelled for a numerical.* (n-DOF) preset: its beam is single-mode")
+    beam = BeamProperties(**{attr: flat[key] for key, attr in PHYSICAL_KEYS.items() if key in flat})
+    if "transfer.delay_s" not in flat:
+        raise ParameterError(f"{args.params}: missing parameter transfer.delay_s")
+    delay_s = checked_number("transfer.delay_s", flat["transfer.delay_s"], positive=True)
+    loop = LinearLoop.from_experiment(model, beam)
+    return Problem(None, loop, loop.time_unit_s, delay_s / loop.time_unit_s)
+
+
 def _problem(args: argparse.Namespace) -> Problem:
     if args.params is not None:
         explicit = [name for name in ("zeta", "kappa", "mu_star", "v") if getattr(args, name, None) is not None]
         if explicit:
             raise UsageError(f"--params cannot be combined with --{explicit[0].replace('_', '-')}")
+        linear = _linear_problem(args)
+        if linear is not None:
+            return linear
         loaded = load_parameters(args.params)
         if isinstance(loaded, ExperimentParameters):
             equation, time_unit = loaded.to_equation(), loaded.time_unit_s
@@ -125,7 +159,7 @@ def _problem(args: argparse.Namespace) -> Problem:
         if not equation.has_physical_beam:
             raise UsageError("--modes > 1 needs the physical beam (v = mu* beta_1^4); drop --v")
         loop = MultiModeLoop(equation.zeta, equation.kappa, equation.mu, modes)
-    return Problem(equation, loop, time_unit)
+    return Problem(equation, loop, time_unit, equation.delay)
 
 
 def _add_compensation_options(parser: argparse.ArgumentParser) -> None:
@@ -179,18 +213,21 @@ def _sample_period(args: argparse.Namespace) -> float:
 
 
 def _analysed_loop(problem: Problem, args: argparse.Namespace, delay: float,
-                   base: SingleModeLoop | MultiModeLoop | None = None) -> Loop | CompensatedLoop:
+                   base: SingleModeLoop | MultiModeLoop | None = None) -> Loop | CompensatedLoop | LinearLoop:
     """The problem's loop (or ``base``) at ``delay`` (equation units), compensated if the options ask for it."""
     dynamics = _transfer_dynamics(args)
     loop = base if base is not None else problem.loop
     if dynamics is None:
         return loop
+    if isinstance(loop, LinearLoop):
+        raise UsageError("the compensation options are modelled for msd.* presets, not yet for a numerical.* (n-DOF) "
+                         "preset")
     assert isinstance(loop, (SingleModeLoop, MultiModeLoop))
     unit = problem.time_unit_s if problem.time_unit_s is not None else 1.0
     return dynamics.theory(loop, delay, _sample_period(args), unit)
 
 
-def _compensation_record(problem: Problem, loop: Loop | CompensatedLoop) -> dict[str, Any] | None:
+def _compensation_record(problem: Problem, loop: Loop | CompensatedLoop | LinearLoop) -> dict[str, Any] | None:
     if not isinstance(loop, CompensatedLoop):
         return None
     return {"prediction_weights": list(loop.prediction_weights),
@@ -204,7 +241,7 @@ def _delay_argument(args: argparse.Namespace, problem: Problem) -> float:
     if args.delay is not None:
         return problem.delay_in(args.delay)
     if args.params is not None:
-        return problem.equation.delay
+        return problem.delay
     raise UsageError("--delay is required")
 
 
@@ -268,6 +305,7 @@ def _cmd_chart(args: argparse.Namespace) -> dict[str, Any]:
     from rtds_core.plots import plot_stability_chart, plot_units, run_title
 
     problem = _problem(args)
+    equation = problem.single_mode("chart")
     d0, d1, nd = args.delay_range
     m0, m1, nm = args.mu_star_range
     if d0 <= 0:
@@ -275,24 +313,24 @@ def _cmd_chart(args: argparse.Namespace) -> dict[str, Any]:
     delays_out = np.linspace(d0, d1, nd)
     delays = np.array([problem.delay_in(d) for d in delays_out])
     mus = np.linspace(m0, m1, nm)
-    v_ratio = problem.equation.v / problem.equation.mu_star if problem.equation.mu_star > 0 else BETA_1_POW4
+    v_ratio = equation.v / equation.mu_star if equation.mu_star > 0 else BETA_1_POW4
     if _transfer_dynamics(args) is None:
-        stable = stability_chart(problem.equation.zeta, problem.equation.kappa, delays, mus, v_ratio).stable
-        subject = f"Stability chart, zeta = {problem.equation.zeta:g}, kappa = {problem.equation.kappa:g}"
+        stable = stability_chart(equation.zeta, equation.kappa, delays, mus, v_ratio).stable
+        subject = f"Stability chart, zeta = {equation.zeta:g}, kappa = {equation.kappa:g}"
     else:
         stable = _compensated_chart(problem, args, delays, mus, v_ratio)
         subject = (f"Compensated stability chart (order {args.compensation_order}), "
-                   f"zeta = {problem.equation.zeta:g}, kappa = {problem.equation.kappa:g}")
+                   f"zeta = {equation.zeta:g}, kappa = {equation.kappa:g}")
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     unit = "s" if problem.time_unit_s is not None else "equation time unit"
     units = plot_units(problem.time_unit_s is not None)
-    title = run_title(subject, _run_name(args), problem.delay_out(problem.equation.delay) if args.params else None,
+    title = run_title(subject, _run_name(args), problem.delay_out(equation.delay) if args.params else None,
                       units, "theory")
     png = plot_stability_chart(
         delays_out, mus, stable, out / "stability_chart.png", title,
         delay_label=f"delay tau ({units.time})",
-        marker=(problem.delay_out(problem.equation.delay), problem.equation.mu_star) if args.params else None,
+        marker=(problem.delay_out(equation.delay), equation.mu_star) if args.params else None,
     )
     # Boundaries: for each mu*, the delay intervals where the loop is stable.
     intervals = []
@@ -324,8 +362,9 @@ def _compensated_chart(problem: Problem, args: argparse.Namespace, delays: np.nd
         raise UsageError("a compensated chart supports the single-mode equation (--modes 1)")
     stable = np.zeros((mus.size, delays.size), dtype=bool)
     with tqdm(total=stable.size, desc="compensated chart", unit="point", file=sys.stderr) as bar:
+        equation = problem.single_mode("chart")
         for i, mu in enumerate(mus):
-            base = SingleModeLoop(problem.equation.zeta, problem.equation.kappa, float(mu), float(mu) * v_ratio)
+            base = SingleModeLoop(equation.zeta, equation.kappa, float(mu), float(mu) * v_ratio)
             for j, delay in enumerate(delays):
                 try:
                     loop = _analysed_loop(problem, args, float(delay), base)
@@ -341,6 +380,7 @@ def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
     from rtds_core.plots import plot_amplitude_response, plot_units, run_title
 
     problem = _problem(args)
+    equation = problem.single_mode("response")
     loop = problem.loop
     if not isinstance(loop, SingleModeLoop):
         raise UsageError("response supports the single-mode equation (--modes 1)")
@@ -349,8 +389,8 @@ def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
     else:
         omega_out = problem.rate_out(1.0) * np.linspace(0.5 * loop.kappa, 1.5 * loop.kappa, 400)
     omega = omega_out / problem.rate_out(1.0)
-    delays_out = args.delays if args.delays else [problem.delay_out(problem.equation.delay)]
-    alpha = problem.equation.alpha_star if args.alpha_star is None else args.alpha_star
+    delays_out = args.delays if args.delays else [problem.delay_out(equation.delay)]
+    alpha = equation.alpha_star if args.alpha_star is None else args.alpha_star
     units = plot_units(problem.time_unit_s is not None)
     length = TIP_VALUE_1 * units.length_per_unit if units.si else 1.0  # plotted: the tip u = u_1(1) q in mm
     curves = []
@@ -390,7 +430,7 @@ def _cmd_report(args: argparse.Namespace) -> dict[str, Any]:
     if args.max_delay is not None and args.max_delay <= 0:
         raise UsageError("--max-delay must be > 0")
     summary: dict[str, Any] = write_stability_report(
-        problem.equation, problem.time_unit_s, args.out, source=str(args.params) if args.params else "",
+        problem.single_mode("report"), problem.time_unit_s, args.out, source=str(args.params) if args.params else "",
         delays=args.delays,
         max_delay=args.max_delay)
     return summary
