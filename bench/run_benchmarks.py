@@ -60,8 +60,11 @@ import numpy.typing as npt  # noqa: E402
 from rtds_core import dde as dde_module  # noqa: E402
 from rtds_core.characteristic import SingleModeLoop  # noqa: E402
 from rtds_core.dde import DdeSolution, simulate_neutral_dde  # noqa: E402
+from rtds_core.linear_loop import LinearLoop  # noqa: E402
+from rtds_core.linear_model import LinearModel  # noqa: E402
+from rtds_core.parameters import BeamProperties  # noqa: E402
 from rtds_core.response import exact_steady_state  # noqa: E402
-from rtds_core.stability import rightmost_roots, stability_chart  # noqa: E402
+from rtds_core.stability import argument_principle_count, crossings, rightmost_roots, stability_chart  # noqa: E402
 
 FloatArray = npt.NDArray[np.float64]
 History = Callable[[FloatArray], tuple[FloatArray, FloatArray, FloatArray]]
@@ -251,6 +254,85 @@ def bench_roots(settings: Settings, report: Report) -> None:
             status(ok),
         )
     )
+
+
+# --- 1n. the theory of an n-DOF numerical substructure ---------------------------------------------
+
+
+def shear_frame(floors: int) -> LinearModel:
+    """``floors`` floors of 2 kg, storeys of 4 kN/m, 1 % Rayleigh damping at the first two modes, the interface
+    (the beam) on the top floor."""
+    mass = np.eye(floors) * 2.0
+    stiffness = 4000.0 * (2.0 * np.eye(floors) - np.eye(floors, k=1) - np.eye(floors, k=-1))
+    stiffness[-1, -1] = 4000.0
+    omega = np.sort(np.sqrt(np.linalg.eigvalsh(stiffness / 2.0)))
+    alpha = 2 * 0.01 * omega[0] * omega[1] / (omega[0] + omega[1])
+    beta = 2 * 0.01 / (omega[0] + omega[1])
+    return LinearModel(mass, alpha * mass + beta * stiffness, stiffness, floors - 1, np.ones(floors))
+
+
+def bench_linear_theory(settings: Settings, report: Report) -> None:
+    floors = 10
+    loop = LinearLoop.from_experiment(shear_frame(floors), BeamProperties())
+    unit = loop.time_unit_s
+    calls = max(5, settings.root_calls // 10)
+    lines = [
+        "### 1n. The theory of an n-DOF numerical substructure",
+        "",
+        f"A {floors}-storey shear frame (2 kg floors, 4 kN/m storeys, 1 % Rayleigh damping at modes 1-2, the rig's "
+        "beam on the top floor; `LinearLoop`, rtds_core/linear_loop.py). Medians of "
+        f"{calls} calls after 3 warm-up calls; each loop is built anew for the crossings (nothing cached).",
+        "",
+        "| computation | median per call | check |",
+        "|---|---|---|",
+    ]
+    worst_roots = 0.0
+    for delay_s in (0.005, 0.017, 0.040):
+        delay = delay_s / unit
+        for _ in range(3):
+            rightmost_roots(loop, delay, 6)
+        times = []
+        for _ in range(calls):
+            start = time.perf_counter()
+            result = rightmost_roots(loop, delay, 6)
+            times.append(time.perf_counter() - start)
+        per_call = statistics.median(times)
+        worst_roots = max(worst_roots, per_call)
+        counted = argument_principle_count(loop, delay)
+        lines.append(f"| rightmost 6 roots at {delay_s * 1e3:g} ms | {fmt_time(per_call)} | "
+                     f"{result.unstable_count} unstable (argument principle: {counted}); rightmost "
+                     f"{result.roots[0].real / unit:+.4f} /s at {result.roots[0].imag / unit / (2 * math.pi):.3f} Hz |")
+    first_calls = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        fresh = LinearLoop.from_experiment(shear_frame(floors), BeamProperties())
+        rightmost_roots(fresh, 0.017 / unit, 6)
+        first_calls.append(time.perf_counter() - start)
+    lines.append(f"| a new loop and its first rightmost 6 roots at 17 ms (the root bound is computed once per loop) | "
+                 f"{fmt_time(statistics.median(first_calls))} | (for scale) |")
+    max_delay_s = 0.0
+    found: list[Any] = []
+    while len(found) < 10:  # the delay bound with at least 10 critical delays
+        max_delay_s += 0.02
+        found = crossings(loop, max_delay_s / unit)
+    times = []
+    for repeat in range(calls + 3):
+        fresh = LinearLoop.from_experiment(shear_frame(floors), BeamProperties())
+        start = time.perf_counter()
+        found = crossings(fresh, max_delay_s / unit)
+        if repeat >= 3:
+            times.append(time.perf_counter() - start)
+    per_crossings = statistics.median(times)
+    first = next(c for c in found if c.direction == "destabilising")
+    lines += [f"| all crossings up to {max_delay_s * 1e3:g} ms ({len(found)} critical delays) | "
+              f"{fmt_time(per_crossings)} | first destabilising at {first.delay * unit * 1e3:.3f} ms "
+              f"({first.angular_frequency / unit / (2 * math.pi):.3f} Hz) |", ""]
+    report.details.append("\n".join(lines))
+    report.rows.append(Row(
+        "1n", f"n-DOF theory, {floors}-storey frame: rightmost 6 roots (worst of 3 delays); all crossings up to "
+        f"{len(found)} critical delays",
+        f"{fmt_time(worst_roots)}; {fmt_time(per_crossings)}", "<= 5 ms; <= 50 ms",
+        status(worst_roots <= 5e-3 and per_crossings <= 50e-3)))
 
 
 # --- 2. stability chart ---------------------------------------------------------------------------
@@ -878,6 +960,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     start = time.perf_counter()
     steps: list[tuple[str, Callable[[], object]]] = [
         ("1 roots", lambda: bench_roots(settings, report)),
+        ("1n n-DOF theory", lambda: bench_linear_theory(settings, report)),
         ("2 chart", lambda: bench_chart(settings, report)),
     ]
     for name, step in steps:
