@@ -6,13 +6,14 @@ import json
 import math
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.cli import main
-from rtds_core.linear_loop import LinearLoop
+from rtds_core.linear_loop import LinearLoop, forced_response_m
 from rtds_core.linear_model import LinearModel
 from rtds_core.parameters import ExperimentParameters, load_parameters
 from rtds_core.stability import rightmost_roots
@@ -250,11 +251,32 @@ def test_an_n_dof_preset_answers_crossings_and_roots_in_seconds(tmp_path: Path,
     assert roots["roots"][0]["real"] == pytest.approx(report.roots[0].real / loop.time_unit_s, rel=1e-12)
 
 
-@pytest.mark.parametrize("command", ["chart", "response", "report"])
+@pytest.mark.parametrize("command", ["chart", "report"])
 def test_an_n_dof_preset_is_refused_in_one_line_where_it_is_not_modelled(
         command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path, _ = _three_storey(tmp_path)
     assert main([command, "--params", str(path), "--out", str(tmp_path / "out")]) == 2
     error = capsys.readouterr().err
     assert error == (f"rtds_theory: error: {command} supports msd.* presets and the equation options; for a "
-                     "numerical.* (n-DOF) preset use crossings and roots\n")
+                     "numerical.* (n-DOF) preset use crossings, roots and response\n")
+
+
+def test_an_n_dof_response_gives_every_dof_the_forced_response_in_a_readable_figure(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], saved_figures: dict[str, Any],
+        figure_check: Any) -> None:
+    path, loop = _three_storey(tmp_path)
+    assert main(["response", "--params", str(path), "--delays", "0.005", "0.017", "--omega-range", "6:30:25",
+                 "--out", str(tmp_path / "out"), "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    frequency_hz = np.array(payload["frequency_hz"])
+    np.testing.assert_allclose(frequency_hz, np.linspace(6, 30, 25) / (2 * math.pi), rtol=1e-12)
+    assert [series["delay"] for series in payload["series"]] == [0.005, 0.017]
+    for series in payload["series"]:
+        assert series["stable"] == (rightmost_roots(loop, series["delay"] / loop.time_unit_s, 1).unstable_count == 0)
+        assert sorted(series["amplitude_m"]) == ["0", "1", "2"]
+        for f, *amplitudes in zip(frequency_hz, *(series["amplitude_m"][str(d)] for d in range(3)), strict=True):
+            np.testing.assert_allclose(amplitudes, np.abs(forced_response_m(loop, f, series["delay"], 3.0)),
+                                       rtol=1e-12)
+    fig = saved_figures["amplitude_response"]
+    assert figure_check.problems(fig) == []
+    assert "three_storey" in figure_check.titles(fig)

@@ -4,8 +4,9 @@ Subcommands: ``crossings``, ``roots``, ``chart``, ``response`` (and ``report``, 
 report). Parameters come from options in the equation's own time unit (``--zeta --kappa --mu-star
 [--v]``) or from a ROS 2 parameter YAML file (``--params FILE.yaml``, the file the nodes load). With a
 physical experiment file the answers are in seconds and rad/s and carry ``frequency_hz``. A preset with an n-DOF
-numerical substructure (``numerical.*``, rtds_core.linear_model) is analysed by ``crossings`` and ``roots``
-(rtds_core.linear_loop, the single-mode beam); the other subcommands refuse it in one line.
+numerical substructure (``numerical.*``, rtds_core.linear_model) is analysed by ``crossings``, ``roots`` and
+``response`` (every DOF's steady amplitude; rtds_core.linear_loop, the single-mode beam); ``chart`` and ``report``
+refuse it in one line.
 Bad arguments print one line ``rtds_theory: error: ...`` and exit with status 2.
 
 ``roots`` and ``chart`` also take the transfer system's compensation (``--compensation-order N
@@ -29,7 +30,7 @@ import numpy as np
 from rtds_core.arguments import parse_range
 from rtds_core.characteristic import BETA_1_POW4, CompensatedLoop, Loop, MultiModeLoop, SingleModeLoop
 from rtds_core.compensation import TransferDynamics
-from rtds_core.linear_loop import LinearLoop
+from rtds_core.linear_loop import LinearLoop, forced_response_m
 from rtds_core.linear_model import linear_model_from_mapping
 from rtds_core.parameters import (
     PHYSICAL_KEYS,
@@ -72,7 +73,7 @@ class Problem:
         """The eq. (2.6) parameters, or a UsageError for an n-DOF preset (``command`` does not support it)."""
         if self.equation is None:
             raise UsageError(f"{command} supports msd.* presets and the equation options; for a numerical.* (n-DOF) "
-                             "preset use crossings and roots")
+                             "preset use crossings, roots and response")
         return self.equation
 
     def delay_out(self, delay: float) -> float:
@@ -380,6 +381,8 @@ def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
     from rtds_core.plots import plot_amplitude_response, plot_units, run_title
 
     problem = _problem(args)
+    if isinstance(problem.loop, LinearLoop):
+        return _linear_response(problem, problem.loop, args)
     equation = problem.single_mode("response")
     loop = problem.loop
     if not isinstance(loop, SingleModeLoop):
@@ -417,6 +420,59 @@ def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
                                   x_label, f"amplitude of {name}")
     result = {"png": str(png), "angular_frequency": omega_out.tolist(), "series": series,
               "amplitude_unit": "m (modal coordinate q; tip = u_1(1) q)" if problem.time_unit_s else "q units"}
+    (out / "amplitude_response.json").write_text(json.dumps(result))
+    return result
+
+
+#: line styles of the non-interface DOFs in an n-DOF response figure (the JSON has every DOF)
+LINEAR_RESPONSE_STYLES = (":", "--", "-.")
+
+
+def _linear_response(problem: Problem, loop: LinearLoop, args: argparse.Namespace) -> dict[str, Any]:
+    """``response`` of an n-DOF preset: the steady amplitude of every DOF under the preset's forcing amplitude
+    (``forced_response_m``), per delay, over the forcing frequency (Hz); PNG (every DOF, the interface bold) + JSON."""
+    from rtds_core.plots import plot_amplitude_response, plot_units, run_title
+
+    if args.alpha_star is not None:
+        raise UsageError("--alpha-star is the equation's amplitude: an n-DOF preset's is forcing.amplitude_n")
+    flat = read_ros_parameter_file(args.params)
+    amplitude_n = checked_number("forcing.amplitude_n", flat.get("forcing.amplitude_n", 1.0))
+    if args.omega_range:
+        omega_out = np.linspace(*args.omega_range)
+    else:
+        top = float(np.max(loop.feature_frequencies(), initial=1.0)) / loop.time_unit_s
+        omega_out = np.linspace(0.02 * top, 1.3 * top, 600)
+    if np.any(omega_out <= 0):
+        raise UsageError("--omega-range must be > 0 (rad/s)")
+    frequency_hz = omega_out / (2.0 * math.pi)
+    delays_out = args.delays if args.delays else [problem.delay_out(problem.delay)]
+    units = plot_units(True)
+    curves: list[tuple[str, np.ndarray, str]] = []
+    series = []
+    for delay_out in delays_out:
+        if not delay_out > 0:
+            raise UsageError("--delays must be > 0")
+        stable = rightmost_roots(loop, problem.delay_in(delay_out), 1).unstable_count == 0
+        amplitudes = np.abs(np.array([forced_response_m(loop, float(f), delay_out, amplitude_n)
+                                      for f in frequency_hz]))  # (frequencies, n), m
+        tag = f"delay {delay_out * 1e3:g} ms" + ("" if stable else " (UNSTABLE: no steady state)")
+        others = iter(LINEAR_RESPONSE_STYLES)
+        for dof in range(loop.size):  # the interface solid; up to len(LINEAR_RESPONSE_STYLES) others, each its style
+            interface = dof == loop.interface
+            style = "-" if interface else next(others, None)
+            if style is not None:
+                name = f"DOF {dof}" + (" (interface)" if interface else "")
+                curves.append((f"{name}, {tag}", 1e3 * amplitudes[:, dof], style))
+        series.append({"delay": delay_out, "stable": stable,
+                       "amplitude_m": {str(dof): amplitudes[:, dof].tolist() for dof in range(loop.size)}})
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    png = plot_amplitude_response(frequency_hz, curves, out / "amplitude_response.png",
+                                  run_title(f"Steady amplitudes, {loop.size}-DOF numerical substructure",
+                                            _run_name(args), None, units, "theory"),
+                                  f"forcing frequency ({units.frequency})", "amplitude (mm)")
+    result = {"png": str(png), "frequency_hz": frequency_hz.tolist(), "series": series,
+              "interface_dof": loop.interface, "amplitude_unit": "m (every DOF of the numerical substructure)"}
     (out / "amplitude_response.json").write_text(json.dumps(result))
     return result
 

@@ -176,7 +176,7 @@ class LinearLoop:
 
     # --- frequencies ---------------------------------------------------------------------------------------
 
-    def _feature_frequencies(self) -> FloatArray:
+    def feature_frequencies(self) -> FloatArray:
         """Where |Z_P G_N| on the imaginary axis has its narrow features (> 0): the model's resonances (poles of
         G_N), its antiresonances (zeros of G_N: the model with the interface DOF held), and the beam's own."""
         n, i = self.size, self.interface
@@ -193,7 +193,7 @@ class LinearLoop:
     def crossing_frequency_bound(self) -> float:
         """psi beyond which no crossing lies: well past every feature frequency, where |Z_P G_N| is near its
         limit mu_eff < 1 (checked by the scan's last points)."""
-        features = self._feature_frequencies()
+        features = self.feature_frequencies()
         top = float(features[-1]) if features.size else 1.0
         rate = float(np.max(np.abs(_model_roots(self.mass, self.damping, self.stiffness).real), initial=0.0))
         return 20.0 * (top + rate + 1.0)
@@ -203,7 +203,7 @@ class LinearLoop:
         linear up to ``crossing_frequency_bound`` and clustered around each feature frequency, each refined by
         Brent's method. A crossing is where the loop can have a root on the imaginary axis for some delay."""
         top = self.crossing_frequency_bound()
-        features = self._feature_frequencies()
+        features = self.feature_frequencies()
         offsets = 2.0 ** -np.arange(1, CLUSTER_LEVELS + 1)
         clustered = (features[:, None] * (1.0 + np.concatenate([offsets, -offsets])[None, :])).ravel()
         grid = np.unique(np.concatenate([np.linspace(top * 1e-9, top, SCAN_POINTS), clustered, features]))
@@ -223,7 +223,7 @@ class LinearLoop:
 
     @functools.cached_property
     def _root_bound(self) -> float:
-        features = self._feature_frequencies()
+        features = self.feature_frequencies()
         top = float(features[-1]) if features.size else 1.0
         limit = self.crossing_frequency_bound()
         axis_from = np.geomspace(1.0, limit / top, ROOT_BOUND_POINTS)
