@@ -31,19 +31,16 @@ from rtds_core.arguments import parse_range
 from rtds_core.characteristic import BETA_1_POW4, CompensatedLoop, Loop, MultiModeLoop, SingleModeLoop
 from rtds_core.compensation import TransferDynamics
 from rtds_core.linear_loop import LinearLoop, forced_response_m
-from rtds_core.linear_model import linear_model_from_mapping
 from rtds_core.parameters import (
-    PHYSICAL_KEYS,
-    BeamProperties,
     EquationParameters,
     ExperimentParameters,
+    LinearExperiment,
     ParameterError,
-    load_parameters,
+    load_experiment,
     read_ros_parameter_file,
 )
 from rtds_core.response import exact_steady_response, multiple_scales_response
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
-from rtds_core.validation import checked_number
 
 PROGRAM = "rtds_theory"
 
@@ -113,31 +110,18 @@ def _add_loop_options(parser: argparse.ArgumentParser, need_mu: bool = True) -> 
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _linear_problem(args: argparse.Namespace) -> Problem | None:
-    """The n-DOF loop of a ``numerical.*`` preset with the single-mode beam (None: the preset has no such model)."""
-    flat = read_ros_parameter_file(args.params)
-    model = linear_model_from_mapping(flat, str(args.params))
-    if model is None:
-        return None
-    if getattr(args, "modes", 1) != 1:
-        raise UsageError("--modes > 1 is not modelled for a numerical.* (n-DOF) preset: its beam is single-mode")
-    beam = BeamProperties(**{attr: flat[key] for key, attr in PHYSICAL_KEYS.items() if key in flat})
-    if "transfer.delay_s" not in flat:
-        raise ParameterError(f"{args.params}: missing parameter transfer.delay_s")
-    delay_s = checked_number("transfer.delay_s", flat["transfer.delay_s"], positive=True)
-    loop = LinearLoop.from_experiment(model, beam)
-    return Problem(None, loop, loop.time_unit_s, delay_s / loop.time_unit_s)
-
-
 def _problem(args: argparse.Namespace) -> Problem:
     if args.params is not None:
         explicit = [name for name in ("zeta", "kappa", "mu_star", "v") if getattr(args, name, None) is not None]
         if explicit:
             raise UsageError(f"--params cannot be combined with --{explicit[0].replace('_', '-')}")
-        linear = _linear_problem(args)
-        if linear is not None:
-            return linear
-        loaded = load_parameters(args.params)
+        loaded = load_experiment(args.params)
+        if isinstance(loaded, LinearExperiment):
+            if getattr(args, "modes", 1) != 1:
+                raise UsageError("--modes > 1 is not modelled for a numerical.* (n-DOF) preset: its beam is "
+                                 "single-mode")
+            linear = LinearLoop.from_experiment(loaded.model, loaded.beam)
+            return Problem(None, linear, linear.time_unit_s, loaded.delay_s / linear.time_unit_s)
         if isinstance(loaded, ExperimentParameters):
             equation, time_unit = loaded.to_equation(), loaded.time_unit_s
         else:
@@ -435,8 +419,9 @@ def _linear_response(problem: Problem, loop: LinearLoop, args: argparse.Namespac
 
     if args.alpha_star is not None:
         raise UsageError("--alpha-star is the equation's amplitude: an n-DOF preset's is forcing.amplitude_n")
-    flat = read_ros_parameter_file(args.params)
-    amplitude_n = checked_number("forcing.amplitude_n", flat.get("forcing.amplitude_n", 1.0))
+    loaded = load_experiment(args.params)
+    assert isinstance(loaded, LinearExperiment)
+    amplitude_n = loaded.forcing_amplitude_n
     if args.omega_range:
         omega_out = np.linspace(*args.omega_range)
     else:

@@ -33,7 +33,14 @@ import numpy.typing as npt
 
 from rtds_core.compensation import ActuatorLimits, FirstOrderActuator, PolynomialPredictor, SecondOrderActuator
 from rtds_core.guarded_transfer import GuardedTransfer, SafeStopSettings
-from rtds_core.parameters import EquationParameters, ExperimentParameters
+from rtds_core.linear_stepper import LinearModelStepper
+from rtds_core.parameters import (
+    AnyParameters,
+    BeamProperties,
+    EquationParameters,
+    ExperimentParameters,
+    LinearExperiment,
+)
 from rtds_core.safety import Trip
 from rtds_core.steppers import (
     BeamStepper,
@@ -112,9 +119,10 @@ class LoopTrajectory:
 
 @dataclass(frozen=True)
 class LoopComponents:
-    """The three steppers of one loop."""
+    """The three steppers of one loop (``msd``: the numerical substructure, an MsdStepper or, for an n-DOF model, a
+    LinearModelStepper)."""
 
-    msd: MsdStepper
+    msd: MsdStepper | LinearModelStepper
     delay_line: DelayLine
     beam: BeamStepper
 
@@ -342,6 +350,17 @@ def _fe_beam_stepper(
     )
 
 
+def _physical_beam_stepper(properties: BeamProperties, sample_period_s: float, beam: BeamKind, fe_element_count: int,
+                           fe_modal_damping_ratio: float) -> BeamStepper:
+    """The physical beam's stepper (SI): single mode (first-mode tip mass and stiffness) or FE (module doc)."""
+    if beam == "single_mode":
+        return SingleModeBeamStepper(properties.tip_mass_kg, properties.tip_stiffness_n_per_m)
+    if beam == "fe":
+        return _fe_beam_stepper(properties.flexural_rigidity_n_m2, properties.mass_per_length_kg_per_m,
+                                properties.length_m, sample_period_s, fe_element_count, fe_modal_damping_ratio)
+    raise ValueError(f"beam must be 'single_mode' or 'fe', got {beam!r}")
+
+
 def loop_from_experiment(
     params: ExperimentParameters,
     sample_period_s: float = 1e-3,
@@ -367,17 +386,8 @@ def loop_from_experiment(
         params.forcing_frequency_hz,
         sample_period_s,
     )
-    delay_line = DelayLine(params.delay_s, sample_period_s)
-    beam_stepper: BeamStepper
-    if beam == "single_mode":
-        beam_stepper = SingleModeBeamStepper(params.beam.tip_mass_kg, params.beam.tip_stiffness_n_per_m)
-    elif beam == "fe":
-        beam_stepper = _fe_beam_stepper(
-            params.beam.flexural_rigidity_n_m2, params.beam.mass_per_length_kg_per_m, params.beam.length_m,
-            sample_period_s, fe_element_count, fe_modal_damping_ratio)
-    else:
-        raise ValueError(f"beam must be 'single_mode' or 'fe', got {beam!r}")
-    return LoopComponents(msd, delay_line, beam_stepper)
+    beam_stepper = _physical_beam_stepper(params.beam, sample_period_s, beam, fe_element_count, fe_modal_damping_ratio)
+    return LoopComponents(msd, DelayLine(params.delay_s, sample_period_s), beam_stepper)
 
 
 def loop_from_equation(
@@ -412,15 +422,36 @@ def loop_from_equation(
     return LoopComponents(msd, DelayLine(params.delay, sample_period), beam_stepper)
 
 
+def loop_from_linear_experiment(
+    params: LinearExperiment,
+    sample_period_s: float = 1e-3,
+    beam: BeamKind = "single_mode",
+    *,
+    fe_element_count: int = 10,
+    fe_modal_damping_ratio: float = 0.0,
+) -> LoopComponents:
+    """Steppers of the physical experiment with an n-DOF numerical substructure (SI units): the
+    ``LinearModelStepper``, the delay line, and the beam as ``loop_from_experiment`` builds it."""
+    _check_delay(params.delay_s, sample_period_s, "transfer.delay_s")
+    numerical = LinearModelStepper(params.model, params.forcing_amplitude_n, params.forcing_frequency_hz,
+                                   sample_period_s)
+    beam_stepper = _physical_beam_stepper(params.beam, sample_period_s, beam, fe_element_count, fe_modal_damping_ratio)
+    return LoopComponents(numerical, DelayLine(params.delay_s, sample_period_s), beam_stepper)
+
+
 def build_loop(
-    params: ExperimentParameters | EquationParameters,
+    params: AnyParameters,
     sample_period: float,
     beam: BeamKind = "single_mode",
     *,
     fe_element_count: int = 10,
     fe_modal_damping_ratio: float = 0.0,
 ) -> LoopComponents:
-    """``loop_from_experiment`` or ``loop_from_equation``, by the kind of parameter set."""
+    """``loop_from_experiment``, ``loop_from_equation`` or ``loop_from_linear_experiment``, by the kind of
+    parameter set."""
+    if isinstance(params, LinearExperiment):
+        return loop_from_linear_experiment(params, sample_period, beam, fe_element_count=fe_element_count,
+                                           fe_modal_damping_ratio=fe_modal_damping_ratio)
     if isinstance(params, ExperimentParameters):
         return loop_from_experiment(params, sample_period, beam, fe_element_count=fe_element_count,
                                     fe_modal_damping_ratio=fe_modal_damping_ratio)

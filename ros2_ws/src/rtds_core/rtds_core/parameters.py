@@ -31,6 +31,7 @@ from typing import Any
 import yaml
 
 from rtds_core.beam_modes import clamped_free_eigenvalue, tip_value
+from rtds_core.linear_model import NUMERICAL_KEYS, LinearModel, linear_model_from_mapping
 from rtds_core.validation import ParameterError, checked_number
 
 __all__ = ["BeamProperties", "EquationParameters", "ExperimentParameters", "ParameterError", "load_parameters"]
@@ -198,6 +199,39 @@ class ExperimentParameters:
         )
 
 
+@dataclass(frozen=True)
+class LinearExperiment:
+    """The physical test with an n-DOF numerical substructure (rtds_core.linear_model, ``numerical.*``) in place of
+    the MSD (SI): beam, model, forcing A sin(2 pi f t) on the load vector, transfer-system delay."""
+
+    beam: BeamProperties
+    model: LinearModel
+    forcing_amplitude_n: float
+    forcing_frequency_hz: float
+    delay_s: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "forcing_amplitude_n", checked_number("forcing.amplitude_n", self.forcing_amplitude_n))
+        object.__setattr__(self, "forcing_frequency_hz", checked_number("forcing.frequency_hz",
+                                                                        self.forcing_frequency_hz, non_negative=True))
+        object.__setattr__(self, "delay_s", checked_number("transfer.delay_s", self.delay_s, non_negative=True))
+
+    @property
+    def time_unit_s(self) -> float:
+        """Seconds per unit of the equation's time: 1 / omega_0 (of the beam, as ExperimentParameters)."""
+        return 1.0 / self.beam.reference_angular_frequency_rad_per_s
+
+
+#: any parameter set a run can have
+AnyParameters = ExperimentParameters | EquationParameters | LinearExperiment
+
+
+def in_si_units(params: AnyParameters | None) -> bool:
+    """Whether a run with these parameters is in SI units (s, m, N): every set but the equation's (and no set: a
+    bag without parameters is taken as SI)."""
+    return not isinstance(params, EquationParameters)
+
+
 # --- YAML (ROS 2 parameter file layout) -------------------------------------------------------
 
 PHYSICAL_KEYS = {
@@ -263,10 +297,39 @@ def read_ros_parameter_file(path: str | Path) -> dict[str, Any]:
     return merged
 
 
+LINEAR_EXPERIMENT_KEYS = ("forcing.amplitude_n", "forcing.frequency_hz", "transfer.delay_s")
+
+
+def experiment_from_mapping(flat: dict[str, Any], source: str = "parameters") -> AnyParameters:
+    """``parameters_from_mapping``, or the ``LinearExperiment`` of a mapping with ``numerical.*`` keys (with
+    ``beam.*``, ``forcing.*``, ``transfer.delay_s``; ``msd.*`` or ``equation.*`` as well are refused)."""
+    if not any(key in flat for key in NUMERICAL_KEYS):
+        return parameters_from_mapping(flat, source)
+    if any(key in flat for key in EQUATION_KEYS):
+        raise ParameterError(f"{source}: give either equation.* or numerical.* parameters, not both")
+    model = linear_model_from_mapping(flat, source)
+    assert model is not None
+    missing = [key for key in LINEAR_EXPERIMENT_KEYS if key not in flat]
+    if missing:
+        raise ParameterError(f"{source}: missing parameter {missing[0]}")
+    beam = BeamProperties(**{attr: flat[key] for key, attr in PHYSICAL_KEYS.items() if key in flat})
+    return LinearExperiment(beam, model, flat["forcing.amplitude_n"], flat["forcing.frequency_hz"],
+                            flat["transfer.delay_s"])
+
+
+def load_experiment(path: str | Path) -> AnyParameters:
+    """``load_parameters``, and the n-DOF ``LinearExperiment`` of a ``numerical.*`` preset."""
+    return experiment_from_mapping(read_ros_parameter_file(path), source=str(path))
+
+
 def parameters_from_mapping(
     flat: dict[str, Any], source: str = "parameters"
 ) -> ExperimentParameters | EquationParameters:
-    """Build the experiment (physical keys) or the equation set (``equation.*`` keys) from flat names."""
+    """Build the experiment (physical keys) or the equation set (``equation.*`` keys) from flat names
+    (``experiment_from_mapping`` also reads an n-DOF ``numerical.*`` set)."""
+    if any(key in flat for key in NUMERICAL_KEYS):
+        raise ParameterError(f"{source}: an n-DOF numerical substructure (numerical.*) is not modelled here: this "
+                             "needs msd.* or equation.* parameters")
     has_equation = any(key in flat for key in EQUATION_KEYS)
     has_experiment = any(key in flat for key in EXPERIMENT_KEYS)
     if has_equation and has_experiment:

@@ -7,6 +7,9 @@ of M omega_0^2 times length, i.e. mu* x'' + v x).
   scale: the interface displacement amplitude of the exact linear forced response (the larger of the
   delay-free one and the one at the preset's delay), the reference angular frequency (the fastest of the
   forcing, the MSD's sqrt(K/M) and the beam's sqrt(k_tip/m_tip)) and the beam's tip mass and stiffness.
+  An n-DOF model (n > 1): the amplitude also holds a bound of the start's free oscillation (its low modes,
+  excited by the start from rest, can swing far beyond the steady amplitude), and the MSD's frequency is the
+  model's first natural one.
 * ``SafetyLimits.derived(reference, ...)``: displacement limit = factor X_ref; velocity limit =
   displacement limit x omega_ref (a sinusoid at omega_ref reaching the one reaches the other); force limit
   = displacement limit x (k_tip + m_tip omega_ref^2) (the largest |m_tip x'' + k_tip x| of that sinusoid).
@@ -34,9 +37,16 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+import scipy.linalg
 
 from rtds_core.characteristic import SingleModeLoop
-from rtds_core.parameters import EquationParameters, ExperimentParameters, equation_form
+from rtds_core.linear_loop import LinearLoop, forced_response_m
+from rtds_core.parameters import (
+    AnyParameters,
+    ExperimentParameters,
+    LinearExperiment,
+    equation_form,
+)
 from rtds_core.response import exact_steady_response
 from rtds_core.steppers import Command, typed_njit
 from rtds_core.validation import ParameterError
@@ -106,8 +116,58 @@ class ReferenceMotion:
         return self.tip_stiffness + self.tip_mass * self.angular_frequency**2
 
 
-def reference_motion(params: ExperimentParameters | EquationParameters) -> ReferenceMotion:
+def _linear_reference_motion(params: LinearExperiment) -> ReferenceMotion:
+    """``reference_motion`` of an n-DOF model (module doc). n = 1: the MSD's, exactly (an n = 1 ``numerical.*``
+    preset stops where the same ``msd.*`` preset would)."""
+    model, beam = params.model, params.beam
+    if model.size == 1:
+        return reference_motion(ExperimentParameters(
+            beam, float(model.mass_matrix_kg[0, 0]), float(model.damping_matrix_n_s_per_m[0, 0]),
+            float(model.stiffness_matrix_n_per_m[0, 0]), params.forcing_amplitude_n * float(model.load_vector[0]),
+            params.forcing_frequency_hz, params.delay_s))
+    loop = LinearLoop.from_experiment(model, beam)
+    i = model.interface_dof
+    steady = max(abs(complex(forced_response_m(loop, params.forcing_frequency_hz, delay, params.forcing_amplitude_n)
+                             [i])) for delay in (0.0, params.delay_s))
+    amplitude = steady + _start_transient_bound(params)
+    if not (math.isfinite(amplitude) and amplitude > 0.0):
+        raise ParameterError("safety limits cannot be derived from a run without forcing (the steady amplitude is "
+                             f"{amplitude:g}): set safety.displacement_limit, velocity_limit and force_limit")
+    tip_mass, tip_stiffness = beam.tip_mass_kg, beam.tip_stiffness_n_per_m
+    first_mode = float(model.natural_angular_frequencies_rad_per_s()[0])
+    omega = max(2.0 * math.pi * params.forcing_frequency_hz, first_mode, math.sqrt(tip_stiffness / tip_mass))
+    return ReferenceMotion(amplitude, omega, tip_mass, tip_stiffness)
+
+
+def _start_transient_bound(params: LinearExperiment) -> float:
+    """A bound of the interface's free oscillation after a start from rest under the forcing (m): the model with the
+    beam's tip mass and stiffness on the interface (no delay), undamped, started with minus its steady state's
+    displacement and velocity; mode j (M-orthonormal shape phi_j, angular frequency w_j) then moves the interface
+    by at most |phi_ij| sqrt(eta_j(0)^2 + (eta_j'(0) / w_j)^2). A model with many modes below the forcing can
+    swing far beyond its steady amplitude at the start."""
+    model, beam = params.model, params.beam
+    i = model.interface_dof
+    mass = model.mass_matrix_kg.copy()
+    stiffness = model.stiffness_matrix_n_per_m.copy()
+    mass[i, i] += beam.tip_mass_kg
+    stiffness[i, i] += beam.tip_stiffness_n_per_m
+    omega = 2.0 * math.pi * params.forcing_frequency_hz
+    dynamic = stiffness - omega**2 * mass + 1j * omega * model.damping_matrix_n_s_per_m
+    steady = np.linalg.solve(dynamic, params.forcing_amplitude_n * model.load_vector.astype(np.complex128))
+    # x_s(t) = Im(X e^{i omega t}): x_s(0) = Im X, x_s'(0) = omega Re X
+    squared, shapes = scipy.linalg.eigh(stiffness, mass)
+    frequencies = np.sqrt(np.clip(squared, 0.0, None))
+    eta = shapes.T @ mass @ (-steady.imag)
+    eta_rate = shapes.T @ mass @ (-omega * steady.real)
+    reach = np.sqrt(eta**2 + np.divide(eta_rate, frequencies, out=np.full_like(eta_rate, np.inf),
+                                       where=frequencies > 0.0) ** 2)
+    return float(np.sum(np.abs(shapes[i]) * reach))
+
+
+def reference_motion(params: AnyParameters) -> ReferenceMotion:
     """The preset's steady motion (module doc); ParameterError when there is no forcing to scale."""
+    if isinstance(params, LinearExperiment):
+        return _linear_reference_motion(params)
     delayed, time_unit, length = equation_form(params, None)
     loop = SingleModeLoop(delayed.zeta, delayed.kappa, delayed.mu_star, delayed.v)
     amplitudes = exact_steady_response(loop, delayed.alpha_star, delayed.omega, [0.0, delayed.delay]).amplitude
