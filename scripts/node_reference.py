@@ -47,6 +47,8 @@ def _cell(text: str) -> str:
 
 
 def _value(value: object) -> str:
+    if value is None:
+        return "not set"
     if isinstance(value, str):
         return f"`{value!r}`" if value else "`''`"
     return f"`{value!r}`"

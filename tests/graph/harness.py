@@ -34,7 +34,7 @@ from conftest import skip_under_load
 from rtds_core.characteristic import SingleModeLoop
 from rtds_core.closed_loop import LoopTrajectory, build_loop, run_closed_loop
 from rtds_core.guarded_transfer import SafeStopSettings
-from rtds_core.parameters import EquationParameters, ExperimentParameters, load_parameters
+from rtds_core.parameters import AnyParameters, EquationParameters, load_experiment
 from rtds_core.safety import SafetyLimits, reference_motion
 
 FloatArray = npt.NDArray[np.float64]
@@ -235,8 +235,10 @@ def run_graph_subprocess(out: Path, domain_id: int, preset: Path, delay: float |
 # --- references ---------------------------------------------------------------------------------------
 
 
-def preset_parameters(preset: str, delay: float) -> ExperimentParameters | EquationParameters:
-    params = load_parameters(CONFIG / f"{preset}.yaml")
+def preset_parameters(preset: str, delay: float) -> AnyParameters:
+    """The preset's parameters at ``delay``: a name in the installed config, or the path of a file."""
+    path = Path(preset) if preset.endswith(".yaml") else CONFIG / f"{preset}.yaml"
+    params = load_experiment(path)
     if isinstance(params, EquationParameters):
         return dataclasses.replace(params, delay=delay)
     return dataclasses.replace(params, delay_s=delay)

@@ -75,7 +75,6 @@ from rtds_common.run_markers import ABORT_FRAME_ID
 from rtds_common.runtime import DiagnosticsPublisher, LeanLoop, ParameterSpec, declare_parameters, run_node
 from rtds_common.topics import ENCODER, ESTIMATED_LOOP_DELAY, INTERFACE_COMMAND, INTERFACE_FORCE, LOAD_CELL
 from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
-from rtds_core.parameters import ExperimentParameters
 from rtds_core.validation import ParameterError
 
 TIP_SPECTRUM = "tip_spectrum"
@@ -130,8 +129,7 @@ class AnalysisNode(Node):
         self.force: deque[tuple[int, float]] = deque(maxlen=size)
         self.commanded: deque[tuple[int, float]] = deque(maxlen=size)
         self.sample_period_ns = round(self.setup.sample_period * 1e9)
-        parameters = self.setup.parameters
-        self.prior_delay = parameters.delay_s if isinstance(parameters, ExperimentParameters) else parameters.delay
+        self.prior_delay = self.setup.delay
         self.forcing_period = 1.0 / self.forcing if self.forcing else None
         max_lag = float(self.options["delay_estimation.max_lag_s"])
         if max_lag < 0:

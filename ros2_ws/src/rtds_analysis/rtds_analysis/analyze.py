@@ -54,7 +54,7 @@ from rtds_analysis.report import public, summary_line, write_report
 from rtds_analysis.run_analysis import analyse
 from rtds_analysis.run_data import read_run, run_parameters
 from rtds_analysis.signals import AnalysisError
-from rtds_core.parameters import ExperimentParameters
+from rtds_core.parameters import in_si_units
 from rtds_core.validation import ParameterError
 
 PROGRAM = "rtds_analyze"
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
         result = analyse(data, params, args.start, args.end)
         out = args.out if args.out is not None else args.bag.with_name(args.bag.name + "_analysis")
         out.mkdir(parents=True, exist_ok=True)
-        unit = "s" if params is None or isinstance(params, ExperimentParameters) else "time unit"
+        unit = "s" if in_si_units(params) else "time unit"
         preset = data.custom.get("rtds.preset")
         figures = write_figures(result, out, unit, run=f"{preset}, bag {args.bag.name}" if preset else args.bag.name)
         profile_figures, profile_summary = profile_outputs(args.bag, out, result, unit)  # FE beam: beam_profile

@@ -18,7 +18,7 @@ from rtds_analysis.theory_comparison import (
     root_json,
     theory_at_loop_delay,
 )
-from rtds_core.parameters import EquationParameters, ExperimentParameters
+from rtds_core.parameters import AnyParameters
 
 
 def _finite_span(data: RunData, start: float | None, end: float | None) -> slice:
@@ -32,7 +32,7 @@ def _finite_span(data: RunData, start: float | None, end: float | None) -> slice
     return slice(lo, hi)
 
 
-def analyse(data: RunData, params: ExperimentParameters | EquationParameters | None, start: float | None = None,
+def analyse(data: RunData, params: AnyParameters | None, start: float | None = None,
             end: float | None = None) -> dict[str, Any]:
     """Every quantity of the module doc, as one JSON-ready dict (plus arrays under "_arrays")."""
     span = _finite_span(data, start, end)

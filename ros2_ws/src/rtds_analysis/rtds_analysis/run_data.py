@@ -29,7 +29,11 @@ from rtds_analysis.bag import (
     single_mcap_file,
 )
 from rtds_common.sensor_codec import decode_joint_state_position
-from rtds_core.parameters import EquationParameters, ExperimentParameters, load_parameters, parameters_from_mapping
+from rtds_core.parameters import (
+    AnyParameters,
+    experiment_from_mapping,
+    load_experiment,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -392,8 +396,8 @@ def _read_batches(path: Path, batches: Iterator[MessageBatch], loop: _LoopTopics
     return columns, statuses, count, by_topic
 
 
-def run_parameters(data: RunData, params_file: Path | None) -> ExperimentParameters | EquationParameters | None:
+def run_parameters(data: RunData, params_file: Path | None) -> AnyParameters | None:
     if params_file is not None:
-        return load_parameters(params_file)
+        return load_experiment(params_file)
     text = data.custom.get("rtds.parameters")
-    return parameters_from_mapping(json.loads(text), source="bag custom data") if text else None
+    return experiment_from_mapping(json.loads(text), source="bag custom data") if text else None

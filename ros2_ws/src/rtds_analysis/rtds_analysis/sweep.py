@@ -26,7 +26,7 @@ from rtds_analysis.run_analysis import analyse
 from rtds_analysis.run_data import read_run, run_parameters
 from rtds_analysis.signals import AnalysisError
 from rtds_analysis.theory_comparison import theory_amplitudes
-from rtds_core.parameters import ExperimentParameters
+from rtds_core.parameters import in_si_units
 
 MANIFEST = "sweep.json"  # the manifest rtds_experiment --sweep-* writes
 CURVE_POINTS = 400
@@ -101,7 +101,7 @@ def analyse_sweep(folder: Path, progress: bool = True) -> dict[str, Any]:
     worst = [abs(p["relative_difference"]) for p in points if p["relative_difference"] is not None]
     return {
         "kind": kind,
-        "units": "SI" if isinstance(params, ExperimentParameters) else "equation",
+        "units": "SI" if in_si_units(params) else "equation",
         "fixed": {"delay" if kind == "frequency" else "frequency": fixed},
         "points": points,
         "max_relative_difference": max(worst) if worst else None,

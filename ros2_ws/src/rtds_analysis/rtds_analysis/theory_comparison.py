@@ -14,20 +14,29 @@ import numpy.typing as npt
 
 from rtds_analysis.signals import FIT_POLE_SHIFT_MAX, FIT_RESIDUAL_MAX, RootFit, match_roots
 from rtds_core.characteristic import SingleModeLoop
-from rtds_core.parameters import EquationParameters, ExperimentParameters, equation_form
+from rtds_core.linear_loop import LinearLoop, forced_response_m
+from rtds_core.parameters import AnyParameters, ExperimentParameters, LinearExperiment, equation_form
 from rtds_core.response import exact_steady_response, multiple_scales_response
 from rtds_core.stability import rightmost_roots
 
 FloatArray = npt.NDArray[np.float64]
 
 
-def theory_amplitudes(params: ExperimentParameters | EquationParameters, frequencies: npt.ArrayLike,
+def theory_amplitudes(params: AnyParameters, frequencies: npt.ArrayLike,
                       delays: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
     """(exact linear, corrected multiple-scales (3.9)) steady forced amplitudes in the run's displacement
     unit, broadcast over ``frequencies`` (cycles per time unit, Hz for SI runs) and ``delays`` (time units).
-    Meaningful where the loop is stable."""
+    Meaningful where the loop is stable. An n-DOF model: the interface's exact amplitude (m); no multiple-scales
+    form (NaN)."""
     f = np.asarray(frequencies, dtype=np.float64)
     d = np.asarray(delays, dtype=np.float64)
+    if isinstance(params, LinearExperiment):
+        linear = LinearLoop.from_experiment(params.model, params.beam)
+        i = params.model.interface_dof
+        frequency, delay = np.broadcast_arrays(f, d)
+        exact = np.array([abs(complex(forced_response_m(linear, float(fi), float(di), params.forcing_amplitude_n)[i]))
+                          for fi, di in zip(frequency.ravel(), delay.ravel(), strict=True)]).reshape(frequency.shape)
+        return exact, np.full_like(exact, np.nan)
     equation, time_unit, length = equation_form(params, 0.0)
     loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
     omega, tau = 2.0 * math.pi * f * time_unit, d / time_unit
@@ -40,10 +49,12 @@ def theory_amplitudes(params: ExperimentParameters | EquationParameters, frequen
 THEORY_ROOT_COUNT = 6
 
 
-def theory(params: ExperimentParameters | EquationParameters, delay: float) -> dict[str, Any]:
+def theory(params: AnyParameters, delay: float) -> dict[str, Any]:
     """The THEORY_ROOT_COUNT rightmost roots (rightmost first, Im >= 0; 1/time unit, rad/time unit), the
     rightmost one, exact forced amplitude (displacement unit) and the forcing frequency at ``delay`` (time
-    units), from the single-mode model of rtds_core."""
+    units), from the single-mode model of rtds_core (an n-DOF model: rtds_core.linear_loop, its interface)."""
+    if isinstance(params, LinearExperiment):
+        return _linear_theory(params, delay)
     equation, time_unit, length = equation_form(params, delay)
     loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
     roots = [complex(r) / time_unit for r in rightmost_roots(loop, equation.delay, count=THEORY_ROOT_COUNT).roots]
@@ -53,7 +64,18 @@ def theory(params: ExperimentParameters | EquationParameters, delay: float) -> d
             "forcing_frequency": equation.omega / (2.0 * math.pi) / time_unit}
 
 
-def theory_at_loop_delay(params: ExperimentParameters | EquationParameters,
+def _linear_theory(params: LinearExperiment, delay_s: float) -> dict[str, Any]:
+    """``theory`` of an n-DOF model (SI)."""
+    loop = LinearLoop.from_experiment(params.model, params.beam)
+    unit = loop.time_unit_s
+    roots = [complex(r) / unit for r in rightmost_roots(loop, delay_s / unit, count=THEORY_ROOT_COUNT).roots]
+    response = forced_response_m(loop, params.forcing_frequency_hz, delay_s, params.forcing_amplitude_n)
+    return {"root": roots[0], "roots": roots, "stable": roots[0].real < 0.0,
+            "steady_amplitude": abs(complex(response[params.model.interface_dof])),
+            "forcing_frequency": params.forcing_frequency_hz}
+
+
+def theory_at_loop_delay(params: AnyParameters,
                          delay: float) -> tuple[dict[str, Any] | None, str | None]:
     """``(theory(params, delay), None)``, or ``(None, why)`` for a loop delay the theory refuses (not finite, or
     not > 0: a tracking delay J1 of zero samples, say), so that an analysis reports it instead of ending."""
@@ -63,11 +85,11 @@ def theory_at_loop_delay(params: ExperimentParameters | EquationParameters,
         return None, f"no theory at the loop delay {delay:g}: {str(error).splitlines()[0]}"
 
 
-def forcing_frequency(params: ExperimentParameters | EquationParameters | None) -> float | None:
+def forcing_frequency(params: AnyParameters | None) -> float | None:
     """Cycles per time unit (Hz for SI runs); None without parameters."""
     if params is None:
         return None
-    if isinstance(params, ExperimentParameters):
+    if isinstance(params, (ExperimentParameters, LinearExperiment)):
         return params.forcing_frequency_hz
     return params.omega / (2.0 * math.pi)
 

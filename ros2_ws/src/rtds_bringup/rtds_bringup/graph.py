@@ -13,13 +13,13 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rtds_core.parameters import EquationParameters, load_parameters
+from rtds_core.parameters import EquationParameters, load_experiment
 
 PACKAGE = "rtds_bringup"
 #: the loop nodes (package, executable = node name), in the order they are started
 NODES = (("rtds_msd_model", "msd_node"), ("rtds_transfer", "transfer_node"), ("rtds_beam_emulator", "beam_node"))
 ANALYSIS_NODE = ("rtds_analysis", "analysis_node")
-PRESETS = ("paper_section5", "paper_experiment")
+PRESETS = ("paper_section5", "paper_experiment", "three_storey_frame")
 #: the loop nodes whose outputs analysis_node reads (msd_node: interface_command; beam_node: interface_force,
 #: load_cell, encoder; not transfer_node's actuator_command). The recorder reads them all.
 ANALYSED_NODES = frozenset({"msd_node", "beam_node"})
@@ -126,7 +126,7 @@ def describe_graph(preset: Path, mode: str, duration_s: float, beam: str, *, del
     sample observes the loop (rtds_experiment; with ``bag`` also the sensors): the loop nodes wait for it.
     ``managed``: the loop nodes start unconfigured (``autostart:=false``) for a lifecycle manager. ``profile``:
     the Fast DDS profile file given to every node unless the caller's environment names one already."""
-    units_equation = isinstance(load_parameters(preset), EquationParameters)
+    units_equation = isinstance(load_experiment(preset), EquationParameters)
     overrides = ["-p", f"mode:={mode}", "-p", f"duration_s:={duration_s!r}", "-p", f"beam_model:={beam}"]
     if units_equation:
         overrides += ["-p", "units:=equation"]

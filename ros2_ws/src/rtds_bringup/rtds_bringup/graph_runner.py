@@ -43,9 +43,9 @@ from rtds_bringup.node_parameters import running_parameters
 from rtds_bringup.outcome import run_outcome
 from rtds_bringup.run_config import RunConfig
 from rtds_core.parameters import (
+    AnyParameters,
     EquationParameters,
-    ExperimentParameters,
-    load_parameters,
+    load_experiment,
     read_ros_parameter_file,
 )
 from rtds_core.validation import run_sample_count
@@ -171,7 +171,7 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
     from rtds_common.runtime import LeanLoop, enter_fifo_scheduling
     from rtds_common.topics import ACTUATOR_COMMAND, DIAGNOSTICS, INTERFACE_COMMAND, INTERFACE_FORCE
 
-    params = load_parameters(config.preset)
+    params = load_experiment(config.preset)
     equation_units = isinstance(params, EquationParameters)
     delay_key = "equation.delay" if equation_units else "transfer.delay_s"
     root = install_root()
@@ -662,7 +662,7 @@ def _summarise(recording: Recording, processes: dict[str, Any], logs: dict[str, 
     return summary
 
 
-def frequency_parameter(params: ExperimentParameters | EquationParameters, frequency: float) -> dict[str, float]:
+def frequency_parameter(params: AnyParameters, frequency: float) -> dict[str, float]:
     """The ROS parameter that sets the forcing to ``frequency`` cycles per time unit (Hz for SI presets;
     an equation preset's ``equation.omega`` is angular: 2 pi frequency)."""
     if isinstance(params, EquationParameters):
@@ -675,7 +675,7 @@ def run_sweep(config: RunConfig, kind: str, values: np.ndarray,
     """Run the graph of ``config`` once per point of a frequency or delay sweep, each recorded in
     ``config.out/point_NN``; write ``config.out/sweep.json`` (the manifest rtds_analyze reads) and return it."""
     preset, out = config.preset, config.out
-    params = load_parameters(preset)
+    params = load_experiment(preset)
     equation_units = isinstance(params, EquationParameters)
     base_delay = config.delay if config.delay is not None else (params.delay if isinstance(params, EquationParameters)
                                                     else params.delay_s)

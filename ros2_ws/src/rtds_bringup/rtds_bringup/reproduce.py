@@ -30,7 +30,7 @@ from rtds_bringup.graph import install_root, package_share, resolve_preset
 from rtds_bringup.graph_runner import run_graph
 from rtds_bringup.run_config import RunConfig
 from rtds_core.characteristic import BETA_1_POW4, MultiModeLoop, SingleModeLoop, msd_polynomial
-from rtds_core.parameters import ExperimentParameters, load_parameters
+from rtds_core.parameters import ExperimentParameters, in_si_units, load_parameters
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
 
 PROGRAM = "rtds_reproduce"
@@ -83,7 +83,7 @@ class Reproduction:
         data = read_run(Path(summary["bag"]), progress=False)
         params = run_parameters(data, None)
         result = analyse(data, params)
-        unit = "s" if isinstance(params, ExperimentParameters) else "time unit"
+        unit = "s" if in_si_units(params) else "time unit"
         (folder / "analysis").mkdir(parents=True, exist_ok=True)
         paths = write_figures(result, folder / "analysis", unit, run=f"{preset} ({key})") if figures else []
         extra: dict[str, Any] = {}

@@ -13,10 +13,17 @@ from typing import Any
 
 from rclpy.node import Node
 
+from rtds_common.rclpy_private import parameter_overrides
 from rtds_common.runtime import ParameterSpec, declare_parameters
 from rtds_core.closed_loop import LoopComponents, build_loop
 from rtds_core.compensation import TransferDynamics
-from rtds_core.parameters import EquationParameters, ExperimentParameters, parameters_from_mapping
+from rtds_core.parameters import (
+    AnyParameters,
+    ExperimentParameters,
+    LinearExperiment,
+    experiment_from_mapping,
+    parameters_from_mapping,
+)
 from rtds_core.safety import SafetyLimits, reference_motion
 from rtds_core.transfer_models import MISSING_SAMPLE_POLICIES, DelayProfile, SampleLoss, SampleReordering
 from rtds_core.validation import ParameterError
@@ -32,6 +39,16 @@ EXPERIMENT_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("msd.mass_kg", 5.0, "numerical MSD mass M (kg)", 1e-9, 1e9),
     ParameterSpec("msd.damping_n_s_per_m", 1.0, "numerical MSD damping C (N s/m)", 0.0, 1e9),
     ParameterSpec("msd.stiffness_n_per_m", 3500.0, "numerical MSD stiffness K (N/m)", 1e-9, 1e12),
+    ParameterSpec("numerical.mass_matrix_kg", None, "n-DOF numerical substructure instead of msd.*: mass matrix M, "
+                  "n*n values row-major, symmetric positive definite (kg)"),
+    ParameterSpec("numerical.damping_matrix_n_s_per_m", None, "n-DOF: damping matrix C, n*n row-major, symmetric "
+                  "positive semidefinite (N s/m)"),
+    ParameterSpec("numerical.stiffness_matrix_n_per_m", None, "n-DOF: stiffness matrix K, n*n row-major, symmetric "
+                  "positive semidefinite (N/m)"),
+    ParameterSpec("numerical.interface_dof", None, "n-DOF: 0-based index of the DOF the actuator follows (the beam's "
+                  "force acts on it)"),
+    ParameterSpec("numerical.load_vector", None, "n-DOF: n values l; the external force is forcing.amplitude_n l "
+                  "sin(2 pi forcing.frequency_hz t)"),
     ParameterSpec("forcing.amplitude_n", 6.0, "forcing amplitude A of A sin(2 pi f t) (N)", -1e9, 1e9),
     ParameterSpec("forcing.frequency_hz", 2.0, "forcing frequency f (Hz)", 0.0, 1e5),
     ParameterSpec("transfer.delay_s", 0.017, "transfer-system delay tau (s); >= one sample", 0.0, 100.0),
@@ -238,14 +255,14 @@ def transfer_dynamics(values: dict[str, Any]) -> TransferDynamics:
 
 @dataclass(frozen=True)
 class ExperimentSetup:
-    parameters: ExperimentParameters | EquationParameters
+    parameters: AnyParameters
     sample_period: float
     values: dict[str, Any]
 
     @property
     def delay(self) -> float:
         p = self.parameters
-        return p.delay_s if isinstance(p, ExperimentParameters) else p.delay
+        return p.delay_s if isinstance(p, (ExperimentParameters, LinearExperiment)) else p.delay
 
     def loop(self, beam: str = "single_mode", element_count: int = 10, damping_ratio: float = 0.0) -> LoopComponents:
         if beam not in ("single_mode", "fe"):
@@ -263,6 +280,17 @@ def declare_experiment(node: Node) -> ExperimentSetup:
     units = values["units"]
     if units not in ("SI", "equation"):
         raise ParameterError(f"parameter units must be 'SI' or 'equation', got {units!r}")
-    prefix = ("equation.",) if units == "equation" else ("beam.", "msd.", "forcing.", "transfer.")
-    chosen = {k: v for k, v in values.items() if k.startswith(prefix)}
-    return ExperimentSetup(parameters_from_mapping(chosen, source=node.get_name()), values["sample_period_s"], values)
+    numerical = {k: v for k, v in values.items() if k.startswith("numerical.") and v is not None}
+    if not numerical:
+        prefix = ("equation.",) if units == "equation" else ("beam.", "msd.", "forcing.", "transfer.")
+        chosen = {k: v for k, v in values.items() if k.startswith(prefix)}
+        return ExperimentSetup(parameters_from_mapping(chosen, source=node.get_name()), values["sample_period_s"],
+                               values)
+    if units == "equation":
+        raise ParameterError("parameter units is 'equation', but numerical.* parameters (an n-DOF model in SI) are "
+                             "given")
+    # msd.* always have their defaults: only those given (the start's overrides) can clash with numerical.*
+    given = {k: v for k, v in parameter_overrides(node).items() if k.startswith(("msd.", "equation."))}
+    chosen = {k: v for k, v in values.items() if k.startswith(("beam.", "forcing.", "transfer."))}
+    return ExperimentSetup(experiment_from_mapping({**chosen, **numerical, **given}, source="parameters"),
+                           values["sample_period_s"], values)

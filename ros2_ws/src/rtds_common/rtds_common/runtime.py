@@ -74,10 +74,12 @@ def enter_fifo_scheduling(priority: int) -> str:
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """A declared ROS parameter: name (dotted), default, description, optional [low, high] range."""
+    """A declared ROS parameter: name (dotted), default, description, optional [low, high] range.
+
+    ``default`` None: not set unless given, of any type (a list, say: the consumer validates it)."""
 
     name: str
-    default: float | int | str | bool
+    default: float | int | str | bool | None
     description: str
     low: float | None = None
     high: float | None = None
@@ -98,7 +100,9 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec]) -> dict[str, 
     values: dict[str, Any] = {}
     for spec in specs:
         descriptor = ParameterDescriptor(description=spec.description)
-        if isinstance(spec.default, (bool, str)):
+        if spec.default is None:
+            descriptor.dynamic_typing = True
+        elif isinstance(spec.default, (bool, str)):
             pass
         elif isinstance(spec.default, int):
             if spec.low is not None and spec.high is not None:

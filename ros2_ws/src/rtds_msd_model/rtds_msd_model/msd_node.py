@@ -31,6 +31,7 @@ from rtds_common.loop_node import COMPILED_HOP_SPEC, DISARM_FRAME_ID, NS, SAFE_S
 from rtds_common.runtime import ParameterSpec, run_node
 from rtds_common.tick_timer import TickTimer, percentiles
 from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME
+from rtds_core.steppers import MsdStepper
 from rtds_core.validation import run_sample_count
 
 SPECS = (
@@ -75,9 +76,15 @@ class MsdNode(LoopNode):
         if self.hop is None:
             self._take_force(data)
             return
-        self.hop.store(self.msd)  # anything else: the Python path, on the MSD state the hop has advanced
+        self.hop.store(self._hop_stepper)  # anything else: the Python path, on the MSD state the hop has advanced
         self._take_force(data)
-        self.hop.load(self.msd)
+        self.hop.load(self._hop_stepper)
+
+    @property
+    def _hop_stepper(self) -> MsdStepper:
+        """The MSD stepper the compiled hop advances (an n-DOF model has no hop: the Python path)."""
+        assert isinstance(self.msd, MsdStepper)
+        return self.msd
 
     def _take_force(self, data: bytes) -> None:
         point = self.take_one_point(data, ("effort",))
@@ -192,7 +199,7 @@ class MsdNode(LoopNode):
 
     def _run_stepped(self) -> int:
         command = self.msd.start(0.0)
-        if self.options["stepped.compiled_hop"]:
+        if self.options["stepped.compiled_hop"] and isinstance(self.msd, MsdStepper):  # n-DOF: the Python path
             self.hop = MsdHop(self.msd, self.sample_period_ns, self.sample_count, JOINT_NAME)
         self._publish_commands(0, np.array([command.displacement_m]), np.array([command.velocity_m_per_s]),
                                np.array([command.acceleration_m_per_s2]), np.zeros(1))
@@ -209,7 +216,7 @@ class MsdNode(LoopNode):
                 self.failure = f"no force for sample {self.index + 1} within idle_timeout_s"
         elapsed = time.perf_counter() - started
         if self.hop is not None:
-            self.hop.store(self.msd)
+            self.hop.store(self._hop_stepper)
             self.hop = None
         self.publish_end(self.publisher, aborted=self.failure is not None)
         self.loop.spin_until(lambda: self.end_seen, 2.0)

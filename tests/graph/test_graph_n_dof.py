@@ -1,0 +1,104 @@
+"""The node graph with an n-DOF numerical substructure (``numerical.*``, rtds_core.linear_model) in msd_node.
+
+Each run is the installed ``rtds_experiment --json``; its ``trajectory.csv`` must equal ``run_closed_loop`` of the
+same steppers (``build_loop`` of the preset: rtds_core.linear_stepper.LinearModelStepper) sample for sample, for the
+example preset (a three-storey frame, unstable at the rig's 17 ms) and for a 20-storey frame, with the single-mode
+and the FE beam; a real-time run of the 20-storey frame at 1 kHz completes with every sample.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import TEST_WATCHDOG_TIMEOUT_S
+from harness import CONFIG, compare_with_reference, run_experiment, skip_if_starved
+
+from rtds_core.linear_loop import LinearLoop
+from rtds_core.parameters import LinearExperiment, load_experiment
+from rtds_core.stability import rightmost_roots
+
+FRAME = "three_storey_frame"
+#: the graph must reproduce the reference to this fraction of the running amplitude (it is bit-identical)
+RESIDUAL_BOUND = 1e-9
+
+
+def _storeys_preset(path: Path, floors: int) -> Path:
+    """A ``floors``-storey shear frame (2 kg floors, 4 kN/m storeys, Rayleigh damping 1 % at modes 1-2), the beam
+    on the roof, as a preset file."""
+    mass = np.eye(floors) * 2.0
+    stiffness = 4000.0 * (2.0 * np.eye(floors) - np.eye(floors, k=1) - np.eye(floors, k=-1))
+    stiffness[-1, -1] = 4000.0
+    omega = np.sort(np.sqrt(np.linalg.eigvalsh(stiffness / 2.0)))
+    damping = (2 * 0.01 * omega[0] * omega[1] / (omega[0] + omega[1])) * mass \
+        + (2 * 0.01 / (omega[0] + omega[1])) * stiffness
+    preset = (CONFIG / f"{FRAME}.yaml").read_text()
+    head = preset[:preset.index("    numerical:")]
+    tail = preset[preset.index("    forcing:"):]
+
+    def values(matrix: np.ndarray) -> str:
+        return "[" + ", ".join(repr(float(v)) for v in matrix.ravel()) + "]"
+
+    numerical = (f"    numerical:\n      mass_matrix_kg: {values(mass)}\n"
+                 f"      damping_matrix_n_s_per_m: {values(damping)}\n"
+                 f"      stiffness_matrix_n_per_m: {values(stiffness)}\n"
+                 f"      interface_dof: {floors - 1}\n      load_vector: {values(np.ones(floors))}\n")
+    path.write_text(head + numerical + tail)
+    return path
+
+
+def _check_equal(run, preset: str, delay: float, beam: str) -> None:  # type: ignore[no-untyped-def]
+    run.check_completed()
+    residuals = compare_with_reference(run, preset, delay, beam)
+    assert max(residuals.values()) < RESIDUAL_BOUND, residuals
+
+
+@pytest.mark.parametrize("delay", [0.005, 0.017])
+def test_the_three_storey_frame_in_the_graph_equals_the_reference(tmp_path: Path, ros_domain_id: int,
+                                                                  delay: float) -> None:
+    params = load_experiment(CONFIG / f"{FRAME}.yaml")
+    assert isinstance(params, LinearExperiment) and params.model.size == 3
+    loop = LinearLoop.from_experiment(params.model, params.beam)
+    unstable = rightmost_roots(loop, delay / loop.time_unit_s, 1).unstable_count
+    assert unstable == (2 if delay > 0.0118 else 0)  # the example's theory: unstable past 11.8 ms
+    run = run_experiment(tmp_path / "run", ros_domain_id, FRAME, delay, 8.0, safety=False)
+    _check_equal(run, FRAME, delay, "single_mode")
+
+
+@pytest.mark.parametrize("beam", ["single_mode", "fe"])
+def test_a_twenty_storey_frame_in_the_graph_equals_the_reference(tmp_path: Path, ros_domain_id: int,
+                                                                 beam: str) -> None:
+    preset = str(_storeys_preset(tmp_path / "twenty_storeys.yaml", 20))
+    # 100 samples of delay (the batched path), unstable there (6 roots in the right half-plane): safety off
+    run = run_experiment(tmp_path / "run", ros_domain_id, preset, 0.1, 4.0, beam=beam, safety=False)
+    _check_equal(run, preset, 0.1, beam)
+
+
+def test_a_twenty_storey_frame_runs_in_real_time_with_every_sample(tmp_path: Path, ros_domain_id: int) -> None:
+    preset = str(_storeys_preset(tmp_path / "twenty_storeys.yaml", 20))
+    run = run_experiment(tmp_path / "run", ros_domain_id, preset, 0.017, 5.0, mode="realtime",
+                         ros_params=[f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"])
+    skip_if_starved(run)
+    run.check_completed()
+    assert int(run.summary["samples"]) == 5000
+    table = run.table
+    for column in ("displacement", "velocity", "acceleration", "force"):
+        assert np.all(np.isfinite(table[column])), column  # every sample went round the loop
+    assert run.summary["transfer"]["missing"] == "0" and run.summary["transfer"]["out_of_order"] == "0"
+    print("on_time_fraction", {n: run.summary["nodes"][n]["on_time_fraction"] for n in ("msd_node", "transfer_node")})
+
+
+@pytest.mark.parametrize(("override", "message"), [
+    ("msd.mass_kg:=5.0", "_node: parameters: give either msd.* or numerical.* parameters, not both (found "
+                         "msd.mass_kg and numerical.mass_matrix_kg)"),
+    ("numerical.interface_dof:=7", "_node: parameters: numerical.interface_dof must be in 0 .. 2 (0-based, "
+                                   "n = 3), got 7"),
+])
+def test_a_bad_n_dof_configuration_is_refused_in_the_last_line(tmp_path: Path, ros_domain_id: int, override: str,
+                                                                message: str) -> None:
+    run = run_experiment(tmp_path / "run", ros_domain_id, FRAME, 0.017, 2.0, ros_params=[override])
+    assert run.process.returncode == 1 and not run.process.leftovers
+    last = run.process.stderr.strip().splitlines()[-1]
+    assert last.startswith("rtds_experiment: FAILED after 0 of 2000 samples: refused to start: "), last
+    assert message in last, last  # (whichever loop node refused first: each of them refuses)
