@@ -18,8 +18,9 @@ import pytest
 from scipy.linalg import eigvals
 
 from rtds_core import stability
-from rtds_core.characteristic import SingleModeLoop
+from rtds_core.characteristic import CompensatedLoop, SingleModeLoop
 from rtds_core.closed_loop import run_closed_loop
+from rtds_core.compensation import TransferDynamics
 from rtds_core.linear_loop import LinearLoop, forced_response_m
 from rtds_core.linear_model import LinearModel
 from rtds_core.linear_stepper import LinearModelStepper
@@ -146,6 +147,22 @@ class _Recording:
         return command
 
 
+class _DisplacedStart:
+    """The stepper, started from the displacements ``x0_m`` (n,) instead of rest."""
+
+    def __init__(self, stepper: LinearModelStepper, x0_m: np.ndarray) -> None:
+        self.stepper, self.x0_m = stepper, x0_m
+        self.index, self.sample_period_s = 0, stepper.sample_period_s
+
+    def start(self, force_n: float) -> Command:
+        return self.stepper.start(force_n, displacements_m=self.x0_m)
+
+    def advance(self, next_force_n: float) -> Command:
+        command = self.stepper.advance(next_force_n)
+        self.index = self.stepper.index
+        return command
+
+
 def _growth_rate_per_s(displacement: np.ndarray, sample_period_s: float) -> float:
     """Slope of ln of the envelope (peaks of |x| per window) over the second half of the run (1/s)."""
     half = displacement[displacement.size // 2:]
@@ -189,3 +206,42 @@ def test_the_simulated_growth_is_the_rightmost_roots_and_the_steady_amplitudes_t
     expected = forced_response_m(loop, frequency_hz, delay_s, amplitude_n)
     print(f"steady complex amplitudes: simulated {simulated} m, forced response {expected} m")
     np.testing.assert_allclose(simulated, expected, rtol=5e-4)
+
+
+def test_a_compensated_one_dof_loop_is_the_compensated_single_mode_loop() -> None:
+    single = SingleModeLoop(0.003, 5.4, 0.6)
+    one = LinearLoop(np.array([[1.0]]), np.array([[0.006]]), np.array([[5.4**2]]), 0, np.array([1.0]), 0.6, single.v)
+    for weights, spacing, lag in (((1.2, -0.2), 0.05, 0.0), ((1.5, -0.5), 0.05, 0.1), ((2.2, -1.6, 0.4), 0.1, 0.05)):
+        a, b = CompensatedLoop(single, weights, spacing, lag), CompensatedLoop(one, weights, spacing, lag)
+        for delay in (0.2, 0.9):
+            mine, theirs = stability.rightmost_roots(b, delay, 4), stability.rightmost_roots(a, delay, 4)
+            np.testing.assert_allclose(mine.roots, theirs.roots, atol=1e-11)
+            assert mine.unstable_count == theirs.unstable_count == stability.argument_principle_count(b, delay)
+
+
+@pytest.mark.parametrize(("order", "spacing_samples", "lag_s"), [(1, 20, 0.0), (1, 10, 0.002), (2, 40, 0.002),
+                                                                  (2, 10, 0.002)])
+def test_the_compensated_frame_decays_or_grows_as_its_rightmost_root_says(order: int, spacing_samples: int,
+                                                                          lag_s: float) -> None:
+    """The three-storey frame at the rig's 17 ms under the transfer system's forward prediction (and lag): the
+    theory's unstable count is the argument principle's, and the reference loop's envelope (the chain the transfer
+    node runs) decays or grows at the rightmost root's rate."""
+    model = _shear_frame()
+    loop = LinearLoop.from_experiment(model, BEAM)
+    unit, delay_s, h = loop.time_unit_s, 0.017, 1e-3
+    dynamics = TransferDynamics(order, -1.0, spacing_samples, lag_s)
+    compensated = dynamics.theory(loop, delay_s / unit, h, unit)
+    report = stability.rightmost_roots(compensated, delay_s / unit, 2)
+    assert report.unstable_count == stability.argument_principle_count(compensated, delay_s / unit)
+    rate_per_s = report.roots[0].real / unit
+    duration_s = 30.0 if abs(rate_per_s) < 1.0 else 1.5
+    beam = SingleModeBeamStepper(BEAM.tip_mass_kg, BEAM.tip_stiffness_n_per_m)
+    # decaying: from a displaced start without forcing; growing: from rest, seeded by a small forcing
+    seeded = _DisplacedStart(LinearModelStepper(model, 0.0, 2.0, h), np.array([1e-3, 2e-3, 3e-3])) \
+        if rate_per_s < 0 else LinearModelStepper(model, 0.01, 2.0, h)
+    run = run_closed_loop(seeded, DelayLine(delay_s, h), beam, round(duration_s / h),
+                          predictor=dynamics.predictor(delay_s, h), actuator=dynamics.actuator(h))
+    simulated = _growth_rate_per_s(run.displacement_m, h)
+    print(f"order {order}, spacing {spacing_samples}, lag {lag_s}: {report.unstable_count} unstable; rate simulated "
+          f"{simulated:.4f} 1/s, rightmost root {rate_per_s:.4f} 1/s")
+    assert simulated == pytest.approx(rate_per_s, rel=0.05, abs=0.01)

@@ -35,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rtds_core.beam_modes import clamped_free_eigenvalues, tip_values
+from rtds_core.linear_loop import LinearLoop
 from rtds_core.validation import checked_number
 
 ComplexArray = npt.NDArray[np.complex128]
@@ -237,7 +238,7 @@ class CompensatedLoop:
     becomes D(s) = 1 + 2 zeta_a s / w + s^2 / w^2 (``actuator_denominator``).
     """
 
-    base: SingleModeLoop | MultiModeLoop
+    base: SingleModeLoop | MultiModeLoop | LinearLoop
     prediction_weights: tuple[float, ...] = (1.0,)
     point_spacing: float = 1.0
     actuator_time_constant: float = 0.0
@@ -255,8 +256,11 @@ class CompensatedLoop:
         checked_number("servo_damping_ratio", self.servo_damping_ratio, non_negative=True)
         if self.actuator_time_constant > 0.0 and self.servo_natural_frequency > 0.0:
             raise ValueError("give either actuator_time_constant (first-order lag) or servo_natural_frequency")
-        if self.has_actuator and not isinstance(self.base, SingleModeLoop):
-            raise ValueError("actuator dynamics are modelled for the single-mode loop only")
+        if self.has_actuator and isinstance(self.base, MultiModeLoop):
+            raise ValueError("actuator dynamics are modelled for the single-mode beam only")
+        if self.servo_natural_frequency > 0.0 and isinstance(self.base, LinearLoop):
+            raise ValueError("the second-order servo is modelled for the MSD only (an n-DOF model: the first-order "
+                             "lag)")
 
     @property
     def has_actuator(self) -> bool:
@@ -282,10 +286,12 @@ class CompensatedLoop:
 
     @property
     def zeta(self) -> float:
+        assert not isinstance(self.base, LinearLoop)
         return self.base.zeta
 
     @property
     def kappa(self) -> float:
+        assert not isinstance(self.base, LinearLoop)
         return self.base.kappa
 
     @property
@@ -307,8 +313,13 @@ class CompensatedLoop:
         return np.sum(terms, axis=-1), np.sum(-lags * terms, axis=-1)
 
     def _parts(self, z: ComplexArray) -> tuple[ComplexArray, ComplexArray, ComplexArray, ComplexArray]:
-        """(f0, f0', f1, f1') with h = (1 + s T) f0 + f1 exp(-s tau) C(s) (f0 = P, f1 = Z, or G P and mu)."""
+        """(f0, f0', f1, f1') with h = (1 + s T) f0 + f1 exp(-s tau) C(s) (f0 = P, f1 = Z, or G P and mu; an n-DOF
+        base: 1 and Z_P G_N, its receptance form)."""
         base = self.base
+        if isinstance(base, LinearLoop):
+            zp, dzp = base.tip_stiffness_of(z)
+            g, dg = base.receptance(z)
+            return np.ones_like(z), np.zeros_like(z), zp * g, dzp * g + zp * dg
         p = msd_polynomial(z, base.zeta, base.kappa)
         dp = 2.0 * z + 2.0 * base.zeta
         if isinstance(base, MultiModeLoop):
@@ -336,6 +347,27 @@ class CompensatedLoop:
         c, _ = self._predictor(z)
         return np.exp(-z * delay) * c / self.actuator_denominator(z)
 
+    def _linear_lag_state_space(self, taus: FloatArray, weights: tuple[float, ...],
+                                t: float) -> tuple[FloatArray, list[tuple[float, FloatArray, FloatArray]]]:
+        """``delayed_state_space`` of an n-DOF base with the first-order lag, X = (x, x', x_a) (2n + 1): the beam
+        follows x_a (T x_a' + x_a = sum_j a_j u_j, u_j = u(t - tau_j)) and pushes back m_b x_a'' + k_b x_a on the
+        interface, with x_a'' = (sum_j a_j u'_j - x_a') / T: retarded (no delayed second derivative)."""
+        base = self.base
+        assert isinstance(base, LinearLoop)
+        n, i = base.size, base.interface
+        column = np.linalg.solve(base.mass, base.interface_vector)  # M^-1 b
+        dim = 2 * n + 1
+        _, plain, _ = base.state_space()
+        a0 = np.zeros((dim, dim))
+        a0[:2 * n, :2 * n] = plain
+        a0[n:2 * n, 2 * n] = -(base.tip_stiffness + base.tip_mass / t**2) * column
+        a0[2 * n, 2 * n] = -1.0 / t
+        delayed = np.zeros((dim, dim))
+        delayed[n:2 * n, i] = base.tip_mass / t**2 * column
+        delayed[n:2 * n, n + i] = -base.tip_mass / t * column
+        delayed[2 * n, i] = 1.0 / t
+        return a0, [(float(tau), np.zeros((dim, dim)), w * delayed) for tau, w in zip(taus, weights, strict=True)]
+
     def delayed_state_space(self, delay: float) -> tuple[FloatArray, list[tuple[float, FloatArray, FloatArray]]]:
         """(A0, [(tau_j, D_j, A_j)]) of d/dt [X - sum_j D_j X(t - tau_j)] = A0 X + sum_j A_j X(t - tau_j).
 
@@ -349,6 +381,8 @@ class CompensatedLoop:
         if not self.has_actuator:
             d, a0, a1 = self.base.state_space()
             return a0, [(float(tau), w * d, w * a1) for tau, w in zip(taus, weights, strict=True)]
+        if isinstance(self.base, LinearLoop):
+            return self._linear_lag_state_space(taus, weights, t)
         base = self.base
         assert isinstance(base, SingleModeLoop)
         mu = base.mu_star

@@ -204,10 +204,10 @@ def _analysed_loop(problem: Problem, args: argparse.Namespace, delay: float,
     loop = base if base is not None else problem.loop
     if dynamics is None:
         return loop
-    if isinstance(loop, LinearLoop):
-        raise UsageError("the compensation options are modelled for msd.* presets, not yet for a numerical.* (n-DOF) "
-                         "preset")
-    assert isinstance(loop, (SingleModeLoop, MultiModeLoop))
+    if isinstance(loop, LinearLoop) and args.servo_frequency:
+        raise UsageError("--servo-frequency is modelled for msd.* presets, not yet for a numerical.* (n-DOF) preset "
+                         "(forward prediction and --actuator-lag are)")
+    assert isinstance(loop, (SingleModeLoop, MultiModeLoop, LinearLoop))
     unit = problem.time_unit_s if problem.time_unit_s is not None else 1.0
     return dynamics.theory(loop, delay, _sample_period(args), unit)
 

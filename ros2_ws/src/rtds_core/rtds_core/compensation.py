@@ -40,6 +40,7 @@ import numpy.typing as npt
 import scipy.linalg
 
 from rtds_core.characteristic import CompensatedLoop, MultiModeLoop, SingleModeLoop
+from rtds_core.linear_loop import LinearLoop
 from rtds_core.steppers import Command
 from rtds_core.validation import checked_number
 
@@ -348,7 +349,7 @@ class TransferDynamics:
             return None
         return FirstOrderActuator(self.actuator_time_constant_s, sample_period_s)
 
-    def theory(self, base: SingleModeLoop | MultiModeLoop, delay: float, sample_period: float,
+    def theory(self, base: SingleModeLoop | MultiModeLoop | LinearLoop, delay: float, sample_period: float,
                time_unit_s: float = 1.0) -> CompensatedLoop:
         """The ``CompensatedLoop`` of this chain around ``base`` at ``delay`` (equation units; the chain's times
         are divided by ``time_unit_s``, the seconds per equation time unit, 1 for an equation-unit setup)."""

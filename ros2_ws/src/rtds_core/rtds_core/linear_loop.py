@@ -45,7 +45,7 @@ SCAN_POINTS = 4000
 CLUSTER_LEVELS = 48
 #: ``LinearLoop.root_bound``: the radii tried (times the highest feature frequency), the points on each part of
 #: the boundary, and the largest |Z_P G_N| allowed there
-ROOT_BOUND_FACTORS = (1.1, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0)
+ROOT_BOUND_FACTORS = (1.1, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0, 30.0, 100.0, 300.0, 1000.0)
 ROOT_BOUND_POINTS = 2000
 ROOT_BOUND_MARGIN = 0.99
 
@@ -221,31 +221,31 @@ class LinearLoop:
             found.append(root)
         return np.array(found)
 
-    @functools.cached_property
-    def _root_bound(self) -> float:
+    @functools.lru_cache(maxsize=8)  # noqa: B019 (a frozen loop: its bounds are kept with it)
+    def root_bound(self, gain: float = 1.0, lag: float = 0.0) -> float:
+        """R with every root of Re s >= 0 in |s| <= R, for the loop 1 + sT + exp(-s tau) C(s) Z_P G_N whose
+        prediction C is bounded by ``gain`` there (1: the plain delay; sum |a_j| for a forward prediction,
+        rtds_core.compensation) and ``lag`` is the actuator's T (0: none). There |exp(-s tau)| <= 1 and |1 + sT| >= 1,
+        so a root needs gain |Z_P G_N| / |1 + sT| >= 1. That function is analytic in Re s > 0 (the model's roots
+        have Re <= 0) and tends to gain mu_eff < 1 (a well-posed loop without lag) or to 0 (with one), so by the
+        maximum modulus principle it stays below 1 on all of {Re s >= 0, |s| > R} once it does on that region's
+        boundary: the arc |s| = R and the imaginary axis beyond R. The smallest R of multiples of the highest feature
+        frequency for which the sampled boundary stays below ROOT_BOUND_MARGIN; checked in the tests by
+        argument-principle counts on larger disks."""
         features = self.feature_frequencies()
         top = float(features[-1]) if features.size else 1.0
         limit = self.crossing_frequency_bound()
-        axis_from = np.geomspace(1.0, limit / top, ROOT_BOUND_POINTS)
         arc = np.exp(1j * np.linspace(-0.5 * np.pi, 0.5 * np.pi, ROOT_BOUND_POINTS))
         for factor in ROOT_BOUND_FACTORS:
             radius = factor * top
-            boundary = np.concatenate([radius * arc, 1j * radius * axis_from[axis_from >= 1.0]])
+            axis = np.geomspace(radius, max(limit, 100.0 * radius), ROOT_BOUND_POINTS)
+            boundary = np.concatenate([radius * arc, 1j * axis])
             with np.errstate(all="ignore"):
-                gain = np.abs(self.loop_gain(boundary))
-            if np.all(np.isfinite(gain)) and float(np.max(gain)) < ROOT_BOUND_MARGIN:
+                reach = gain * np.abs(self.loop_gain(boundary)) / np.abs(1.0 + boundary * lag)
+            if np.all(np.isfinite(reach)) and float(np.max(reach)) < ROOT_BOUND_MARGIN:
                 return radius
-        return limit
-
-    def root_bound(self) -> float:
-        """R with every root of Re s >= 0 in |s| <= R. There |exp(-s tau)| <= 1, so a root needs
-        |Z_P G_N| >= 1. Z_P G_N is analytic in Re s > 0 (the model's roots have Re <= 0) and tends to mu_eff
-        (|mu_eff| < 1) as |s| -> infinity, so by the maximum modulus principle |Z_P G_N| < 1 on all of
-        {Re s >= 0, |s| > R} once it holds on that region's boundary: the arc |s| = R and the imaginary axis beyond
-        R (to ``crossing_frequency_bound``). The smallest R of a few multiples of the highest feature frequency
-        for which the sampled boundary stays below ROOT_BOUND_MARGIN; checked in the tests by argument-principle
-        counts on larger disks."""
-        return self._root_bound
+        raise ValueError(f"no root bound found up to {ROOT_BOUND_FACTORS[-1] * top:g} (gain {gain:g}, lag {lag:g}): "
+                         "the loop's delayed gain does not fall below 1")
 
     # --- forced response ------------------------------------------------------------------------------------
 

@@ -218,6 +218,8 @@ def _compensated_root_bound(loop: CompensatedLoop) -> float:
     The inequality is scanned on a fine geometric grid of r up to 1e7."""
     gain = float(np.sum(np.abs(loop.prediction_weights)))
     base = loop.base
+    if isinstance(base, LinearLoop):  # the prediction and the first-order lag (CompensatedLoop allows no servo)
+        return base.root_bound(gain, loop.actuator_time_constant)
     if not isinstance(base, SingleModeLoop):
         return right_half_plane_root_bound(base) * math.sqrt(max(gain, 1.0))
     r = np.geomspace(1e-3, 1e7, 20000)
@@ -444,6 +446,9 @@ def argument_principle_count(
         values = loop.determinant_characteristic(contour, delay)
     else:
         values = loop.characteristic(contour, delay)
+    if isinstance(loop, CompensatedLoop) and isinstance(loop.base, LinearLoop):  # its receptance form times
+        # det D / det M: the compensated determinant form (the same lemma), entire
+        values = values * np.linalg.det(loop.base.dynamic_matrix(contour)) / np.linalg.det(loop.base.mass)
     base = loop.base if isinstance(loop, CompensatedLoop) else loop
     if isinstance(base, MultiModeLoop):
         # G(s) has poles at s = +-i beta_k^2 on the axis; multiplying by prod(s^2 + beta_k^4) gives an
