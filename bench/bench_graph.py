@@ -818,6 +818,66 @@ def part_realtime(settings: Settings, work: Path) -> dict[str, Any]:
     return results
 
 
+#: the n-DOF part's model: a shear frame of this many floors (rtds_core.linear_model.shear_frame), the beam on its roof
+N_DOF_FLOORS = 20
+
+
+def part_n_dof(settings: Settings, work: Path) -> dict[str, Any]:
+    """An n-DOF numerical substructure (``N_DOF_FLOORS``-storey frame, the three_storey_frame preset's beam and
+    forcing) through the runner: stepped at d = 100 (h = 1e-3; msd_node's samples/s; unstable at 0.1 s, so
+    ``--no-safety``), and real time at 1 kHz and 17 ms as the MSD's row 6d (``_realtime_runs``)."""
+    from rtds_core.linear_model import shear_frame
+    from rtds_core.parameters import write_preset_with_model
+
+    work.mkdir(parents=True, exist_ok=True)
+    preset = write_preset_with_model(preset_path("three_storey_frame"), shear_frame(N_DOF_FLOORS),
+                                     work / "n_dof_frame.yaml")
+    samples = settings.throughput_samples[100]
+    stepped: list[dict[str, Any]] = []
+    for repeat in range(settings.throughput_repeats):
+        result = run_runner(str(preset), 0.1, "stepped", samples * SAMPLE_PERIOD, work / f"n_dof_stepped{repeat}",
+                            timeout_s=60.0 + samples / 200.0, extra=["--no-safety"])
+        stepped.append({"ok": bool(result.get("ok")), "error": None if result.get("ok") else _failure(result),
+                        "samples_per_s": result.get("samples_per_s", math.nan) if result.get("ok") else math.nan})
+        print(f"[bench_graph] n-DOF stepped repeat {repeat + 1}: {stepped[-1]['samples_per_s']:.0f}/s",
+              file=sys.stderr, flush=True)
+    counter = {"n": 0}
+
+    def start_runner(watchdog: float | None) -> dict[str, Any]:
+        counter["n"] += 1
+        more = ["--ros-param", f"watchdog_timeout_s:={watchdog!r}"] if watchdog is not None else []
+        return run_runner(str(preset), 0.017, "realtime", settings.realtime_s, work / f"n_dof_realtime{counter['n']}",
+                          timeout_s=90.0 + 2.0 * settings.realtime_s, extra=more)
+
+    default_s = default_watchdog_s("paper_experiment")  # the same sample period (1 ms)
+    figures, outcomes = _realtime_runs(start_runner, settings.observer_watchdog_s, default_s)
+    return {"floors": N_DOF_FLOORS, "samples": samples, "stepped": stepped, "realtime_s": settings.realtime_s,
+            "realtime": {**figures, "runs": outcomes}}
+
+
+def _render_n_dof(n_dof: dict[str, Any], number: str) -> tuple[list[tuple[str, str, str, str, str]], list[str]]:
+    """Summary row and detail lines of the n-DOF part."""
+    rates = [run["samples_per_s"] for run in n_dof["stepped"]]
+    runs = n_dof["realtime"]["runs"]
+    done = [run for run in runs if verdicts.incomplete_reason(run) is None]
+    on_time = done[-1]["on_time_fraction"] if done else math.nan
+    lines = [f"**An n-DOF numerical substructure** (a {n_dof['floors']}-storey shear frame, "
+             "`rtds_core.linear_model.shear_frame`, with the three_storey_frame preset's beam and forcing; msd_node "
+             "integrates it with `LinearModelStepper`, the Python path). Stepped: `rtds_experiment` at d = 100 "
+             f"(0.1 s at h = 1 ms, `--no-safety`: the frame is unstable there), {n_dof['samples']} samples, "
+             f"msd_node's samples/s: {', '.join(_f(r, '.0f') for r in rates)}. Real time: 1 kHz, 17 ms, "
+             f"{n_dof['realtime_s']:g} s, SCHED_FIFO 20: {verdicts.completion_by_watchdog(runs)}; samples on time "
+             f"(worst of msd, transfer) of the complete run: {_f(on_time * 100, '.3f')} %.", ""]
+    stepped_ok = median(rates) >= 20000.0
+    measured = (f"{_f(median(rates), '.0f')} samples/s; real time {_f(on_time * 100, '.3f')} % on time "
+                f"({verdicts.completion_by_watchdog(runs)})")
+    rows = [(number + "n", f"n-DOF numerical substructure ({n_dof['floors']} DOFs): stepped samples/s at d = 100 "
+             "(runner, median); real time 1 kHz, samples on time", verdicts.with_reasons(measured, n_dof["stepped"]),
+             ">= 20000 samples/s; a complete real-time run",
+             verdicts.status(stepped_ok and bool(done), n_dof["stepped"]))]
+    return rows, lines
+
+
 OBSERVER_PEER = Path(__file__).resolve().parent / "observer_peer.py"
 #: the observer part's set-ups: key -> (label, observer_peer.py kind or None)
 OBSERVER_SETUPS: dict[str, tuple[str, str | None]] = {
@@ -934,7 +994,8 @@ def part_codec(settings: Settings, work: Path) -> dict[str, Any]:
     return {"per_call_us": rows, "has_general_path": general}
 
 
-PARTS = ("codec", "startup", "ratio", "executors", "throughput", "reference", "compensation", "realtime", "observers")
+PARTS = ("codec", "startup", "ratio", "executors", "throughput", "reference", "compensation", "realtime", "observers",
+         "n_dof")
 #: --baseline: a folder put first on the nodes' PYTHONPATH for an extra graph variant in the ratio part
 BASELINE: Path | None = None
 
@@ -947,7 +1008,7 @@ def run(settings: Settings, parts: Sequence[str], work: Path) -> dict[str, Any]:
         function = {"codec": part_codec, "startup": part_startup, "ratio": part_ratio,
                     "executors": part_executors, "throughput": part_throughput,
                     "reference": part_reference, "compensation": part_compensation,
-                    "realtime": part_realtime, "observers": part_observers}[part]
+                    "realtime": part_realtime, "observers": part_observers, "n_dof": part_n_dof}[part]
         result[part] = function(settings, work)
     result["elapsed_s"] = time.perf_counter() - started
     result["lost_messages"] = dict(LOST)
@@ -1286,6 +1347,11 @@ def render(result: dict[str, Any], number: str = "6") -> tuple[list[tuple[str, s
         rows_o, lines_o = _render_observers(observers, number)
         rows += rows_o
         lines += lines_o
+    n_dof = result.get("n_dof")
+    if n_dof:
+        rows_n, lines_n = _render_n_dof(n_dof, number)
+        rows += rows_n
+        lines += lines_n
     lost = result.get("lost_messages", {})
     if lost.get("runs"):
         lines.append(f"Runs of the nodes alone: {lost['runs']}; repeated because msd_node's final status did not "

@@ -61,7 +61,7 @@ from rtds_core import dde as dde_module  # noqa: E402
 from rtds_core.characteristic import SingleModeLoop  # noqa: E402
 from rtds_core.dde import DdeSolution, simulate_neutral_dde  # noqa: E402
 from rtds_core.linear_loop import LinearLoop  # noqa: E402
-from rtds_core.linear_model import LinearModel  # noqa: E402
+from rtds_core.linear_model import shear_frame  # noqa: E402
 from rtds_core.parameters import BeamProperties  # noqa: E402
 from rtds_core.response import exact_steady_state  # noqa: E402
 from rtds_core.stability import argument_principle_count, crossings, rightmost_roots, stability_chart  # noqa: E402
@@ -257,18 +257,6 @@ def bench_roots(settings: Settings, report: Report) -> None:
 
 
 # --- 1n. the theory of an n-DOF numerical substructure ---------------------------------------------
-
-
-def shear_frame(floors: int) -> LinearModel:
-    """``floors`` floors of 2 kg, storeys of 4 kN/m, 1 % Rayleigh damping at the first two modes, the interface
-    (the beam) on the top floor."""
-    mass = np.eye(floors) * 2.0
-    stiffness = 4000.0 * (2.0 * np.eye(floors) - np.eye(floors, k=1) - np.eye(floors, k=-1))
-    stiffness[-1, -1] = 4000.0
-    omega = np.sort(np.sqrt(np.linalg.eigvalsh(stiffness / 2.0)))
-    alpha = 2 * 0.01 * omega[0] * omega[1] / (omega[0] + omega[1])
-    beta = 2 * 0.01 / (omega[0] + omega[1])
-    return LinearModel(mass, alpha * mass + beta * stiffness, stiffness, floors - 1, np.ones(floors))
 
 
 def bench_linear_theory(settings: Settings, report: Report) -> None:

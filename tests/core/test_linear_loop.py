@@ -22,7 +22,7 @@ from rtds_core.characteristic import CompensatedLoop, SingleModeLoop
 from rtds_core.closed_loop import run_closed_loop
 from rtds_core.compensation import TransferDynamics
 from rtds_core.linear_loop import LinearLoop, forced_response_m
-from rtds_core.linear_model import LinearModel
+from rtds_core.linear_model import LinearModel, shear_frame
 from rtds_core.linear_stepper import LinearModelStepper
 from rtds_core.parameters import BeamProperties
 from rtds_core.steppers import Command, DelayLine, SingleModeBeamStepper
@@ -30,19 +30,6 @@ from rtds_core.steppers import Command, DelayLine, SingleModeBeamStepper
 pytestmark = pytest.mark.unit
 
 BEAM = BeamProperties()  # the rig's steel beam
-
-
-def _shear_frame(floors: int = 3, floor_mass_kg: float = 2.0, storey_stiffness_n_per_m: float = 4000.0,
-                 damping_ratio: float = 0.01) -> LinearModel:
-    """A shear frame, the beam on its top floor; Rayleigh damping ``damping_ratio`` at its first two modes."""
-    mass = np.eye(floors) * floor_mass_kg
-    stiffness = storey_stiffness_n_per_m * (2.0 * np.eye(floors) - np.eye(floors, k=1) - np.eye(floors, k=-1))
-    stiffness[-1, -1] = storey_stiffness_n_per_m
-    omega = np.sort(np.sqrt(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real))
-    pair = omega[:2] if floors > 1 else np.array([omega[0], omega[0]])
-    alpha = 2 * damping_ratio * pair[0] * pair[1] / (pair[0] + pair[1])
-    beta = 2 * damping_ratio / (pair[0] + pair[1])
-    return LinearModel(mass, alpha * mass + beta * stiffness, stiffness, floors - 1, np.linspace(1.0, 0.5, floors))
 
 
 def _random_model(rng: np.random.Generator, n: int) -> LinearModel:
@@ -58,7 +45,7 @@ def _random_model(rng: np.random.Generator, n: int) -> LinearModel:
 
 def _loops() -> list[LinearLoop]:
     rng = np.random.default_rng(19)
-    return [LinearLoop.from_experiment(_shear_frame(), BEAM),
+    return [LinearLoop.from_experiment(shear_frame(3), BEAM),
             *(LinearLoop.from_experiment(_random_model(rng, n), BEAM) for n in (2, 5, 8))]
 
 
@@ -173,7 +160,7 @@ def _growth_rate_per_s(displacement: np.ndarray, sample_period_s: float) -> floa
 
 
 def test_the_simulated_growth_is_the_rightmost_roots_and_the_steady_amplitudes_the_forced_response() -> None:
-    model = _shear_frame()
+    model = shear_frame(3)
     loop = LinearLoop.from_experiment(model, BEAM)
     h = 2e-4
     # the unstable delay: one pair in the right half-plane, its real part the growth rate
@@ -226,7 +213,7 @@ def test_the_compensated_frame_decays_or_grows_as_its_rightmost_root_says(order:
     """The three-storey frame at the rig's 17 ms under the transfer system's forward prediction (and lag): the
     theory's unstable count is the argument principle's, and the reference loop's envelope (the chain the transfer
     node runs) decays or grows at the rightmost root's rate."""
-    model = _shear_frame()
+    model = shear_frame(3)
     loop = LinearLoop.from_experiment(model, BEAM)
     unit, delay_s, h = loop.time_unit_s, 0.017, 1e-3
     dynamics = TransferDynamics(order, -1.0, spacing_samples, lag_s)

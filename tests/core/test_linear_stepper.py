@@ -13,7 +13,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from rtds_core.closed_loop import run_closed_loop
-from rtds_core.linear_model import LinearModel
+from rtds_core.linear_model import LinearModel, shear_frame
 from rtds_core.linear_stepper import LinearModelStepper
 from rtds_core.steppers import DelayLine, MsdStepper, SingleModeBeamStepper
 
@@ -23,13 +23,10 @@ H_S = 1e-3
 
 
 def _three_storey() -> LinearModel:
-    """A shear frame: floors of 2 kg, storeys of 4 kN/m, 1 % Rayleigh damping at its first two modes."""
-    mass = np.eye(3) * 2.0
-    stiffness = 4000.0 * np.array([[2.0, -1.0, 0.0], [-1.0, 2.0, -1.0], [0.0, -1.0, 1.0]])
-    omega = np.sort(np.sqrt(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real))
-    alpha = 2 * 0.01 * omega[0] * omega[1] / (omega[0] + omega[1])
-    beta = 2 * 0.01 / (omega[0] + omega[1])
-    return LinearModel(mass, alpha * mass + beta * stiffness, stiffness, 2, np.array([1.0, 0.5, 0.25]))
+    """The three-storey shear frame with a load that differs per floor."""
+    frame = shear_frame(3)
+    return LinearModel(frame.mass_matrix_kg, frame.damping_matrix_n_s_per_m, frame.stiffness_matrix_n_per_m, 2,
+                       np.array([1.0, 0.5, 0.25]))
 
 
 def test_one_dof_is_the_msd_stepper_bit_for_bit() -> None:

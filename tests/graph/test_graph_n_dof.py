@@ -16,7 +16,8 @@ from conftest import TEST_WATCHDOG_TIMEOUT_S
 from harness import CONFIG, compare_with_reference, run_experiment, skip_if_starved
 
 from rtds_core.linear_loop import LinearLoop
-from rtds_core.parameters import LinearExperiment, load_experiment
+from rtds_core.linear_model import shear_frame
+from rtds_core.parameters import LinearExperiment, load_experiment, write_preset_with_model
 from rtds_core.stability import rightmost_roots
 
 FRAME = "three_storey_frame"
@@ -25,27 +26,8 @@ RESIDUAL_BOUND = 1e-9
 
 
 def _storeys_preset(path: Path, floors: int) -> Path:
-    """A ``floors``-storey shear frame (2 kg floors, 4 kN/m storeys, Rayleigh damping 1 % at modes 1-2), the beam
-    on the roof, as a preset file."""
-    mass = np.eye(floors) * 2.0
-    stiffness = 4000.0 * (2.0 * np.eye(floors) - np.eye(floors, k=1) - np.eye(floors, k=-1))
-    stiffness[-1, -1] = 4000.0
-    omega = np.sort(np.sqrt(np.linalg.eigvalsh(stiffness / 2.0)))
-    damping = (2 * 0.01 * omega[0] * omega[1] / (omega[0] + omega[1])) * mass \
-        + (2 * 0.01 / (omega[0] + omega[1])) * stiffness
-    preset = (CONFIG / f"{FRAME}.yaml").read_text()
-    head = preset[:preset.index("    numerical:")]
-    tail = preset[preset.index("    forcing:"):]
-
-    def values(matrix: np.ndarray) -> str:
-        return "[" + ", ".join(repr(float(v)) for v in matrix.ravel()) + "]"
-
-    numerical = (f"    numerical:\n      mass_matrix_kg: {values(mass)}\n"
-                 f"      damping_matrix_n_s_per_m: {values(damping)}\n"
-                 f"      stiffness_matrix_n_per_m: {values(stiffness)}\n"
-                 f"      interface_dof: {floors - 1}\n      load_vector: {values(np.ones(floors))}\n")
-    path.write_text(head + numerical + tail)
-    return path
+    """The example preset with a ``floors``-storey shear frame (rtds_core.linear_model.shear_frame) instead."""
+    return write_preset_with_model(CONFIG / f"{FRAME}.yaml", shear_frame(floors), path)
 
 
 def _check_equal(run, preset: str, delay: float, beam: str) -> None:  # type: ignore[no-untyped-def]

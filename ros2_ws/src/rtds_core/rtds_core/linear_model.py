@@ -147,6 +147,29 @@ class LinearModel:
         return np.asarray(np.sqrt(np.clip(eigenvalues, 0.0, None)), dtype=np.float64)
 
 
+def shear_frame(floors: int, floor_mass_kg: float = 2.0, storey_stiffness_n_per_m: float = 4000.0,
+                damping_ratio: float = 0.01) -> LinearModel:
+    """A shear frame of ``floors`` equal floors and storeys (a building storey model), the interface on the roof
+    (the last DOF) and the forcing on every floor (load vector of ones); Rayleigh damping C = a M + b K with
+    ``damping_ratio`` at its first two modes (at its only mode for one floor)."""
+    mass = np.eye(floors) * floor_mass_kg
+    stiffness = storey_stiffness_n_per_m * (2.0 * np.eye(floors) - np.eye(floors, k=1) - np.eye(floors, k=-1))
+    stiffness[-1, -1] = storey_stiffness_n_per_m
+    omega = np.sort(np.sqrt(np.linalg.eigvalsh(stiffness / floor_mass_kg)))
+    first, second = (omega[0], omega[1]) if floors > 1 else (omega[0], omega[0])
+    alpha = 2.0 * damping_ratio * first * second / (first + second)
+    beta = 2.0 * damping_ratio / (first + second)
+    return LinearModel(mass, alpha * mass + beta * stiffness, stiffness, floors - 1, np.ones(floors))
+
+
+def model_parameters(model: LinearModel) -> dict[str, Any]:
+    """The ``numerical`` block of a preset for ``model`` (nested, row-major lists): what a YAML preset holds."""
+    return {"mass_matrix_kg": model.mass_matrix_kg.ravel().tolist(),
+            "damping_matrix_n_s_per_m": model.damping_matrix_n_s_per_m.ravel().tolist(),
+            "stiffness_matrix_n_per_m": model.stiffness_matrix_n_per_m.ravel().tolist(),
+            "interface_dof": model.interface_dof, "load_vector": model.load_vector.tolist()}
+
+
 def linear_model_from_mapping(flat: Mapping[str, Any], source: str = "parameters") -> LinearModel | None:
     """The ``numerical.*`` model of a flat parameter mapping (ROS names), None when it has none.
 

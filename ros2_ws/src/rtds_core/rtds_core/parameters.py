@@ -31,7 +31,7 @@ from typing import Any
 import yaml
 
 from rtds_core.beam_modes import clamped_free_eigenvalue, tip_value
-from rtds_core.linear_model import NUMERICAL_KEYS, LinearModel, linear_model_from_mapping
+from rtds_core.linear_model import NUMERICAL_KEYS, LinearModel, linear_model_from_mapping, model_parameters
 from rtds_core.validation import ParameterError, checked_number
 
 __all__ = ["BeamProperties", "EquationParameters", "ExperimentParameters", "ParameterError", "load_parameters"]
@@ -315,6 +315,18 @@ def experiment_from_mapping(flat: dict[str, Any], source: str = "parameters") ->
     beam = BeamProperties(**{attr: flat[key] for key, attr in PHYSICAL_KEYS.items() if key in flat})
     return LinearExperiment(beam, model, flat["forcing.amplitude_n"], flat["forcing.frequency_hz"],
                             flat["transfer.delay_s"])
+
+
+def write_preset_with_model(base: str | Path, model: LinearModel, path: str | Path) -> Path:
+    """Write ``path``: the preset ``base`` (a physical one: beam, forcing, transfer) with ``model`` as its n-DOF
+    numerical substructure (``numerical.*``; its ``msd.*`` dropped)."""
+    document = yaml.safe_load(Path(base).read_text(encoding="utf-8"))
+    for entry in document.values():
+        entry["ros__parameters"].pop("msd", None)
+        entry["ros__parameters"]["numerical"] = model_parameters(model)
+    out = Path(path)
+    out.write_text(yaml.safe_dump(document, sort_keys=False), encoding="utf-8")
+    return out
 
 
 def load_experiment(path: str | Path) -> AnyParameters:
