@@ -6,6 +6,7 @@ DOF equals an independent high-accuracy integration of the ODE; the reference lo
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -14,7 +15,7 @@ from scipy.integrate import solve_ivp
 
 from rtds_core.closed_loop import run_closed_loop
 from rtds_core.linear_model import LinearModel, shear_frame
-from rtds_core.linear_stepper import LinearModelStepper
+from rtds_core.linear_stepper import LinearModelStepper, linear_acceleration, linear_advance
 from rtds_core.steppers import DelayLine, MsdStepper, SingleModeBeamStepper
 
 pytestmark = pytest.mark.unit
@@ -84,3 +85,20 @@ def test_advance_before_start_is_refused() -> None:
     stepper = LinearModelStepper(_three_storey(), 1.0, 1.0, H_S)
     with pytest.raises(RuntimeError, match="before start"):
         stepper.advance(0.0)
+
+
+def test_a_copy_runs_the_originals_kernel_signature_and_keeps_its_own_state() -> None:
+    """msd_node warms up on a deep copy before its deadline loop: the copy must call the kernels with the same array
+    types (a new numba signature is a compile of its own, seconds on a cold cache, that made the loop start late)."""
+    stepper = LinearModelStepper(_three_storey(), 1.0, 2.0, H_S)
+    stepper.start(0.0)
+    stepper.advance(0.5)
+    signatures = (len(linear_advance.signatures), len(linear_acceleration.signatures))
+    clone = copy.deepcopy(stepper)
+    clone.start(0.0)
+    clone.advance(1.0)
+    assert (len(linear_advance.signatures), len(linear_acceleration.signatures)) == signatures
+    before = stepper.displacements_m
+    clone.advance(2.0)
+    np.testing.assert_array_equal(stepper.displacements_m, before)  # its own state
+    assert stepper.index == 1 and clone.index == 2

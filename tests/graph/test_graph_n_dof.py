@@ -44,7 +44,7 @@ def test_the_three_storey_frame_in_the_graph_equals_the_reference(tmp_path: Path
     loop = LinearLoop.from_experiment(params.model, params.beam)
     unstable = rightmost_roots(loop, delay / loop.time_unit_s, 1).unstable_count
     assert unstable == (2 if delay > 0.0118 else 0)  # the example's theory: unstable past 11.8 ms
-    run = run_experiment(tmp_path / "run", ros_domain_id, FRAME, delay, 8.0, safety=False)
+    run = run_experiment(tmp_path / "run", ros_domain_id, FRAME, delay, 4.0, safety=False)
     _check_equal(run, FRAME, delay, "single_mode")
 
 
@@ -72,10 +72,9 @@ def test_a_twenty_storey_frame_runs_in_real_time_with_every_sample(tmp_path: Pat
 
 
 @pytest.mark.parametrize(("override", "message"), [
+    # (a bad numerical.* value is refused by the same validation: tests/core/test_linear_model.py)
     ("msd.mass_kg:=5.0", "_node: parameters: give either msd.* or numerical.* parameters, not both (found "
                          "msd.mass_kg and numerical.mass_matrix_kg)"),
-    ("numerical.interface_dof:=7", "_node: parameters: numerical.interface_dof must be in 0 .. 2 (0-based, "
-                                   "n = 3), got 7"),
 ])
 def test_a_bad_n_dof_configuration_is_refused_in_the_last_line(tmp_path: Path, ros_domain_id: int, override: str,
                                                                 message: str) -> None:

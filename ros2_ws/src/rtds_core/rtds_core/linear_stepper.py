@@ -13,6 +13,7 @@ The per-sample arithmetic is one ``@njit`` kernel (``linear_advance``) on the pr
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -135,6 +136,15 @@ class LinearModelStepper:
         self._started = False
         self._advance(1, 0.0)  # compile (or load from cache) now, not at the first real-time sample
         self._state[:] = 0.0
+
+    def __deepcopy__(self, memo: dict[int, object]) -> LinearModelStepper:
+        """A copy with its own state that shares the read-only coefficient arrays and the model: it calls the kernels
+        with the same array types, so a warm-up on a copy loads what the original runs (a deep copy's writable
+        arrays are another numba signature: a compile of its own, seconds on a cold cache)."""
+        clone = copy.copy(self)
+        clone._state = self._state.copy()
+        clone._acceleration = self._acceleration.copy()
+        return clone
 
     @property
     def index(self) -> int:

@@ -232,11 +232,12 @@ class MsdNode(LoopNode):
         """Sample k is computed at t_k + f h (f = realtime.force_wait_fraction) with F_k if it has arrived,
         else with the newest force (held, counted as stale). Its command is stamped t_k."""
         h = self.sample_period_ns
-        epoch = (self.wall_ns() // h + int(0.5 * NS) // h + 1) * h  # a sample boundary ~0.5 s ahead
-        self.realtime_index_offset = epoch // h
-        wait_ns = round(float(self.options["realtime.force_wait_fraction"]) * h)
         self.warm_up(self._exercise_msd)
         scheduling = self.enter_realtime_scheduling()
+        # a sample boundary ~0.5 s ahead of the node being ready (a warm-up that compiled a kernel took seconds)
+        epoch = (self.wall_ns() // h + int(0.5 * NS) // h + 1) * h
+        self.realtime_index_offset = epoch // h
+        wait_ns = round(float(self.options["realtime.force_wait_fraction"]) * h)
         timer = TickTimer(self, epoch + wait_ns)
         watchdog_ticks = max(1, round(self.watchdog_ns / h))
         clock = self.clock
