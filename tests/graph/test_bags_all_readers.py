@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import TEST_WATCHDOG_TIMEOUT_S
 from harness import run_experiment
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -103,8 +104,9 @@ def decode_with_all_readers(bag: Path) -> tuple[Counter[str], dict[str, list[str
 @pytest.mark.parametrize(("mode", "beam", "duration_s"), [("stepped", "fe", 1.0), ("realtime", "single_mode", 2.0)])
 def test_every_message_of_a_recorded_bag_decodes_alike_in_rosbags_mcap_ros2_and_rclpy(
         tmp_path: Path, ros_domain_id: int, mode: str, beam: str, duration_s: float) -> None:
+    watchdog = [f"watchdog_timeout_s:={TEST_WATCHDOG_TIMEOUT_S!r}"] if mode == "realtime" else []  # conftest.py
     run = run_experiment(tmp_path / "run", ros_domain_id, "paper_experiment", DELAY_S, duration_s, mode=mode,
-                         beam=beam)
+                         beam=beam, ros_params=watchdog)
     run.check_completed()
     counts, failures = decode_with_all_readers(Path(run.summary["bag"]))
     print(mode, beam, dict(counts))
