@@ -127,9 +127,10 @@ def _linear_reference_motion(params: LinearExperiment) -> ReferenceMotion:
             params.forcing_frequency_hz, params.delay_s))
     loop = LinearLoop.from_experiment(model, beam)
     i = model.interface_dof
-    steady = max(abs(complex(forced_response_m(loop, params.forcing_frequency_hz, delay, params.forcing_amplitude_n)
-                             [i])) for delay in (0.0, params.delay_s))
-    amplitude = steady + _start_transient_bound(params)
+    undelayed, delayed = (forced_response_m(loop, params.forcing_frequency_hz, delay, params.forcing_amplitude_n)
+                          for delay in (0.0, params.delay_s))
+    steady = max(abs(complex(undelayed[i])), abs(complex(delayed[i])))
+    amplitude = steady + _start_transient_bound(params, undelayed)
     if not (math.isfinite(amplitude) and amplitude > 0.0):
         raise ParameterError("safety limits cannot be derived from a run without forcing (the steady amplitude is "
                              f"{amplitude:g}): set safety.displacement_limit, velocity_limit and force_limit")
@@ -139,12 +140,13 @@ def _linear_reference_motion(params: LinearExperiment) -> ReferenceMotion:
     return ReferenceMotion(amplitude, omega, tip_mass, tip_stiffness)
 
 
-def _start_transient_bound(params: LinearExperiment) -> float:
+def _start_transient_bound(params: LinearExperiment, steady: npt.NDArray[np.complex128]) -> float:
     """A bound of the interface's free oscillation after a start from rest under the forcing (m): the model with the
     beam's tip mass and stiffness on the interface (no delay), undamped, started with minus its steady state's
-    displacement and velocity; mode j (M-orthonormal shape phi_j, angular frequency w_j) then moves the interface
-    by at most |phi_ij| sqrt(eta_j(0)^2 + (eta_j'(0) / w_j)^2). A model with many modes below the forcing can
-    swing far beyond its steady amplitude at the start."""
+    (``steady``: the delay-free forced response of every DOF, m) displacement and velocity; mode j (M-orthonormal
+    shape phi_j, angular frequency w_j) then moves the interface by at most |phi_ij| sqrt(eta_j(0)^2 +
+    (eta_j'(0) / w_j)^2). A model with many modes below the forcing can swing far beyond its steady amplitude at
+    the start."""
     model, beam = params.model, params.beam
     i = model.interface_dof
     mass = model.mass_matrix_kg.copy()
@@ -152,8 +154,6 @@ def _start_transient_bound(params: LinearExperiment) -> float:
     mass[i, i] += beam.tip_mass_kg
     stiffness[i, i] += beam.tip_stiffness_n_per_m
     omega = 2.0 * math.pi * params.forcing_frequency_hz
-    dynamic = stiffness - omega**2 * mass + 1j * omega * model.damping_matrix_n_s_per_m
-    steady = np.linalg.solve(dynamic, params.forcing_amplitude_n * model.load_vector.astype(np.complex128))
     # x_s(t) = Im(X e^{i omega t}): x_s(0) = Im X, x_s'(0) = omega Re X
     squared, shapes = scipy.linalg.eigh(stiffness, mass)
     frequencies = np.sqrt(np.clip(squared, 0.0, None))
