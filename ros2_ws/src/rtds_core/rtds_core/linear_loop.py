@@ -154,10 +154,7 @@ class LinearLoop:
         """(D, A0, A1) of d/dt [X - D X(t - tau)] = A0 X + A1 X(t - tau), X = (x, x') (2n,)."""
         n, i = self.size, self.interface
         column = np.linalg.solve(self.mass, self.interface_vector)  # M^-1 b
-        a0 = np.zeros((2 * n, 2 * n))
-        a0[:n, n:] = np.eye(n)
-        a0[n:, :n] = -np.linalg.solve(self.mass, self.stiffness)
-        a0[n:, n:] = -np.linalg.solve(self.mass, self.damping)
+        a0 = _first_order(self.mass, self.damping, self.stiffness)
         d = np.zeros((2 * n, 2 * n))
         d[n:, n + i] = -self.tip_mass * column
         a1 = np.zeros((2 * n, 2 * n))
@@ -268,11 +265,16 @@ def forced_response_m(loop: LinearLoop, frequency_hz: float, delay_s: float, amp
     return np.asarray(scaled * amplitude_n * unit**2 / loop.mass_unit_kg, dtype=np.complex128)
 
 
-def _model_roots(mass: FloatArray, damping: FloatArray, stiffness: FloatArray) -> ComplexArray:
-    """Roots of det(M s^2 + C s + K) (the model alone): eigenvalues of its first-order form."""
+def _first_order(mass: FloatArray, damping: FloatArray, stiffness: FloatArray) -> FloatArray:
+    """The first-order form of M x'' + C x' + K x = 0 for (x, x'), shape (2n, 2n)."""
     n = mass.shape[0]
     first_order = np.zeros((2 * n, 2 * n))
     first_order[:n, n:] = np.eye(n)
     first_order[n:, :n] = -np.linalg.solve(mass, stiffness)
     first_order[n:, n:] = -np.linalg.solve(mass, damping)
-    return np.asarray(scipy.linalg.eigvals(first_order), dtype=np.complex128)
+    return first_order
+
+
+def _model_roots(mass: FloatArray, damping: FloatArray, stiffness: FloatArray) -> ComplexArray:
+    """Roots of det(M s^2 + C s + K) (the model alone): eigenvalues of its first-order form."""
+    return np.asarray(scipy.linalg.eigvals(_first_order(mass, damping, stiffness)), dtype=np.complex128)
