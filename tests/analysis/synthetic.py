@@ -150,3 +150,57 @@ def synthetic_sweep(folder: Path, frequencies: list[float]) -> None:
         synthetic_bag(bag, seconds=20.0)  # 1 mm at 2 Hz: the measured amplitude whatever the point says
         points.append({"index": index, "frequency": frequency, "delay": 0.017, "bag": str(bag)})
     (folder / "sweep.json").write_text(json.dumps({"kind": "frequency", "points": points}))
+
+
+FRAME_DELAY_S = 0.005  # three_storey_frame.yaml is stable at 5 ms
+STATE_EVERY = 10  # numerical_state every 10 samples (100 Hz, msd_node's default)
+
+
+def frame_parameters() -> dict[str, Any]:
+    """three_storey_frame.yaml's flat parameters at FRAME_DELAY_S."""
+    from rtds_core.parameters import read_ros_parameter_file
+
+    preset = Path(__file__).resolve().parents[2] / "ros2_ws/src/rtds_bringup/config/three_storey_frame.yaml"
+    return {**read_ros_parameter_file(preset), "transfer.delay_s": FRAME_DELAY_S}
+
+
+def write_n_dof_bag(path: Path, amplitudes: np.ndarray, seconds: float = 12.0, mutate: Any = None,
+                    interface_dof: int = 2, transient_rate_per_s: float = -0.8) -> dict[str, np.ndarray]:
+    """A run of the three-storey frame at 1 kHz: every DOF j moves as Im(X_j exp(i omega t)) for the complex
+    ``amplitudes`` X (m) plus a 3.3 Hz transient of growth rate ``transient_rate_per_s`` (decaying by default).
+    interface_command is DOF ``interface_dof``, interface_force its position FRAME_DELAY_S later, numerical_state
+    every STATE_EVERY samples (``mutate(row, names, x, v)`` may alter message ``row``); diagnostics give the
+    injected delay."""
+    n = round(seconds * 1000)
+    t = np.arange(n) * 1e-3
+    omega = 2 * math.pi * FORCING_HZ
+    transient = 3e-4 * np.exp(transient_rate_per_s * t) * np.sin(2 * math.pi * 3.3 * t)
+    x = np.imag(amplitudes[None, :] * np.exp(1j * omega * t)[:, None]) + transient[:, None]
+    v = np.gradient(x, 1e-3, axis=0)
+    u = x[:, interface_dof]
+    d = round(FRAME_DELAY_S * 1000)
+    bag = BagWriter(path)
+    bag.add_topic("/interface_command", "trajectory_msgs/msg/JointTrajectory")
+    bag.add_topic("/interface_force", "trajectory_msgs/msg/JointTrajectory")
+    bag.add_topic("/numerical_state", "sensor_msgs/msg/JointState")
+    bag.add_topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+    bag.set_custom_data("rtds.parameters", json.dumps(frame_parameters()))
+    bag.set_custom_data("rtds.mode", "stepped")
+    one = np.zeros(1, np.int64)
+    names = [f"dof_{j}" for j in range(amplitudes.size)]
+    for k in range(n):
+        stamp = k * H_NS
+        bag.write("/interface_command", stamp, encode_trajectory(stamp, one, JOINT_NAME, positions=u[k:k + 1],
+                                                                 velocities=u[k:k + 1], accelerations=u[k:k + 1]))
+        y = u[k - d:k - d + 1] if k >= d else np.zeros(1)
+        bag.write("/interface_force", stamp, encode_trajectory(stamp - d * H_NS, one + d * H_NS, JOINT_NAME,
+                                                               positions=y, effort=y))
+        if k % STATE_EVERY == 0:
+            row_names, position, velocity = names, x[k], v[k]
+            if mutate is not None:
+                row_names, position, velocity = mutate(k // STATE_EVERY, names, position, velocity)
+            bag.write("/numerical_state", stamp + 1000, joint_state(stamp, row_names, position, velocity))
+    bag.write("/diagnostics", n, diagnostics_bytes({"transfer_node": {"injected_delay_s": str(FRAME_DELAY_S)},
+                                                     "beam_node": {"execution_lag_s.p50": "nan"}}))
+    bag.close()
+    return {"time": t[::STATE_EVERY], "x": x[::STATE_EVERY], "v": v[::STATE_EVERY]}

@@ -1,8 +1,8 @@
 """rtds_experiment's observer overrides: each loop node waits for every process of this run that reads its
-outputs (the recorder; the sensors only with a bag; analysis_node on what it reads: interface_command,
-interface_force, load_cell, encoder, not actuator_command). Too few and an observer misses the first samples
-(tests/graph/test_delay_estimation.py); too many and the node never starts (peers not matched). And its safety
-parameters with a lab driver."""
+outputs (the recorder; the sensors and the numerical model's DOFs only with a bag; analysis_node on what it
+reads: interface_command, interface_force, load_cell, encoder, not actuator_command). Too few and an observer
+misses the first samples (tests/graph/test_delay_estimation.py); too many and the node never starts (peers not
+matched). And its safety parameters with a lab driver."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def _values(name: str, online_analysis: bool, bag: bool) -> dict[str, int]:
 @pytest.mark.parametrize(("online_analysis", "bag"), [(False, True), (True, True), (False, False), (True, False)])
 def test_each_node_waits_for_the_observers_of_its_outputs(online_analysis: bool, bag: bool) -> None:
     analysed = int(online_analysis)
-    assert _values("msd_node", online_analysis, bag) == {"observers": 1 + analysed}
+    assert _values("msd_node", online_analysis, bag) == {"observers": 1 + analysed, "state_observers": int(bag)}
     assert _values("transfer_node", online_analysis, bag) == {"observers": 1}
     assert _values("beam_node", online_analysis, bag) == {"observers": 1 + analysed,
                                                           "sensor.observers": int(bag) + analysed}

@@ -94,6 +94,7 @@ def test_observers_only_where_a_recorder_or_analysis_node_reads(recorded: bool, 
         assert nodes["msd_node"]["observers"] == str(1 + analysed)
         assert nodes["transfer_node"]["observers"] == "1"
         assert nodes["beam_node"]["sensor.observers"] == str(int(bag) + analysed)
+        assert nodes["msd_node"]["state_observers"] == str(int(bag))
     else:  # the launch file: nothing observes the graph, the loop does not wait
         assert not any("observers" in key for assigned in nodes.values() for key in assigned)
     assert "observers" not in nodes.get("analysis_node", {})

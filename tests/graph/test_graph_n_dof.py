@@ -3,20 +3,26 @@
 Each run is the installed ``rtds_experiment --json``; its ``trajectory.csv`` must equal ``run_closed_loop`` of the
 same steppers (``build_loop`` of the preset: rtds_core.linear_stepper.LinearModelStepper) sample for sample, for the
 example preset (a three-storey frame, unstable at the rig's 17 ms) and for a 20-storey frame, with the single-mode
-and the FE beam; a real-time run of the 20-storey frame at 1 kHz completes with every sample.
+and the FE beam; a real-time run of the 20-storey frame at 1 kHz completes with every sample. The bag holds every
+DOF (numerical_state), equal to the model's states under the run's forces, and rtds_analyze compares each DOF's
+steady amplitude with the theory's.
 """
 
 from __future__ import annotations
 
+import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import TEST_WATCHDOG_TIMEOUT_S
-from harness import CONFIG, compare_with_reference, run_experiment, skip_if_starved
+from harness import CONFIG, INSTALL, compare_with_reference, run_experiment, skip_if_starved
 
-from rtds_core.linear_loop import LinearLoop
+from rtds_analysis.numerical_state import read_numerical_state
+from rtds_core.linear_loop import LinearLoop, forced_response_m
 from rtds_core.linear_model import shear_frame
+from rtds_core.linear_stepper import LinearModelStepper
 from rtds_core.parameters import LinearExperiment, load_experiment, write_preset_with_model
 from rtds_core.stability import rightmost_roots
 
@@ -46,6 +52,41 @@ def test_the_three_storey_frame_in_the_graph_equals_the_reference(tmp_path: Path
     assert unstable == (2 if delay > 0.0118 else 0)  # the example's theory: unstable past 11.8 ms
     run = run_experiment(tmp_path / "run", ros_domain_id, FRAME, delay, 4.0, safety=False)
     _check_equal(run, FRAME, delay, "single_mode")
+
+
+def test_every_dof_is_in_the_bag_and_compared_with_the_theory(tmp_path: Path, ros_domain_id: int) -> None:
+    """numerical_state at msd_node's default 100 Hz: every 10th sample's DOFs, equal to the model stepped with the
+    run's forces; rtds_analyze's steady amplitude of each DOF (the second half of a stable 12 s run, 5 ms) within
+    3 % of the theory's: the floors' 2.0, 3.3 and 3.8 mm differ by more, so a DOF in the wrong place fails."""
+    run = run_experiment(tmp_path / "run", ros_domain_id, FRAME, 0.005, 12.0)
+    run.check_completed()
+    bag = Path(run.summary["bag"])
+    states = read_numerical_state(bag)
+    assert states is not None and states.names == ("dof_0", "dof_1", "dof_2")
+    assert np.array_equal(states.stamps_ns, np.arange(0, 12001, 10) * 1_000_000)  # stepped: k h, k = 0, 10, ...
+    params = load_experiment(CONFIG / f"{FRAME}.yaml")
+    assert isinstance(params, LinearExperiment)
+    stepper = LinearModelStepper(params.model, params.forcing_amplitude_n, params.forcing_frequency_hz, 0.001)
+    forces = run.table["force"]
+    stepper.start(forces[0])
+    expected = [np.concatenate([stepper.displacements_m, stepper.velocities_m_per_s])]
+    for k in range(1, forces.size):
+        stepper.advance(forces[k])
+        if k % 10 == 0:
+            expected.append(np.concatenate([stepper.displacements_m, stepper.velocities_m_per_s]))
+    assert states.velocity is not None
+    np.testing.assert_allclose(np.hstack([states.position, states.velocity]), np.array(expected), rtol=1e-12,
+                               atol=1e-15)
+    analysis = subprocess.run([str(INSTALL / "rtds_analysis/lib/rtds_analysis/rtds_analyze"), str(bag), "--json",
+                               "--out", str(tmp_path / "analysis")], capture_output=True, text=True, timeout=300)
+    assert analysis.returncode == 0, analysis.stderr[-2000:]
+    summary = json.loads(analysis.stdout.strip().splitlines()[-1])["numerical_state"]
+    loop = LinearLoop.from_experiment(params.model, params.beam)
+    theory = np.abs(forced_response_m(loop, params.forcing_frequency_hz, 0.005, params.forcing_amplitude_n))
+    print("steady amplitudes (mm)", 1e3 * np.array(summary["steady_amplitudes_m"]), "theory", 1e3 * theory)
+    np.testing.assert_allclose(summary["theory_steady_amplitudes_m"], theory, rtol=1e-9)
+    np.testing.assert_allclose(summary["steady_amplitudes_m"], theory, rtol=0.03)
+    assert (tmp_path / "analysis" / "dof_amplitudes.png").is_file()
 
 
 @pytest.mark.parametrize("beam", ["single_mode", "fe"])

@@ -30,7 +30,9 @@ part rad/time unit):
 Writes report.md and PNG figures (time series, phase portrait (u(t), u(t - tau)), spectrum with the peaks
 labelled, synchronisation subspace) into --out (default: BAG_analysis next to the bag). With profile messages
 on ``beam_profile`` (FE beam) also ``space_time.png`` and ``profile_snapshots.png`` and ``profile_samples`` in
-the JSON (rtds_analysis/profile.py); without them nothing changes.
+the JSON (rtds_analysis/profile.py); with every DOF of an n-DOF model on ``numerical_state`` also
+``numerical_state.png``, ``dof_amplitudes.png`` and ``numerical_state`` in the JSON (each DOF's steady amplitude
+against the theory's: rtds_analysis/numerical_state.py); without them nothing changes.
 Bad input (not a bag, missing topics, empty or truncated bag) is one line on stderr, exit 2.
 ``rtds_analyze SWEEP_DIR`` analyses a sweep instead (see rtds_analysis.sweep): amplitude response figure.
 
@@ -49,6 +51,7 @@ from typing import Any
 from rtds_analysis import sweep
 from rtds_analysis.bag import BagError
 from rtds_analysis.figures import write_figures
+from rtds_analysis.numerical_state import numerical_state_outputs, report_rows
 from rtds_analysis.profile import profile_outputs
 from rtds_analysis.report import public, summary_line, write_report
 from rtds_analysis.run_analysis import analyse
@@ -111,13 +114,16 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         unit = "s" if in_si_units(params) else "time unit"
         preset = data.custom.get("rtds.preset")
-        figures = write_figures(result, out, unit, run=f"{preset}, bag {args.bag.name}" if preset else args.bag.name)
+        run = f"{preset}, bag {args.bag.name}" if preset else args.bag.name
+        figures = write_figures(result, out, unit, run=run)
         profile_figures, profile_summary = profile_outputs(args.bag, out, result, unit)  # FE beam: beam_profile
-        figures += profile_figures
-        report = write_report(result, args.bag, out, figures, unit)
+        state_figures, state_summary = numerical_state_outputs(args.bag, out, result, params, run)  # n-DOF model
+        figures += profile_figures + state_figures
+        report = write_report(result, args.bag, out, figures, unit, report_rows(state_summary))
     except (BagError, AnalysisError, ParameterError, UsageError) as error:
         return _fail(error)
-    summary = {**public(result), **profile_summary, "report": str(report), "figures": [str(p) for p in figures]}
+    summary = {**public(result), **profile_summary, **state_summary, "report": str(report),
+               "figures": [str(p) for p in figures]}
     return _finish(summary, out / "analysis.json", args.json, summary_line(result, unit) + f"; report {report}")
 
 

@@ -19,14 +19,14 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import struct
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from rtds_analysis.bag import BagError, open_reader
+from rtds_analysis.bag import BagError
+from rtds_analysis.joint_states import read_joint_states
 
 FloatArray = npt.NDArray[np.float64]
 TOPIC = "beam_profile"
@@ -72,77 +72,17 @@ def parse_names(names: list[str] | tuple[str, ...]) -> tuple[FloatArray, bool]:
     return positions, units == {"m"}
 
 
-def _run_origin_ns(reader: Any, connections: list[Any]) -> int | None:
-    """Time (ns) of the run's sample 0: the first sample of the first non-empty interface_command batch."""
-    from rtds_common.trajectory_codec import TrajectoryFormatError, decode_trajectory
-
-    command = [c for c in connections if c.topic.rstrip("/").split("/")[-1] == "interface_command"]
-    if not command:
-        return None
-    for _, _, data in reader.messages(connections=command[:1]):
-        try:
-            batch = decode_trajectory(bytes(data))
-        except TrajectoryFormatError:
-            continue
-        if batch.size:  # start probes and end markers are empty; sample 0 is the first batch with samples
-            return int(batch.stamp_ns) + int(batch.offsets_ns[0])
-    return None
-
-
 def read_profile(path: Path | str) -> ProfileData | None:
     """The beam_profile messages of a bag as arrays; None when the bag has no (or an empty) beam_profile topic.
 
     BagError/ProfileError with a one-line reason for unreadable bags and messages that break the layout
-    (names that differ between messages or do not parse, position/velocity counts that differ from the
-    number of names)."""
-    from rosbags.typesys import Stores, get_typestore
-
-    path = Path(path)
-    reader = open_reader(path)
-    try:
-        connections = list(reader.connections)
-        topic = [c for c in connections if c.topic.rstrip("/").split("/")[-1] == TOPIC]
-        if not topic or sum(c.msgcount for c in topic) == 0:
-            return None
-        types = get_typestore(Stores.ROS2_JAZZY)
-        names: tuple[str, ...] | None = None
-        stamps: list[int] = []
-        rows: list[FloatArray] = []
-        velocities: list[FloatArray] = []
-        try:
-            for count, (connection, _, data) in enumerate(reader.messages(connections=topic)):
-                message: Any = types.deserialize_cdr(bytes(data), connection.msgtype)
-                if names is None:
-                    names = tuple(message.name)
-                elif tuple(message.name) != names:
-                    raise ProfileError(f"{path}: {TOPIC} message {count}: joint names differ from the first message's")
-                n = len(names)
-                position, velocity = np.asarray(message.position), np.asarray(message.velocity)
-                if position.size != n:
-                    raise ProfileError(f"{path}: {TOPIC} message {count}: {position.size} positions for {n} names")
-                if velocity.size not in (0, n):
-                    raise ProfileError(f"{path}: {TOPIC} message {count}: {velocity.size} velocities for {n} names")
-                stamps.append(message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec)
-                rows.append(position)
-                velocities.append(velocity)
-        except (ValueError, KeyError, OSError, IndexError, struct.error) as error:  # truncated or corrupt
-            raise BagError(f"{path}: cannot read {TOPIC}: {str(error).splitlines()[0] or type(error).__name__}") \
-                from None
-        origin = _run_origin_ns(reader, connections)
-    finally:
-        reader.close()
-    assert names is not None
-    positions, si_units = parse_names(names)
-    stamp_array = np.asarray(stamps, dtype=np.int64)
-    order = np.argsort(stamp_array, kind="stable")
-    stamp_array = stamp_array[order]
-    deflection: FloatArray = np.asarray(rows, dtype=np.float64)[order]
-    rates: FloatArray | None = None
-    if all(v.size for v in velocities):
-        rates = np.asarray(velocities, dtype=np.float64)[order]
-    origin_ns = origin if origin is not None else int(stamp_array[0])
-    time = np.asarray((stamp_array - origin_ns) * 1e-9, dtype=np.float64)  # stamps: ns of the run's time unit
-    return ProfileData(time, stamp_array, positions, deflection, rates, si_units, names)
+    (rtds_analysis.joint_states; joint names that do not parse)."""
+    states = read_joint_states(path, TOPIC, ProfileError)
+    if states is None:
+        return None
+    positions, si_units = parse_names(states.names)
+    return ProfileData(states.time, states.stamps_ns, positions, states.position, states.velocity, si_units,
+                       states.names)
 
 
 def write_profile_figures(data: ProfileData, out: Path, delay: float | None, time_unit: str,

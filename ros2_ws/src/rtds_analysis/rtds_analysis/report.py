@@ -4,6 +4,7 @@ and the one summary line.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +18,10 @@ def frequency_unit(time_unit: str) -> str:
     return "Hz" if time_unit == "s" else f"cycles per {time_unit}"
 
 
-def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Path], time_unit: str) -> Path:
+def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Path], time_unit: str,
+                 extra_rows: Sequence[tuple[str, Any]] = ()) -> Path:
+    """report.md in ``out``: the table of the run's quantities (then ``extra_rows``: (quantity, value)) and the
+    figures; returns its path."""
     def fmt(value: Any) -> str:
         if value is None:
             return "-"
@@ -56,7 +60,7 @@ def write_report(result: dict[str, Any], bag: Path, out: Path, figures: list[Pat
                              if match is not None else "no theory")))
     rows += [("theory rightmost root", result["theory_root"] if result.get("theory_note") is None
               else result["theory_note"]),
-             ("tracking J1 (ms) / J2 (%) / J3 (%)", result["tracking"])]
+             ("tracking J1 (ms) / J2 (%) / J3 (%)", result["tracking"]), *extra_rows]
     lines = [f"# Analysis of `{bag}`", "", "| quantity | value |", "|---|---|"]
     lines += [f"| {name} | {fmt(value)} |" for name, value in rows]
     lines += ["", "Roots: real part 1/time unit, imaginary part rad/time unit.", ""]

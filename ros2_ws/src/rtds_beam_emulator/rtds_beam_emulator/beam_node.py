@@ -43,7 +43,8 @@ from rtds_common.loop_node import COMPILED_HOP_SPEC, STOP_FRAME_IDS, LoopNode
 from rtds_common.qos import SENSOR_QOS
 from rtds_common.rclpy_private import parameter_overrides
 from rtds_common.runtime import ParameterSpec, run_node
-from rtds_common.sensor_codec import JointStateArrayEncoder, JointStateEncoder, WrenchStampedEncoder
+from rtds_common.sampled_joint_states import SampledJointStates
+from rtds_common.sensor_codec import JointStateEncoder, WrenchStampedEncoder
 from rtds_common.tick_timer import percentiles
 from rtds_common.topics import ACTUATOR_COMMAND, BEAM_PROFILE, ENCODER, INTERFACE_FORCE, JOINT_NAME, LOAD_CELL
 from rtds_core.steppers import SingleModeBeamStepper
@@ -141,11 +142,9 @@ class BeamNode(LoopNode):
                                  self.next_index, self.sample_period_ns, JOINT_NAME)
 
     def _setup_profile(self, rate: float) -> None:
-        """beam_profile publisher and encoder when the driver has a profile and the rate is > 0 (module doc)."""
+        """beam_profile stream when the driver has a profile and the rate is > 0 (module doc)."""
         self.profile: Callable[[], Any] | None = profile_function(self.driver) if rate > 0.0 else None
-        self.profile_every = max(1, round(1.0 / (rate * self.setup.sample_period))) if rate > 0.0 else 0
-        self.profiles = 0
-        self.profile_publisher: Any = None
+        self.profile_stream: SampledJointStates | None = None
         if self.profile is None:
             return
         first = self.profile()
@@ -153,19 +152,16 @@ class BeamNode(LoopNode):
             names = profile_joint_names(first.positions_m, self.setup.values["units"] == "SI")
         except ValueError as error:
             raise ParameterError(f"parameter driver: profile(): {error}") from None
-        self.profile_bytes = JointStateArrayEncoder(names, with_velocity=first.velocity_m_per_s is not None)
-        self.profile_publisher = self.create_publisher(JointState, BEAM_PROFILE, SENSOR_QOS)
+        self.profile_stream = SampledJointStates(self, BEAM_PROFILE, names, rate, self.setup.sample_period,
+                                                 with_velocity=first.velocity_m_per_s is not None)
 
     def _publish_profile(self, stamp_ns: int) -> None:
-        assert self.profile is not None
+        assert self.profile is not None and self.profile_stream is not None
         profile = self.profile()
         try:
-            data = self.profile_bytes.encode(stamp_ns, profile.deflection_m, profile.velocity_m_per_s)
+            self.profile_stream.publish(stamp_ns, profile.deflection_m, profile.velocity_m_per_s)
         except ValueError as error:
             self.failure = self.failure or f"driver profile() changed its layout: {error}"
-            return
-        self.profile_publisher.publish(data)
-        self.profiles += 1
 
     def _on_command(self, data: bytes) -> None:
         hop = self.hop
@@ -190,7 +186,7 @@ class BeamNode(LoopNode):
             if first is None:
                 return
             measured = self.driver.apply(point.position, point.velocity, point.acceleration)
-            if self.profile is not None and first % self.profile_every == 0:
+            if self.profile_stream is not None and self.profile_stream.due(first):
                 self._publish_profile(time_ns)
             self.applied += 1
             self.next_index = first + 1
@@ -212,17 +208,16 @@ class BeamNode(LoopNode):
             self.get_logger().warning("the transfer node stopped the test: following its safe-stop motion")
         forces = np.empty(batch.size)
         positions = np.empty(batch.size)
-        due = -1  # position in the batch of the next profile sample: index a multiple of d (-1: none)
-        if self.profile is not None:
-            due = -(-first // self.profile_every) * self.profile_every - first
-            due = due if due < batch.size else -1
+        stream = self.profile_stream
+        due = -1 if stream is None else stream.first_due(first, batch.size)  # the next profile's place (-1: none)
         for i in range(batch.size):
             measured = self.driver.apply(float(batch.positions[i]), float(batch.velocities[i]),
                                          float(batch.accelerations[i]))
             forces[i], positions[i] = measured.force_n, measured.tip_displacement_m
             if i == due:
                 self._publish_profile(int(batch.stamp_ns) + int(batch.offsets_ns[i]))
-                due = due + self.profile_every if due + self.profile_every < batch.size else -1
+                assert stream is not None
+                due = due + stream.every if due + stream.every < batch.size else -1
         self.applied += batch.size
         self.next_index = first + batch.size
         self.publish_batch(self.publisher, int(batch.stamp_ns), batch.offsets_ns, positions=positions, effort=forces,
@@ -272,15 +267,17 @@ class BeamNode(LoopNode):
         self.hop = None
         self.driver.stop()  # the driver's safe state (a lab driver: e.g. the actuator's hydraulics off)
         self.publish_end(self.publisher)
-        for sensor in (self.load_cell, self.encoder, self.profile_publisher):
+        stream = self.profile_stream
+        for sensor in (self.load_cell, self.encoder, stream.publisher if stream is not None else None):
             if sensor is not None:  # the process exits next: what a recorder has not acknowledged would be lost
                 sensor.wait_for_all_acked(Duration(seconds=2))
         values: dict[str, Any] = {"mode": self.options["mode"], "applied": self.applied, "rejected": self.rejected,
                                   "out_of_order": self.out_of_order, "safe_stop_seen": self.safe_stop_seen,
                                   "driver": self.options["driver"],
                                   "beam_model": self.options["beam_model"], "scheduling": scheduling,
-                                  "wall_time_s": time.perf_counter() - started, "profiles": self.profiles,
-                                  "profile_every_samples": self.profile_every if self.profile is not None else 0,
+                                  "wall_time_s": time.perf_counter() - started,
+                                  "profiles": stream.published if stream else 0,
+                                  "profile_every_samples": stream.every if stream else 0,
                                   "compiled_hops": self.compiled_hops}
         for name, value in percentiles(self.execution_lags_ns, 1e-9).items():
             values[f"execution_lag_s.{name}"] = value

@@ -77,8 +77,9 @@ def parameter_value(value: float | int | bool) -> float | int | bool:
 
 
 def observer_overrides(name: str, online_analysis: bool, bag: bool) -> list[str]:
-    """The ``observers`` (and beam_node's ``sensor.observers``) overrides of a node started by rtds_experiment:
-    its recorder (the sensors only with a bag), plus analysis_node where it reads the node's outputs. The loop
+    """The ``observers`` (and beam_node's ``sensor.observers``, msd_node's ``state_observers``) overrides of a node
+    started by rtds_experiment: its recorder (the sensors and the numerical model's DOFs only with a bag), plus
+    analysis_node where it reads the node's outputs. The loop
     starts only once they have matched: an observer matched late misses the first samples (measured without it:
     analysis_node's first encoder sample was 7787 of a 12 000-sample stepped run). Analysis_node itself gets none."""
     if name not in {node for _, node in NODES}:
@@ -87,6 +88,8 @@ def observer_overrides(name: str, online_analysis: bool, bag: bool) -> list[str]
     overrides = ["-p", f"observers:={1 + analysed}"]
     if name == "beam_node":
         overrides += ["-p", f"sensor.observers:={int(bag) + analysed}"]
+    if name == "msd_node":
+        overrides += ["-p", f"state_observers:={int(bag)}"]
     return overrides
 
 

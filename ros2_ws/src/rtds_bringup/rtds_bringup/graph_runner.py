@@ -324,9 +324,9 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
 
 def _subscribe_recording(recorder: Recorder, config: RunConfig, current: list[_Run],
                          analysis_ready: list[bool]) -> None:
-    """What rtds_experiment records: the loop topics (kept in the current run's Recording too), the sensors and
-    the online analysis's spectrum (into the bag), and /diagnostics, whose final statuses go into the Recording
-    (and analysis_node's "ready" into ``analysis_ready``)."""
+    """What rtds_experiment records: the loop topics (kept in the current run's Recording too), the sensors, the
+    beam's profile, the numerical model's DOFs and the online analysis's spectrum (into the bag), and /diagnostics,
+    whose final statuses go into the Recording (and analysis_node's "ready" into ``analysis_ready``)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.serialization import deserialize_message
 
@@ -339,6 +339,7 @@ def _subscribe_recording(recorder: Recorder, config: RunConfig, current: list[_R
         INTERFACE_COMMAND,
         INTERFACE_FORCE,
         LOAD_CELL,
+        NUMERICAL_STATE,
     )
 
     def kept(messages: str) -> Callable[[bytes], None]:
@@ -355,6 +356,7 @@ def _subscribe_recording(recorder: Recorder, config: RunConfig, current: list[_R
         recorder.subscribe(LOAD_CELL, "geometry_msgs/msg/WrenchStamped", SENSOR_QOS)
         recorder.subscribe(ENCODER, "sensor_msgs/msg/JointState", SENSOR_QOS)
         recorder.subscribe(BEAM_PROFILE, "sensor_msgs/msg/JointState", SENSOR_QOS)
+        recorder.subscribe(NUMERICAL_STATE, "sensor_msgs/msg/JointState", SENSOR_QOS)
     if config.bag and config.online_analysis:
         recorder.subscribe("tip_spectrum", "std_msgs/msg/Float64MultiArray", LOOP_QOS)
 

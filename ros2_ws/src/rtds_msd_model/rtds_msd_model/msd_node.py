@@ -12,6 +12,12 @@ force per sample, in ``effort``).
   arrived, else the newest F_j with j < k (held; a force that arrived early for a later sample waits);
   overruns and stale forces are counted, and the loop delay (now minus the source time of the force
   used) is measured.
+
+An n-DOF model (``numerical.*``) also publishes every DOF on ``numerical_state`` (sensor_msgs/JointState,
+rtds_common.sampled_joint_states): every ``d = round(1 / (state_rate_hz h))`` samples, the samples whose index k
+is a multiple of d, one message stamped like sample k's command, joints ``dof_0`` .. ``dof_<n-1>`` in the order
+of the model's matrices, position = displacement (m) and velocity (m/s) of each DOF after sample k, effort
+empty. The MSD publishes nothing there: its one DOF is the interface, on interface_command.
 """
 
 from __future__ import annotations
@@ -24,13 +30,16 @@ import time
 from typing import Any
 
 import numpy as np
+from rclpy.duration import Duration
 from trajectory_msgs.msg import JointTrajectory
 
 from rtds_common.compiled_hop import MsdHop
 from rtds_common.loop_node import COMPILED_HOP_SPEC, DISARM_FRAME_ID, NS, SAFE_STOP_FRAME_ID, LoopNode
 from rtds_common.runtime import ParameterSpec, run_node
+from rtds_common.sampled_joint_states import SampledJointStates
 from rtds_common.tick_timer import TickTimer, percentiles
-from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME
+from rtds_common.topics import INTERFACE_COMMAND, INTERFACE_FORCE, JOINT_NAME, NUMERICAL_STATE, dof_joint_names
+from rtds_core.linear_stepper import LinearModelStepper
 from rtds_core.steppers import MsdStepper
 from rtds_core.validation import run_sample_count
 
@@ -38,6 +47,11 @@ SPECS = (
     ParameterSpec("duration_s", 10.0, "length of the run (s, or equation time units)", 0.0, 1e7),
     ParameterSpec("realtime.force_wait_fraction", 0.6,
                   "realtime: sample k is computed this fraction of a period after t_k, to let F_k arrive", 0.0, 0.95),
+    ParameterSpec("state_rate_hz", 100.0,
+                  "numerical.* model: rate of every DOF's displacement and velocity on numerical_state (1/s; every "
+                  "round(1/(rate h)) samples, at most every sample); 0 = off; the MSD publishes nothing", 0.0, 1e9),
+    ParameterSpec("state_observers", 0, "processes that must see every numerical_state message (a recorder with a "
+                  "bag): before starting, the node waits for this many readers of it", 0, 16),
     COMPILED_HOP_SPEC,
 )
 
@@ -67,6 +81,23 @@ class MsdNode(LoopNode):
         self.lookahead = components.delay_line.whole_samples  # floor(tau / h), as the transfer node's line
         self.startup: dict[str, float] = {}  # start handshake figures
         self.hop: MsdHop | None = None  # stepped: the compiled steady-state hop (set when the run starts)
+        rate = float(self.options["state_rate_hz"])
+        self.states = (SampledJointStates(self, NUMERICAL_STATE, dof_joint_names(self.msd.model.size), rate,
+                                          self.setup.sample_period)
+                       if isinstance(self.msd, LinearModelStepper) and rate > 0.0 else None)
+
+    def _publish_state(self, index: int, stamp_ns: int) -> None:
+        """numerical_state of sample ``index`` when it is due (an n-DOF model; module doc)."""
+        if self.states is not None and self.states.due(index):
+            assert isinstance(self.msd, LinearModelStepper)
+            self.states.publish(stamp_ns, self.msd.displacements_m, self.msd.velocities_m_per_s)
+
+    def _end_states(self) -> dict[str, Any]:
+        """The end of a run: wait for numerical_state's readers (the process exits next); its counts for the report."""
+        if self.states is None:
+            return {}
+        self.states.publisher.wait_for_all_acked(Duration(seconds=2))
+        return {"states_published": self.states.published, "state_every_samples": self.states.every}
 
     # --- stepped ----------------------------------------------------------------------------
     def _on_force(self, data: bytes) -> None:
@@ -101,6 +132,7 @@ class MsdNode(LoopNode):
                 self.index += 1
                 self.publish_one(self.publisher, self.index * self.sample_period_ns, 0, command.displacement_m,
                                  command.velocity_m_per_s, command.acceleration_m_per_s2, point.effort)
+                self._publish_state(self.index, self.index * self.sample_period_ns)
             return
         batch = self.take_batch(data, INTERFACE_FORCE, ("effort",))
         if batch is None:
@@ -131,10 +163,11 @@ class MsdNode(LoopNode):
         xs = np.empty(count)
         vs = np.empty(count)
         accs = np.empty(count)
+        start = self.index + 1
         for i in range(count):
             command = self.msd.advance(float(batch.effort[i]))
             xs[i], vs[i], accs[i] = command.displacement_m, command.velocity_m_per_s, command.acceleration_m_per_s2
-        start = self.index + 1
+            self._publish_state(start + i, (start + i) * self.sample_period_ns)
         self.index += count
         self._publish_commands(start, xs, vs, accs, batch.effort[:count])
 
@@ -187,7 +220,9 @@ class MsdNode(LoopNode):
                            positions=xs, velocities=vs, accelerations=accs, effort=forces)
 
     def run(self) -> int:
-        if not self.wait_for_peers([(self.publisher, 1)], [INTERFACE_FORCE]):  # read by transfer_node
+        states = [self.states.publisher] if self.states is not None else []  # read by observers only
+        if not self.wait_for_peers([(self.publisher, 1)], [INTERFACE_FORCE], states,  # read by transfer_node
+                                   int(self.options["state_observers"])):
             self.report({})
             return 0 if self.failure is None else 1  # a deactivate before the start: not a failure
         handshake = self.start_handshake(self.publisher)
@@ -203,6 +238,7 @@ class MsdNode(LoopNode):
             self.hop = MsdHop(self.msd, self.sample_period_ns, self.sample_count, JOINT_NAME)
         self._publish_commands(0, np.array([command.displacement_m]), np.array([command.velocity_m_per_s]),
                                np.array([command.acceleration_m_per_s2]), np.zeros(1))
+        self._publish_state(0, 0)
         started = time.perf_counter()
         idle = float(self.options["idle_timeout_s"])
         last_index, last_progress = self.index, time.monotonic()
@@ -225,7 +261,7 @@ class MsdNode(LoopNode):
                      "wall_time_s": elapsed,
                      "samples_per_s": self.index / elapsed if elapsed > 0 else math.nan, "rejected": self.rejected,
                      "out_of_sequence": self.out_of_sequence, "compiled_hops": self.compiled_hops,
-                     **self.startup})
+                     **self.startup, **self._end_states()})
         return 0 if self.failure is None else 1
 
     def _run_realtime(self) -> int:
@@ -268,6 +304,7 @@ class MsdNode(LoopNode):
                 self.index = k
                 self.publish_one(self.publisher, epoch + k * h, 0, command.displacement_m, command.velocity_m_per_s,
                                  command.acceleration_m_per_s2, self.latest_force)
+                self._publish_state(k, epoch + k * h)
                 clock.poll()  # (after the sample went out)
         finally:
             gc.enable()
@@ -279,7 +316,7 @@ class MsdNode(LoopNode):
                                   "stale_forces": self.stale, "rejected": self.rejected,
                                   "out_of_sequence": self.out_of_sequence, **timer.summary(),
                                   "scheduling": scheduling,
-                                  **self.startup}
+                                  **self.startup, **self._end_states()}
         for name, value in percentiles(self.loop_delays_ns, 1e-9).items():
             values[f"information_age_s.{name}"] = value
         self.report(values)
