@@ -17,6 +17,7 @@ from rtds_core.linear_loop import LinearLoop, forced_response_m
 from rtds_core.linear_model import LinearModel
 from rtds_core.parameters import ExperimentParameters, load_parameters
 from rtds_core.stability import rightmost_roots
+from rtds_core.tip_substructure import TipSubstructure
 
 REPO = Path(__file__).resolve().parents[2]
 EXECUTABLE = REPO / "ros2_ws" / "install" / "rtds_core" / "lib" / "rtds_core" / "rtds_theory"
@@ -223,13 +224,16 @@ THREE_STOREY_PRESET = """# a three-storey shear frame (2 kg floors, 4 kN/m store
 """
 
 
-def _three_storey(tmp_path: Path) -> tuple[Path, LinearLoop]:
+def _three_storey_model() -> LinearModel:
     mass = np.eye(3) * 2.0
     stiffness = np.array([[8000.0, -4000.0, 0.0], [-4000.0, 8000.0, -4000.0], [0.0, -4000.0, 4000.0]])
-    damping = 0.5 * mass + 1e-4 * stiffness
+    return LinearModel(mass, 0.5 * mass + 1e-4 * stiffness, stiffness, 2, np.array([1.0, 0.75, 0.5]))
+
+
+def _three_storey(tmp_path: Path) -> tuple[Path, LinearLoop]:
+    model = _three_storey_model()
     path = tmp_path / "three_storey.yaml"
-    path.write_text(THREE_STOREY_PRESET % ", ".join(repr(float(v)) for v in damping.ravel()))
-    model = LinearModel(mass, damping, stiffness, 2, np.array([1.0, 0.75, 0.5]))
+    path.write_text(THREE_STOREY_PRESET % ", ".join(repr(float(v)) for v in model.damping_matrix_n_s_per_m.ravel()))
     return path, LinearLoop.from_experiment(model, load_parameters(PRESETS / "paper_experiment.yaml").beam)
 
 
@@ -249,6 +253,39 @@ def test_an_n_dof_preset_answers_crossings_and_roots_in_seconds(tmp_path: Path,
     report = rightmost_roots(loop, 0.017 / loop.time_unit_s, 2)
     assert roots["unstable_count"] == report.unstable_count
     assert roots["roots"][0]["real"] == pytest.approx(report.roots[0].real / loop.time_unit_s, rel=1e-12)
+
+
+@pytest.mark.parametrize(("options", "tip"), [
+    (["--modes", "2"], lambda beam: TipSubstructure.modal(beam, 2)),
+    (["--fe-elements", "4", "--fe-damping", "0.02"], lambda beam: TipSubstructure.finite_element(beam, 4, 0.02)),
+])
+def test_an_n_dof_preset_takes_the_n_mode_or_the_fe_beam(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                         options: list[str], tip: Any) -> None:
+    path, single = _three_storey(tmp_path)
+    beam = load_parameters(PRESETS / "paper_experiment.yaml").beam
+    loop = LinearLoop.from_experiment(_three_storey_model(), beam, tip(beam))
+    assert main(["roots", "--params", str(path), "--count", "2", "--json", *options]) == 0
+    roots = json.loads(capsys.readouterr().out)
+    report = rightmost_roots(loop, 0.017 / loop.time_unit_s, 2)
+    assert roots["unstable_count"] == report.unstable_count
+    assert roots["roots"][0]["real"] == pytest.approx(report.roots[0].real / loop.time_unit_s, rel=1e-9)
+    # ... a different answer from the single mode's: the second beam mode is in the loop
+    assert roots["roots"][0]["imag"] > 100.0 > rightmost_roots(single, 0.017 / single.time_unit_s, 1).roots[0].imag \
+        / single.time_unit_s
+
+
+@pytest.mark.parametrize(("preset", "options", "message"), [
+    ("three", ["--modes", "2", "--fe-elements", "4"], "give --modes or --fe-elements, not both"),
+    ("three", ["--fe-damping", "0.02"], "--fe-damping needs --fe-elements"),
+    ("three", ["--fe-elements", "0"], "--fe-elements must be 1..200 (as beam_node's fe.element_count), got 0"),
+    ("msd", ["--fe-elements", "4"], "--fe-elements is modelled for numerical.* presets; an MSD is their 1-DOF case"),
+])
+def test_bad_beam_options_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], preset: str,
+                                       options: list[str], message: str) -> None:
+    path = _three_storey(tmp_path)[0] if preset == "three" else PRESETS / "paper_experiment.yaml"
+    assert main(["roots", "--params", str(path), *options]) == 2
+    error = capsys.readouterr().err.splitlines()
+    assert len(error) == 1 and error[0].startswith(f"rtds_theory: error: {message}"), error
 
 
 @pytest.mark.parametrize("command", ["chart", "report"])

@@ -26,6 +26,7 @@ from rtds_core.linear_model import LinearModel, shear_frame
 from rtds_core.linear_stepper import LinearModelStepper
 from rtds_core.parameters import BeamProperties
 from rtds_core.steppers import Command, DelayLine, SingleModeBeamStepper
+from rtds_core.tip_substructure import TipSubstructure
 
 pytestmark = pytest.mark.unit
 
@@ -41,6 +42,10 @@ def _random_model(rng: np.random.Generator, n: int) -> LinearModel:
     c = rng.normal(size=(n, n))
     damping = 0.002 * stiffness + 0.01 * mass + 0.005 * c @ c.T
     return LinearModel(mass, damping, stiffness, int(rng.integers(n)), rng.normal(size=n))
+
+
+def _single_mode_tip(mass: float, stiffness: float) -> TipSubstructure:
+    return TipSubstructure(np.array([[mass]]), np.zeros((1, 1)), np.array([[stiffness]]))
 
 
 def _loops() -> list[LinearLoop]:
@@ -60,8 +65,8 @@ def test_determinant_and_receptance_forms_agree_and_vanish_at_the_coupled_eigenv
     # tau = 0: the beam's tip mass and stiffness simply add to the interface DOF (state-space eigenvalues)
     n, i = loop.size, loop.interface
     mass, stiffness = loop.mass.copy(), loop.stiffness.copy()
-    mass[i, i] += loop.tip_mass
-    stiffness[i, i] += loop.tip_stiffness
+    mass[i, i] += loop.tip.mass[0, 0]
+    stiffness[i, i] += loop.tip.stiffness[0, 0]
     first_order = np.block([[np.zeros((n, n)), np.eye(n)],
                             [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, loop.damping)]])
     roots = eigvals(first_order)
@@ -104,7 +109,8 @@ def test_every_crossing_frequency_is_found_and_each_critical_delay_puts_a_root_o
 
 def test_one_dof_is_the_single_mode_loop_to_rounding() -> None:
     single = SingleModeLoop(0.003, 5.4, 0.6)
-    one = LinearLoop(np.array([[1.0]]), np.array([[0.006]]), np.array([[5.4**2]]), 0, np.array([1.0]), 0.6, single.v)
+    one = LinearLoop(np.array([[1.0]]), np.array([[0.006]]), np.array([[5.4**2]]), 0, np.array([1.0]),
+                     _single_mode_tip(0.6, single.v))
     assert one.neutral_coefficient == single.neutral_coefficient
     np.testing.assert_allclose(stability.crossing_frequencies(one), stability.crossing_frequencies(single), rtol=1e-12)
     mine, theirs = stability.crossings(one, 8.0), stability.crossings(single, 8.0)
@@ -197,7 +203,8 @@ def test_the_simulated_growth_is_the_rightmost_roots_and_the_steady_amplitudes_t
 
 def test_a_compensated_one_dof_loop_is_the_compensated_single_mode_loop() -> None:
     single = SingleModeLoop(0.003, 5.4, 0.6)
-    one = LinearLoop(np.array([[1.0]]), np.array([[0.006]]), np.array([[5.4**2]]), 0, np.array([1.0]), 0.6, single.v)
+    one = LinearLoop(np.array([[1.0]]), np.array([[0.006]]), np.array([[5.4**2]]), 0, np.array([1.0]),
+                     _single_mode_tip(0.6, single.v))
     for weights, spacing, lag in (((1.2, -0.2), 0.05, 0.0), ((1.5, -0.5), 0.05, 0.1), ((2.2, -1.6, 0.4), 0.1, 0.05)):
         a, b = CompensatedLoop(single, weights, spacing, lag), CompensatedLoop(one, weights, spacing, lag)
         for delay in (0.2, 0.9):

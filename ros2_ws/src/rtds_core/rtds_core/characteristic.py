@@ -349,23 +349,37 @@ class CompensatedLoop:
 
     def _linear_lag_state_space(self, taus: FloatArray, weights: tuple[float, ...],
                                 t: float) -> tuple[FloatArray, list[tuple[float, FloatArray, FloatArray]]]:
-        """``delayed_state_space`` of an n-DOF base with the first-order lag, X = (x, x', x_a) (2n + 1): the beam
-        follows x_a (T x_a' + x_a = sum_j a_j u_j, u_j = u(t - tau_j)) and pushes back m_b x_a'' + k_b x_a on the
-        interface, with x_a'' = (sum_j a_j u'_j - x_a') / T: retarded (no delayed second derivative)."""
+        """``delayed_state_space`` of an n-DOF base with the first-order lag, X = (the base's state, x_a): the beam's
+        tip follows x_a (T x_a' + x_a = sum_j a_j u_j, u_j = u(t - tau_j)), so x_a' = (sum_j a_j u_j - x_a) / T and
+        x_a'' = x_a / T^2 + sum_j a_j (u'_j / T - u_j / T^2) replace u(t - tau) and its derivatives in the tip force
+        F = m_b x_a'' + c_b x_a' + k_b x_a + g_c x_f' + g_k x_f and in the free DOFs' motion (TipCoupling):
+        retarded (no delayed second derivative)."""
         base = self.base
         assert isinstance(base, LinearLoop)
         n, i = base.size, base.interface
+        tip = base.tip.coupling()
         column = np.linalg.solve(base.mass, base.interface_vector)  # M^-1 b
-        dim = 2 * n + 1
         _, plain, _ = base.state_space()
+        inner = plain.shape[0]  # 2n + 2f
+        rates = slice(2 * n + (inner - 2 * n) // 2, inner)  # x_f' (empty for the single mode)
+        dim = inner + 1
         a0 = np.zeros((dim, dim))
-        a0[:2 * n, :2 * n] = plain
-        a0[n:2 * n, 2 * n] = -(base.tip_stiffness + base.tip_mass / t**2) * column
-        a0[2 * n, 2 * n] = -1.0 / t
+        a0[:inner, :inner] = plain
+        # (x_a, u_j, u'_j) coefficients of x_a'' and x_a' (per unit weight a_j)
+        acceleration = np.array([1.0 / t**2, -1.0 / t**2, 1.0 / t])
+        velocity = np.array([-1.0 / t, 1.0 / t, 0.0])
+        force = tip.mass * acceleration + tip.damping * velocity + tip.stiffness * np.array([1.0, 0.0, 0.0])
+        free = -(np.outer(tip.drive[:, 0], acceleration) + np.outer(tip.drive[:, 1], velocity)
+                 + np.outer(tip.drive[:, 2], [1.0, 0.0, 0.0]))  # x_f'' terms, (f, 3)
+        a0[n:2 * n, inner] = -force[0] * column
+        a0[rates, inner] = free[:, 0]
+        a0[inner, inner] = -1.0 / t
         delayed = np.zeros((dim, dim))
-        delayed[n:2 * n, i] = base.tip_mass / t**2 * column
-        delayed[n:2 * n, n + i] = -base.tip_mass / t * column
-        delayed[2 * n, i] = 1.0 / t
+        delayed[n:2 * n, i] = -force[1] * column
+        delayed[n:2 * n, n + i] = -force[2] * column
+        delayed[rates, i] = free[:, 1]
+        delayed[rates, n + i] = free[:, 2]
+        delayed[inner, i] = 1.0 / t
         return a0, [(float(tau), np.zeros((dim, dim)), w * delayed) for tau, w in zip(taus, weights, strict=True)]
 
     def delayed_state_space(self, delay: float) -> tuple[FloatArray, list[tuple[float, FloatArray, FloatArray]]]:

@@ -5,7 +5,8 @@ report). Parameters come from options in the equation's own time unit (``--zeta 
 [--v]``) or from a ROS 2 parameter YAML file (``--params FILE.yaml``, the file the nodes load). With a
 physical experiment file the answers are in seconds and rad/s and carry ``frequency_hz``. A preset with an n-DOF
 numerical substructure (``numerical.*``, rtds_core.linear_model) is analysed by ``crossings``, ``roots`` and
-``response`` (every DOF's steady amplitude; rtds_core.linear_loop, the single-mode beam); ``chart`` and ``report``
+``response`` (every DOF's steady amplitude; rtds_core.linear_loop) with the single-mode beam, ``--modes N``
+analytic modes or the FE beam (``--fe-elements N [--fe-damping Z]``, beam_node's ``fe``); ``chart`` and ``report``
 refuse it in one line.
 Bad arguments print one line ``rtds_theory: error: ...`` and exit with status 2.
 
@@ -32,6 +33,7 @@ from rtds_core.characteristic import BETA_1_POW4, CompensatedLoop, Loop, MultiMo
 from rtds_core.compensation import TransferDynamics
 from rtds_core.linear_loop import LinearLoop, forced_response_m
 from rtds_core.parameters import (
+    BeamProperties,
     EquationParameters,
     ExperimentParameters,
     LinearExperiment,
@@ -41,6 +43,7 @@ from rtds_core.parameters import (
 )
 from rtds_core.response import exact_steady_response, multiple_scales_response
 from rtds_core.stability import crossings, rightmost_roots, stability_chart
+from rtds_core.tip_substructure import TipSubstructure
 
 PROGRAM = "rtds_theory"
 
@@ -107,6 +110,10 @@ def _add_loop_options(parser: argparse.ArgumentParser, need_mu: bool = True) -> 
         parser.add_argument("--mu-star", type=_finite, help="rescaled mass ratio mu* (|mu*| < 1)")
         parser.add_argument("--v", type=_finite, help="delayed stiffness v (default mu* beta_1^4)")
         parser.add_argument("--modes", type=int, default=1, help="beam modes (1: eq. 2.6; >1: well-posed eq. 2.4)")
+        parser.add_argument("--fe-elements", type=int,
+                            help="numerical.* preset: the FE beam of this many elements (beam_node's fe) instead")
+        parser.add_argument("--fe-damping", type=_finite, default=0.0,
+                            help="with --fe-elements: damping ratio of every tip-held mode (fe.modal_damping_ratio)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -117,10 +124,7 @@ def _problem(args: argparse.Namespace) -> Problem:
             raise UsageError(f"--params cannot be combined with --{explicit[0].replace('_', '-')}")
         loaded = load_experiment(args.params)
         if isinstance(loaded, LinearExperiment):
-            if getattr(args, "modes", 1) != 1:
-                raise UsageError("--modes > 1 is not modelled for a numerical.* (n-DOF) preset: its beam is "
-                                 "single-mode")
-            linear = LinearLoop.from_experiment(loaded.model, loaded.beam)
+            linear = LinearLoop.from_experiment(loaded.model, loaded.beam, _physical_tip(args, loaded.beam))
             return Problem(None, linear, linear.time_unit_s, loaded.delay_s / linear.time_unit_s)
         if isinstance(loaded, ExperimentParameters):
             equation, time_unit = loaded.to_equation(), loaded.time_unit_s
@@ -137,6 +141,10 @@ def _problem(args: argparse.Namespace) -> Problem:
     modes = getattr(args, "modes", 1)
     if modes < 1:
         raise UsageError(f"--modes must be >= 1, got {modes}")
+    if getattr(args, "fe_elements", None) is not None:
+        raise UsageError("--fe-elements is modelled for numerical.* presets; an MSD is their 1-DOF case "
+                         "(numerical.mass_matrix_kg: [M], damping_matrix_n_s_per_m: [C], "
+                         "stiffness_matrix_n_per_m: [K], interface_dof: 0, load_vector: [1.0])")
     loop: Loop
     if modes == 1:
         loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
@@ -145,6 +153,26 @@ def _problem(args: argparse.Namespace) -> Problem:
             raise UsageError("--modes > 1 needs the physical beam (v = mu* beta_1^4); drop --v")
         loop = MultiModeLoop(equation.zeta, equation.kappa, equation.mu, modes)
     return Problem(equation, loop, time_unit, equation.delay)
+
+
+def _physical_tip(args: argparse.Namespace, beam: BeamProperties) -> TipSubstructure | None:
+    """The physical substructure of an n-DOF preset's loop: ``--modes`` analytic modes or the FE beam of
+    ``--fe-elements`` (None: the single mode)."""
+    modes, elements = getattr(args, "modes", 1), getattr(args, "fe_elements", None)
+    damping = getattr(args, "fe_damping", 0.0)
+    if modes < 1:
+        raise UsageError(f"--modes must be >= 1, got {modes}")
+    if elements is None:
+        if damping:
+            raise UsageError("--fe-damping needs --fe-elements")
+        return TipSubstructure.modal(beam, modes) if modes > 1 else None
+    if modes != 1:
+        raise UsageError("give --modes or --fe-elements, not both")
+    if not 1 <= elements <= 200:
+        raise UsageError(f"--fe-elements must be 1..200 (as beam_node's fe.element_count), got {elements}")
+    if damping < 0:
+        raise UsageError("--fe-damping must be >= 0")
+    return TipSubstructure.finite_element(beam, elements, damping)
 
 
 def _add_compensation_options(parser: argparse.ArgumentParser) -> None:

@@ -271,6 +271,25 @@ class BeamState:
     tip_reaction_force_n: float
 
 
+def modal_damping_matrix(beam: FiniteElementBeam, modal_damping_ratio: float) -> FloatArray:
+    """The damping matrix (N s/m etc., (2n, 2n), symmetric) that gives every mode of the tip-constrained beam the
+    damping ratio ``modal_damping_ratio`` (>= 0) and dissipates nothing under a quasi-static tip motion:
+    ``C = B^T diag(2 zeta omega_k) B``, ``B = Phi^T M_ff [I, -psi]`` (``PrescribedTipBeamStepper``'s notes)."""
+    zeta = checked_number("modal_damping_ratio", modal_damping_ratio, non_negative=True)
+    m, k = beam.mass_matrix, beam.stiffness_matrix
+    free, p = beam.free_indices, beam.tip_displacement_index
+    m_ff, k_ff = m[np.ix_(free, free)], k[np.ix_(free, free)]
+    omega_sq, modes = scipy.linalg.eigh(k_ff, m_ff)
+    # eta = Phi^T M_ff (u_f - psi u_p): constrained-mode coordinates relative to the static shape psi.
+    psi = -np.linalg.solve(k_ff, k[free, p])
+    weighted = m_ff @ modes
+    projection = np.zeros((free.size, m.shape[0]))
+    projection[:, free] = weighted.T
+    projection[:, p] = -weighted.T @ psi
+    c = (projection.T * (2.0 * zeta * np.sqrt(np.maximum(omega_sq, 0.0)))) @ projection
+    return np.asarray(0.5 * (c + c.T), dtype=np.float64)
+
+
 class PrescribedTipBeamStepper:
     """Discrete-time FE cantilever driven by a prescribed tip motion; returns the tip reaction force.
 
@@ -325,22 +344,13 @@ class PrescribedTipBeamStepper:
         free, p = beam.free_indices, beam.tip_displacement_index
         m_ff, k_ff = m[np.ix_(free, free)], k[np.ix_(free, free)]
         if modal_damping_ratio is not None:
-            zeta = checked_number("modal_damping_ratio", modal_damping_ratio, non_negative=True)
             if alpha or beta:
                 raise ParameterError(
                     "modal_damping_ratio excludes rayleigh_mass_per_s / rayleigh_stiffness_s: give one kind"
                 )
-            omega_sq, modes = scipy.linalg.eigh(k_ff, m_ff)
-            # eta = Phi^T M_ff (u_f - psi u_p): constrained-mode coordinates relative to the static shape psi.
-            psi = -np.linalg.solve(k_ff, k[free, p])
-            weighted = m_ff @ modes
-            projection = np.zeros((free.size, m.shape[0]))
-            projection[:, free] = weighted.T
-            projection[:, p] = -weighted.T @ psi
-            c = (projection.T * (2.0 * zeta * np.sqrt(np.maximum(omega_sq, 0.0)))) @ projection
+            c = modal_damping_matrix(beam, modal_damping_ratio)
         else:
-            c = alpha * m + beta * k
-        c = 0.5 * (c + c.T)
+            c = 0.5 * ((alpha * m + beta * k) + (alpha * m + beta * k).T)
         self._damping = _read_only(c)
         c_ff = c[np.ix_(free, free)]
 

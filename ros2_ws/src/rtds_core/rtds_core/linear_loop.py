@@ -1,19 +1,22 @@
-"""The coupled loop of an n-DOF numerical substructure (rtds_core.linear_model) and the single-mode beam.
+"""The coupled loop of an n-DOF numerical substructure (rtds_core.linear_model) and the physical beam.
 
-Equation (SI), with u = x_i the interface displacement and the beam's tip dynamic stiffness
-Z_P(s) = m_b s^2 + k_b (tip mass and stiffness of the first mode, rtds_core.parameters.BeamProperties):
+Equation (SI), with u = x_i the interface displacement and Z_P(s) the tip dynamic stiffness of the physical
+substructure (rtds_core.tip_substructure: the single-mode beam's m_b s^2 + k_b, the first n analytic modes, or the
+FE beam), its tip following u(t - tau):
 
-    M x'' + C x' + K x + b (m_b u''(t - tau) + k_b u(t - tau)) = A l sin(omega t),     b = e_i.
+    M x'' + C x' + K x + b F(t) = A l sin(omega t),     b = e_i,     F(s) = Z_P(s) exp(-s tau) u(s).
 
 Its characteristic function, in two forms (docs/theory.md derives both):
 
-* determinant form   h_D(s) = det(D(s) + exp(-s tau) Z_P(s) b b^T) / det(M),   D(s) = M s^2 + C s + K:
-  entire (Z_P is a polynomial), its zeros are the loop's roots;
+* determinant form   h_D(s) = det(D(s) + exp(-s tau) Z_P(s) b b^T) det(D_ff(s)) / (det(M) det(M_ff)),
+  D(s) = M s^2 + C s + K, D_ff the tip substructure's free DOFs (1 for the single mode): the determinant of the
+  coupled model of both substructures, entire; its zeros are the loop's roots;
 * receptance form    h_R(s) = 1 + exp(-s tau) Z_P(s) G_N(s),   G_N(s) = b^T D(s)^-1 b,
   h_D = h_R det(D) / det(M) (matrix determinant lemma): the same zeros where det D(s) != 0; it has poles at
   the numerical model's own roots (on the imaginary axis when C = 0).
 
-Large |s|: G_N(s) ~ (M^-1)_ii / s^2, so Z_P G_N -> mu_eff = m_b (M^-1)_ii: the loop is neutral and its roots
+Large |s|: G_N(s) ~ (M^-1)_ii / s^2 and Z_P(s) ~ m_b s^2 (m_b the mass the tip feels, ``TipSubstructure.limit_mass``),
+so Z_P G_N -> mu_eff = m_b (M^-1)_ii: the loop is neutral and its roots
 accumulate along Re s = ln|mu_eff| / tau; |mu_eff| < 1 is needed (strong stability of the difference operator).
 For n = 1 this is eq. (2.6): mu_eff = m_b / M = mu*.
 
@@ -30,11 +33,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import scipy.linalg
-from scipy.optimize import brentq
 
-from rtds_core.linear_model import LinearModel
+from rtds_core.linear_model import LinearModel, first_order_form, second_order_roots
 from rtds_core.parameters import BeamProperties
+from rtds_core.tip_substructure import TipSubstructure
 
 FloatArray = npt.NDArray[np.float64]
 ComplexArray = npt.NDArray[np.complex128]
@@ -52,7 +54,8 @@ ROOT_BOUND_MARGIN = 0.99
 
 @dataclass(frozen=True, eq=False)
 class LinearLoop:
-    """The loop of the module doc in equation units: matrices (n, n), interface index, load (n,), beam tip.
+    """The loop of the module doc in equation units: matrices (n, n), interface index, load (n,), the physical
+    substructure seen from its tip (``tip``, in the same units).
 
     ``time_unit_s`` (1 / omega_0) and ``mass_unit_kg`` (M_ii) convert back to SI.
     """
@@ -62,20 +65,21 @@ class LinearLoop:
     stiffness: FloatArray
     interface: int
     load: FloatArray
-    tip_mass: float
-    tip_stiffness: float
+    tip: TipSubstructure
     time_unit_s: float = 1.0
     mass_unit_kg: float = 1.0
 
     @classmethod
-    def from_experiment(cls, model: LinearModel, beam: BeamProperties) -> LinearLoop:
-        """The loop of ``model`` and the single-mode ``beam`` (tip mass m L / 4, tip stiffness of mode 1)."""
+    def from_experiment(cls, model: LinearModel, beam: BeamProperties,
+                        tip: TipSubstructure | None = None) -> LinearLoop:
+        """The loop of ``model`` and the physical substructure ``tip`` (SI; default the single-mode ``beam``: tip
+        mass m L / 4, tip stiffness of mode 1), in the time unit 1 / omega_0 of ``beam`` and the mass unit M_ii."""
         time_unit = 1.0 / beam.reference_angular_frequency_rad_per_s
         mass_unit = float(model.mass_matrix_kg[model.interface_dof, model.interface_dof])
+        physical = TipSubstructure.single_mode(beam) if tip is None else tip
         return cls(model.mass_matrix_kg / mass_unit, model.damping_matrix_n_s_per_m * time_unit / mass_unit,
                    model.stiffness_matrix_n_per_m * time_unit**2 / mass_unit, model.interface_dof,
-                   model.load_vector.copy(), beam.tip_mass_kg / mass_unit,
-                   beam.tip_stiffness_n_per_m * time_unit**2 / mass_unit, time_unit, mass_unit)
+                   model.load_vector.copy(), physical.scaled(time_unit, mass_unit), time_unit, mass_unit)
 
     @property
     def size(self) -> int:
@@ -90,7 +94,7 @@ class LinearLoop:
     @property
     def neutral_coefficient(self) -> float:
         """mu_eff = m_b (M^-1)_ii = lim Z_P(s) G_N(s)."""
-        return float(self.tip_mass * np.linalg.inv(self.mass)[self.interface, self.interface])
+        return float(self.tip.limit_mass * np.linalg.inv(self.mass)[self.interface, self.interface])
 
     # --- the two forms of the characteristic function ---------------------------------------------------
 
@@ -100,9 +104,8 @@ class LinearLoop:
         return np.asarray(self.mass * z * z + self.damping * z + self.stiffness, dtype=np.complex128)
 
     def tip_stiffness_of(self, s: npt.ArrayLike) -> tuple[ComplexArray, ComplexArray]:
-        """(Z_P(s), Z_P'(s)) = (m_b s^2 + k_b, 2 m_b s)."""
-        z = np.asarray(s, dtype=np.complex128)
-        return self.tip_mass * z * z + self.tip_stiffness, 2.0 * self.tip_mass * z
+        """(Z_P(s), Z_P'(s)) (single mode: (m_b s^2 + k_b, 2 m_b s))."""
+        return self.tip.dynamic_stiffness(s)
 
     def receptance(self, s: npt.ArrayLike) -> tuple[ComplexArray, ComplexArray]:
         """(G_N(s), G_N'(s)): the numerical model's interface receptance and its derivative,
@@ -140,50 +143,79 @@ class LinearLoop:
         return np.asarray(-z * np.exp(-z * delay) * self.loop_gain(z), dtype=np.complex128)
 
     def determinant_characteristic(self, s: npt.ArrayLike, delay: float) -> ComplexArray:
-        """h_D(s) = det(D(s) + exp(-s tau) Z_P(s) b b^T) / det(M) (determinant form: entire)."""
+        """h_D(s) (determinant form: entire): the determinant of the coupled model of both substructures, the beam's
+        tip DOF eliminated by the constraint that it follows exp(-s tau) x_i,
+
+            [[D(s) + exp(-s tau) D_pp(s) b b^T,  b d_pf(s)], [exp(-s tau) d_fp(s) b^T,  D_ff(s)]],
+
+        over det(M) det(M_ff); by the Schur complement it is det(D + exp(-s tau) Z_P b b^T) det(D_ff) / (det M
+        det M_ff)."""
         z = np.asarray(s, dtype=np.complex128)
-        zp, _ = self.tip_stiffness_of(z)
-        matrices = self.dynamic_matrix(z)
-        i = self.interface
-        matrices[..., i, i] += np.exp(-z * delay) * zp
-        return np.asarray(np.linalg.det(matrices) / np.linalg.det(self.mass), dtype=np.complex128)
+        n, i, f = self.size, self.interface, self.tip.size - 1
+        delayed = np.exp(-z * delay)
+        beam = self.tip.dynamic_matrix(z)
+        matrices = np.zeros((*z.shape, n + f, n + f), dtype=np.complex128)
+        matrices[..., :n, :n] = self.dynamic_matrix(z)
+        matrices[..., i, i] += delayed * beam[..., 0, 0]
+        matrices[..., i, n:] = beam[..., 0, 1:]
+        matrices[..., n:, i] = delayed[..., None] * beam[..., 1:, 0]
+        matrices[..., n:, n:] = beam[..., 1:, 1:]
+        scale = np.linalg.det(self.mass) * (np.linalg.det(self.tip.mass[1:, 1:]) if f else 1.0)
+        return np.asarray(np.linalg.det(matrices) / scale, dtype=np.complex128)
+
+    def entire_factor(self, s: npt.ArrayLike) -> ComplexArray:
+        """det(D(s)) det(D_ff(s)) / (det(M) det(M_ff)): the receptance form times this is the determinant form, entire
+        (it removes the poles of G_N and those of Z_P); 1 for the free DOFs of the single mode."""
+        z = np.asarray(s, dtype=np.complex128)
+        factor = np.linalg.det(self.dynamic_matrix(z)) / np.linalg.det(self.mass)
+        if self.tip.size > 1:
+            factor = factor * (np.linalg.det(self.tip.dynamic_matrix(z)[..., 1:, 1:])
+                               / np.linalg.det(self.tip.mass[1:, 1:]))
+        return np.asarray(factor, dtype=np.complex128)
 
     # --- state space and the delayed components (the collocation in rtds_core.stability) -------------------
 
     def state_space(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(D, A0, A1) of d/dt [X - D X(t - tau)] = A0 X + A1 X(t - tau), X = (x, x') (2n,)."""
-        n, i = self.size, self.interface
+        """(D, A0, A1) of d/dt [X - D X(t - tau)] = A0 X + A1 X(t - tau), X = (x, x', x_f, x_f') (2n + 2f): the
+        model, then the f = N - 1 free DOFs of the tip substructure (none for the single mode), which follow the
+        delayed interface (``TipCoupling``): x'' = -M^-1 (C x' + K x) - M^-1 b F with F = m_b u''(t - tau)
+        + c_b u'(t - tau) + k_b u(t - tau) + g_c x_f' + g_k x_f, and x_f'' as TipCoupling says."""
+        n, i, f = self.size, self.interface, self.tip.size - 1
+        tip = self.tip.coupling()
         column = np.linalg.solve(self.mass, self.interface_vector)  # M^-1 b
-        a0 = _first_order(self.mass, self.damping, self.stiffness)
-        d = np.zeros((2 * n, 2 * n))
-        d[n:, n + i] = -self.tip_mass * column
-        a1 = np.zeros((2 * n, 2 * n))
-        a1[n:, i] = -self.tip_stiffness * column
+        dim = 2 * n + 2 * f
+        a0 = np.zeros((dim, dim))
+        a0[:2 * n, :2 * n] = first_order_form(self.mass, self.damping, self.stiffness)
+        d = np.zeros((dim, dim))
+        d[n:2 * n, n + i] = -tip.mass * column
+        a1 = np.zeros((dim, dim))
+        a1[n:2 * n, i] = -tip.stiffness * column
+        a1[n:2 * n, n + i] = -tip.damping * column
+        if f:
+            free, rates = slice(2 * n, 2 * n + f), slice(2 * n + f, dim)
+            a0[n:2 * n, free] = -np.outer(column, tip.force_from_displacement)
+            a0[n:2 * n, rates] = -np.outer(column, tip.force_from_velocity)
+            a0[free, rates] = np.eye(f)
+            a0[rates, free] = -tip.free_stiffness
+            a0[rates, rates] = -tip.free_damping
+            d[rates, n + i] = -tip.drive[:, 0]
+            a1[rates, i] = -tip.drive[:, 2]
+            a1[rates, n + i] = -tip.drive[:, 1]
         return d, a0, a1
-
-    def delayed_components(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(S, D_S, A1_S): only w = S X = (u, u') is delayed, D X(t - tau) = D_S w(t - tau) and
-        A1 X(t - tau) = A1_S w(t - tau); S (2, 2n), D_S and A1_S (2n, 2)."""
-        n, i = self.size, self.interface
-        d, _, a1 = self.state_space()
-        select = np.zeros((2, 2 * n))
-        select[0, i] = 1.0
-        select[1, n + i] = 1.0
-        return select, d @ select.T, a1 @ select.T
 
     # --- frequencies ---------------------------------------------------------------------------------------
 
     def feature_frequencies(self) -> FloatArray:
         """Where |Z_P G_N| on the imaginary axis has its narrow features (> 0): the model's resonances (poles of
-        G_N), its antiresonances (zeros of G_N: the model with the interface DOF held), and the beam's own."""
+        G_N), its antiresonances (zeros of G_N: the model with the interface DOF held), and the beam's own: its free
+        modes (zeros of Z_P; the single mode's sqrt(k_b / m_b)) and its modes with the tip held (poles of Z_P)."""
         n, i = self.size, self.interface
-        found = [abs(_model_roots(self.mass, self.damping, self.stiffness).imag)]
+        found = [abs(second_order_roots(self.mass, self.damping, self.stiffness).imag)]
         if n > 1:
             keep = [j for j in range(n) if j != i]
             held = np.ix_(keep, keep)
-            found.append(abs(_model_roots(self.mass[held], self.damping[held], self.stiffness[held]).imag))
-        if self.tip_mass > 0.0 and self.tip_stiffness > 0.0:
-            found.append(np.array([math.sqrt(self.tip_stiffness / self.tip_mass)]))
+            found.append(abs(second_order_roots(self.mass[held], self.damping[held], self.stiffness[held]).imag))
+        found += [abs(roots.imag) for roots in self.tip.free_and_held_roots()]
         values = np.concatenate(found)
         return np.unique(values[values > 0.0])
 
@@ -192,13 +224,17 @@ class LinearLoop:
         limit mu_eff < 1 (checked by the scan's last points)."""
         features = self.feature_frequencies()
         top = float(features[-1]) if features.size else 1.0
-        rate = float(np.max(np.abs(_model_roots(self.mass, self.damping, self.stiffness).real), initial=0.0))
+        roots = np.concatenate([second_order_roots(self.mass, self.damping, self.stiffness),
+                                *self.tip.free_and_held_roots()])
+        rate = float(np.max(np.abs(roots.real), initial=0.0))
         return 20.0 * (top + rate + 1.0)
 
     def crossing_frequencies(self) -> FloatArray:
         """Every psi > 0 with |Z_P(i psi) G_N(i psi)| = 1 (sorted): sign changes of ln|Z_P G_N| on a scan that is
         linear up to ``crossing_frequency_bound`` and clustered around each feature frequency, each refined by
         Brent's method. A crossing is where the loop can have a root on the imaginary axis for some delay."""
+        from scipy.optimize import brentq  # here: the nodes import this module, and scipy.optimize costs 0.2 s
+
         top = self.crossing_frequency_bound()
         features = self.feature_frequencies()
         offsets = 2.0 ** -np.arange(1, CLUSTER_LEVELS + 1)
@@ -263,18 +299,3 @@ def forced_response_m(loop: LinearLoop, frequency_hz: float, delay_s: float, amp
     unit = loop.time_unit_s
     scaled = loop.forced_response(2.0 * math.pi * frequency_hz * unit, delay_s / unit)
     return np.asarray(scaled * amplitude_n * unit**2 / loop.mass_unit_kg, dtype=np.complex128)
-
-
-def _first_order(mass: FloatArray, damping: FloatArray, stiffness: FloatArray) -> FloatArray:
-    """The first-order form of M x'' + C x' + K x = 0 for (x, x'), shape (2n, 2n)."""
-    n = mass.shape[0]
-    first_order = np.zeros((2 * n, 2 * n))
-    first_order[:n, n:] = np.eye(n)
-    first_order[n:, :n] = -np.linalg.solve(mass, stiffness)
-    first_order[n:, n:] = -np.linalg.solve(mass, damping)
-    return first_order
-
-
-def _model_roots(mass: FloatArray, damping: FloatArray, stiffness: FloatArray) -> ComplexArray:
-    """Roots of det(M s^2 + C s + K) (the model alone): eigenvalues of its first-order form."""
-    return np.asarray(scipy.linalg.eigvals(_first_order(mass, damping, stiffness)), dtype=np.complex128)

@@ -29,6 +29,7 @@ import numpy.typing as npt
 from rtds_core.validation import ParameterError
 
 FloatArray = npt.NDArray[np.float64]
+ComplexArray = npt.NDArray[np.complex128]
 
 MASS_KEY = "numerical.mass_matrix_kg"
 DAMPING_KEY = "numerical.damping_matrix_n_s_per_m"
@@ -191,3 +192,20 @@ def linear_model_from_mapping(flat: Mapping[str, Any], source: str = "parameters
                            flat[LOAD_KEY])
     except ParameterError as error:
         raise ParameterError(f"{source}: {error}") from None
+
+
+def first_order_form(mass: FloatArray, damping: FloatArray, stiffness: FloatArray) -> FloatArray:
+    """The first-order form of M x'' + C x' + K x = 0 for (x, x'), shape (2n, 2n)."""
+    n = mass.shape[0]
+    first_order = np.zeros((2 * n, 2 * n))
+    first_order[:n, n:] = np.eye(n)
+    first_order[n:, :n] = -np.linalg.solve(mass, stiffness)
+    first_order[n:, n:] = -np.linalg.solve(mass, damping)
+    return first_order
+
+
+def second_order_roots(mass: FloatArray, damping: FloatArray, stiffness: FloatArray) -> ComplexArray:
+    """Roots of det(M s^2 + C s + K): eigenvalues of its first-order form, shape (2n,)."""
+    import scipy.linalg  # here: rtds_experiment reads presets through this module and loads no scipy
+
+    return np.asarray(scipy.linalg.eigvals(first_order_form(mass, damping, stiffness)), dtype=np.complex128)

@@ -32,7 +32,6 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import brentq
 
 from rtds_core.characteristic import (
     BETA_1_POW4,
@@ -124,6 +123,8 @@ def crossing_frequencies(loop: CrossingLoop, samples: int = 20000) -> FloatArray
     method used for the multi-mode loop, whose Z(i psi) = mu / G(i psi) has poles. An n-DOF loop:
     |Z_P G_N| = 1 (``LinearLoop.crossing_frequencies``).
     """
+    from scipy.optimize import brentq  # (as in LinearLoop.crossing_frequencies)
+
     _require_neutral_well_posed(loop)
     if isinstance(loop, LinearLoop):
         return loop.crossing_frequencies()
@@ -237,12 +238,6 @@ def _compensated_root_bound(loop: CompensatedLoop) -> float:
 
 
 @functools.lru_cache(maxsize=64)
-def _collocation_rows(n: int, dim: int) -> FloatArray:
-    """kron(D_N[1:, :], I_dim) on the reference interval [-1, 1] (cached; scaled by 2 / tau by callers)."""
-    return np.asarray(np.kron(_chebyshev_differentiation(n)[1][1:, :], np.eye(dim)), dtype=np.float64)
-
-
-@functools.lru_cache(maxsize=64)
 def _chebyshev_differentiation(n: int) -> tuple[FloatArray, FloatArray]:
     """Nodes x_j = cos(pi j / n), j = 0..n, and the differentiation matrix (Trefethen, Spectral Methods)."""
     j = np.arange(n + 1)
@@ -280,77 +275,55 @@ def _interpolation_row(nodes: FloatArray, x: float) -> FloatArray:
     return np.asarray(terms / terms.sum(), dtype=np.float64)
 
 
-def _multi_delay_generator_eigenvalues(loop: CompensatedLoop, delay: float, degree: int) -> ComplexArray:
-    """Collocation of d/dt [X - sum_j D_j X(t - tau_j)] = A0 X + sum_j A_j X(t - tau_j) on [-tau_max, 0]:
-    rows 1..N as in ``generator_eigenvalues``; row 0 is the splicing condition with X(-tau_j) read from the
-    collocation polynomial. Eigenproblem A v = lambda B v with B = I outside block row 0, so
-    B^-1 A = A with block row 0 replaced by B00^-1 (A_0 - B01 A_rest) (a standard eigenproblem)."""
-    a0, terms = loop.delayed_state_space(delay)
+def _collocation_eigenvalues(a0: FloatArray, terms: list[tuple[float, FloatArray, FloatArray]],
+                             degree: int) -> ComplexArray:
+    """Eigenvalues of the Chebyshev collocation of the infinitesimal generator of
+    d/dt [X - sum_j D_j X(t - tau_j)] = A0 X + sum_j A_j X(t - tau_j) on [-tau_max, 0].
+
+    Only the delayed components w = S X are kept in the history (those of X that some D_j or A_j reads: the
+    interface's (u, u') of an n-DOF loop, all of a single-mode one): unknowns X(0) (dim) and w at the Chebyshev
+    nodes theta_1..theta_N, w(0) = S X(0). Rows 1..N: lambda w_j = (D_N w)_j; row 0 is the neutral splicing
+    condition lambda (X(0) - sum_j D_j X(-tau_j)) = A0 X(0) + sum_j A_j X(-tau_j), w(-tau_j) read from the
+    collocation polynomial. The eigenfunctions exp(lambda theta) v are those of the full history, so the
+    eigenvalues are; the matrix has dim + k N rows instead of dim (N + 1). The problem A v = lambda B v has B = I
+    outside block row 0, so B^-1 A is A with block row 0 replaced by B00^-1 (A_0 - B01 A_rest): a standard
+    eigenproblem."""
     dim = a0.shape[0]
+    used = np.flatnonzero(np.any([np.any(d_j != 0.0, axis=0) | np.any(a_j != 0.0, axis=0) for _, d_j, a_j in terms],
+                                 axis=0))
+    select = np.eye(dim)[used]  # S (k, dim)
+    k = used.size
     tau_max = max(tau for tau, _, _ in terms)
-    nodes, _ = _chebyshev_differentiation(degree)
-    size = dim * (degree + 1)
+    nodes, diff = _chebyshev_differentiation(degree)
+    size = dim + k * degree
     big = np.zeros((size, size))
-    np.multiply(_collocation_rows(degree, dim), 2.0 / tau_max, out=big[dim:, :])
+    scale = 2.0 / tau_max  # theta = tau_max (x - 1) / 2: d/dtheta = (2 / tau_max) d/dx
+    big[dim:, :dim] = scale * np.kron(diff[1:, :1], select)
+    big[dim:, dim:] = scale * np.kron(diff[1:, 1:], np.eye(k))
     big[:dim, :dim] = a0
-    lhs = np.eye(size)
-    neutral = False
+    lhs_row = np.zeros((dim, size))
+    lhs_row[:, :dim] = np.eye(dim)
     for tau, d_j, a_j in terms:
         row = _interpolation_row(nodes, 1.0 - 2.0 * tau / tau_max)  # theta = -tau  <->  x = 1 - 2 tau / tau_max
-        big[:dim, :] += np.kron(row[None, :], a_j)
-        if np.any(d_j):
-            neutral = True
-            lhs[:dim, :] -= np.kron(row[None, :], d_j)
-    if neutral:
-        big[:dim, :] = np.linalg.solve(lhs[:dim, :dim], big[:dim, :] - lhs[:dim, dim:] @ big[dim:, :])
+        a_s, d_s = a_j[:, used], d_j[:, used]
+        big[:dim, :dim] += row[0] * a_s @ select
+        big[:dim, dim:] += np.kron(row[None, 1:], a_s)
+        lhs_row[:, :dim] -= row[0] * d_s @ select
+        lhs_row[:, dim:] -= np.kron(row[None, 1:], d_s)
+    big[:dim, :] = np.linalg.solve(lhs_row[:, :dim], big[:dim, :] - lhs_row[:, dim:] @ big[dim:, :])
     return np.asarray(np.linalg.eigvals(big), dtype=np.complex128)
 
 
 def generator_eigenvalues(loop: AnyLoop, delay: float, degree: int | None = None) -> ComplexArray:
-    """Eigenvalues of the Chebyshev collocation of the infinitesimal generator (unrefined).
-
-    State phi on [-tau, 0] at N+1 Chebyshev nodes; rows 1..N: lambda phi_j = (D_N phi)_j; row 0 is the
-    neutral splicing condition lambda (phi(0) - D phi(-tau)) = A0 phi(0) + A1 phi(-tau). Since the
-    block matrix B = I - E with E nilpotent (E^2 = 0), B^-1 = I + E and the problem is a standard one.
-    """
+    """Eigenvalues of the Chebyshev collocation of the loop's infinitesimal generator (unrefined; degree N:
+    ``collocation_degree`` by default): ``_collocation_eigenvalues`` of its state-space form (one delay; a
+    compensated loop: one per prediction point)."""
     n = degree or collocation_degree(loop, delay)
     if isinstance(loop, CompensatedLoop):
-        return _multi_delay_generator_eigenvalues(loop, delay, n)
-    if isinstance(loop, LinearLoop):
-        return _delayed_components_generator_eigenvalues(loop, delay, n)
+        a0, terms = loop.delayed_state_space(delay)
+        return _collocation_eigenvalues(a0, terms, n)
     d_mat, a0, a1 = loop.state_space()
-    dim = a0.shape[0]
-    # nodes theta_j = tau (x_j - 1) / 2 in [-tau, 0]: theta_0 = 0, theta_N = -tau; d/dtheta = (2 / tau) d/dx
-    size = dim * (n + 1)
-    big = np.empty((size, size))
-    np.multiply(_collocation_rows(n, dim), 2.0 / delay, out=big[dim:, :])
-    big[:dim, :] = 0.0
-    big[:dim, :dim] = a0
-    big[:dim, n * dim :] = a1
-    # B^-1 A: block row 0 += D * (block row N)
-    big[:dim, :] += d_mat @ big[n * dim :, :]
-    return np.asarray(np.linalg.eigvals(big), dtype=np.complex128)
-
-
-def _delayed_components_generator_eigenvalues(loop: LinearLoop, delay: float, degree: int) -> ComplexArray:
-    """The collocation of ``generator_eigenvalues`` with only the delayed components w = S X in the history
-    (``LinearLoop.delayed_components``: the interface's (u, u') of an n-DOF model): unknowns X(0) (dim) and
-    w at the nodes theta_1..theta_N, w(0) = S X(0). Rows 1..N: lambda w_j = (D_N w)_j; row 0:
-    lambda (X(0) - D_S w(-tau)) = A0 X(0) + A1_S w(-tau). The eigenfunctions exp(lambda theta) v are those of
-    the full history, so the eigenvalues are; the matrix has dim + k N rows instead of dim (N + 1)."""
-    _, a0, _ = loop.state_space()
-    select, d_s, a1_s = loop.delayed_components()
-    dim, k = a0.shape[0], select.shape[0]
-    _, diff = _chebyshev_differentiation(degree)
-    scale = 2.0 / delay
-    size = dim + k * degree
-    big = np.zeros((size, size))
-    big[dim:, :dim] = scale * np.kron(diff[1:, :1], select)
-    big[dim:, dim:] = scale * np.kron(diff[1:, 1:], np.eye(k))
-    big[:dim, :dim] = a0
-    big[:dim, size - k:] = a1_s
-    big[:dim, :] += d_s @ big[size - k:, :]  # B^-1 A as in generator_eigenvalues (E^2 = 0)
-    return np.asarray(np.linalg.eigvals(big), dtype=np.complex128)
+    return _collocation_eigenvalues(a0, [(delay, d_mat, a1)], n)
 
 
 def newton_refine(
@@ -447,8 +420,8 @@ def argument_principle_count(
     else:
         values = loop.characteristic(contour, delay)
     if isinstance(loop, CompensatedLoop) and isinstance(loop.base, LinearLoop):  # its receptance form times
-        # det D / det M: the compensated determinant form (the same lemma), entire
-        values = values * np.linalg.det(loop.base.dynamic_matrix(contour)) / np.linalg.det(loop.base.mass)
+        # the factor of the determinant form (the same lemma): entire
+        values = values * loop.base.entire_factor(contour)
     base = loop.base if isinstance(loop, CompensatedLoop) else loop
     if isinstance(base, MultiModeLoop):
         # G(s) has poles at s = +-i beta_k^2 on the axis; multiplying by prod(s^2 + beta_k^4) gives an
@@ -559,6 +532,8 @@ def cubic_hopf(loop: SingleModeLoop, delay: float, cubic_stiffness: float,
     axis (bracketed on a grid of v, refined by Brent's method), its frequency, and the amplitude
     A = sqrt(4 (v* - v) / (3 k3)). ValueError if the loop is stable at ``delay`` or no v* exists below
     ``search_max`` (default 10 (v + kappa^2))."""
+    from scipy.optimize import brentq  # (as in LinearLoop.crossing_frequencies)
+
     if not cubic_stiffness > 0.0:
         raise ValueError(f"cubic_stiffness must be > 0 (hardening), got {cubic_stiffness}")
 
