@@ -25,6 +25,7 @@ from rtds_core.linear_model import shear_frame
 from rtds_core.linear_stepper import LinearModelStepper
 from rtds_core.parameters import LinearExperiment, load_experiment, write_preset_with_model
 from rtds_core.stability import rightmost_roots
+from rtds_core.tip_substructure import TipSubstructure
 
 FRAME = "three_storey_frame"
 #: the graph must reproduce the reference to this fraction of the running amplitude (it is bit-identical)
@@ -54,11 +55,15 @@ def test_the_three_storey_frame_in_the_graph_equals_the_reference(tmp_path: Path
     _check_equal(run, FRAME, delay, "single_mode")
 
 
-def test_every_dof_is_in_the_bag_and_compared_with_the_theory(tmp_path: Path, ros_domain_id: int) -> None:
-    """numerical_state at msd_node's default 100 Hz: every 10th sample's DOFs, equal to the model stepped with the
-    run's forces; rtds_analyze's steady amplitude of each DOF (the second half of a stable 12 s run, 5 ms) within
-    3 % of the theory's: the floors' 2.0, 3.3 and 3.8 mm differ by more, so a DOF in the wrong place fails."""
-    run = run_experiment(tmp_path / "run", ros_domain_id, FRAME, 0.005, 12.0)
+def test_every_dof_is_in_the_bag_and_compared_with_the_fe_theory(tmp_path: Path, ros_domain_id: int) -> None:
+    """A stable 12 s run of the frame at 5 ms with beam_node's FE beam (10 elements, every tip-held mode damped
+    at 5 %: less and its second mode grows, docs/theory.md section 12). numerical_state at msd_node's default
+    100 Hz: every 10th sample's DOFs, equal to the model stepped with the run's forces. rtds_analyze compares with
+    the FE theory (the run's beam_model and its --ros-param damping, from the bag): its rightmost root, the
+    identified decaying 3.3 Hz root within 2 %, and each DOF's steady amplitude within 3 % (the floors' 2.0, 3.3
+    and 3.8 mm differ by more, so a DOF in the wrong place fails)."""
+    run = run_experiment(tmp_path / "run", ros_domain_id, FRAME, 0.005, 12.0, beam="fe",
+                         ros_params=["fe.modal_damping_ratio:=0.05"])
     run.check_completed()
     bag = Path(run.summary["bag"])
     states = read_numerical_state(bag)
@@ -80,12 +85,21 @@ def test_every_dof_is_in_the_bag_and_compared_with_the_theory(tmp_path: Path, ro
     analysis = subprocess.run([str(INSTALL / "rtds_analysis/lib/rtds_analysis/rtds_analyze"), str(bag), "--json",
                                "--out", str(tmp_path / "analysis")], capture_output=True, text=True, timeout=300)
     assert analysis.returncode == 0, analysis.stderr[-2000:]
-    summary = json.loads(analysis.stdout.strip().splitlines()[-1])["numerical_state"]
-    loop = LinearLoop.from_experiment(params.model, params.beam)
+    summary = json.loads(analysis.stdout.strip().splitlines()[-1])
+    loop = LinearLoop.from_experiment(params.model, params.beam, TipSubstructure.finite_element(params.beam, 10, 0.05))
+    unit = loop.time_unit_s
+    roots = rightmost_roots(loop, 0.005 / unit, 6).roots / unit
+    assert summary["theory_beam"] == "fe" and summary["theory_stable"] is True
+    assert summary["theory_root"] == pytest.approx({"real": roots[0].real, "imag": roots[0].imag}, rel=1e-9)
+    identified = summary["identified_roots"][0]
+    print("identified", identified, "theory", roots[:3])
+    assert identified["theory_match"] == pytest.approx({"real": roots[0].real, "imag": roots[0].imag}, rel=1e-9)
+    assert identified["relative_error"] < 0.02
+    state = summary["numerical_state"]
     theory = np.abs(forced_response_m(loop, params.forcing_frequency_hz, 0.005, params.forcing_amplitude_n))
-    print("steady amplitudes (mm)", 1e3 * np.array(summary["steady_amplitudes_m"]), "theory", 1e3 * theory)
-    np.testing.assert_allclose(summary["theory_steady_amplitudes_m"], theory, rtol=1e-9)
-    np.testing.assert_allclose(summary["steady_amplitudes_m"], theory, rtol=0.03)
+    print("steady amplitudes (mm)", 1e3 * np.array(state["steady_amplitudes_m"]), "theory", 1e3 * theory)
+    np.testing.assert_allclose(state["theory_steady_amplitudes_m"], theory, rtol=1e-9)
+    np.testing.assert_allclose(state["steady_amplitudes_m"], theory, rtol=0.03)
     assert (tmp_path / "analysis" / "dof_amplitudes.png").is_file()
 
 

@@ -112,3 +112,13 @@ def test_the_runner_loads_no_numerics_before_it_starts_the_nodes() -> None:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
     result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
+
+
+def test_the_bags_parameters_hold_the_runs_ros_param_assignments() -> None:
+    """What rtds_experiment writes into the bag (rtds.parameters) is what the nodes ran with: its --ros-param
+    assignments too, typed as a node reads them (YAML)."""
+    from rtds_bringup.graph_runner import _assignments
+
+    assert _assignments(("-p", "fe.modal_damping_ratio:=0.05", "-p", "driver:=emulated", "--log-level", "warn",
+                         "-p", "load_vector:=[1.0, 2]", "-p", "publish_sensor_topics:=false")) == {
+        "fe.modal_damping_ratio": 0.05, "driver": "emulated", "load_vector": [1.0, 2], "publish_sensor_topics": False}

@@ -26,7 +26,8 @@ part rad/time unit):
   ``source`` says which); the RTHS-benchmark tracking criteria J1 (ms), J2 (%),
   J3 (%) of measured against commanded;
 * loop delay: injected delay + the beam's median execution lag (from /diagnostics; J1 if absent), and the
-  theory (rtds_core rightmost roots and exact forced amplitude) at that delay.
+  theory (rtds_core rightmost roots and exact forced amplitude) at that delay (``theory_beam``: an n-DOF model's run
+  with the FE beam is compared with the FE beam's theory, rtds_analysis.theory_comparison.run_tip).
 Writes report.md and PNG figures (time series, phase portrait (u(t), u(t - tau)), spectrum with the peaks
 labelled, synchronisation subspace) into --out (default: BAG_analysis next to the bag). With profile messages
 on ``beam_profile`` (FE beam) also ``space_time.png`` and ``profile_snapshots.png`` and ``profile_samples`` in

@@ -75,7 +75,7 @@ def compare_with_theory(states: JointStates, params: AnyParameters | None,
         return None, None
     start, end = result["windows"]["spectrum"]
     measured = steady_amplitudes(states, (start, end), params.forcing_frequency_hz)
-    loop = LinearLoop.from_experiment(params.model, params.beam)
+    loop = LinearLoop.from_experiment(params.model, params.beam, result.get("_tip"))  # the run's beam (run_analysis)
     theory = np.abs(forced_response_m(loop, params.forcing_frequency_hz, float(result["loop_delay"]),
                                       params.forcing_amplitude_n))
     return measured, theory

@@ -4,6 +4,7 @@ JSON-ready dict, from the run on its sample grid (run_data.RunData) and its para
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -16,6 +17,7 @@ from rtds_analysis.theory_comparison import (
     forcing_frequency,
     identified_roots,
     root_json,
+    run_tip,
     theory_at_loop_delay,
 )
 from rtds_core.parameters import AnyParameters
@@ -57,7 +59,9 @@ def analyse(data: RunData, params: AnyParameters | None, start: float | None = N
             "diagnostics (injected delay + median execution lag)"
     else:
         loop_delay, delay_source = tracking.delay, "J1 (no diagnostics in the bag)"
-    predicted, theory_note = theory_at_loop_delay(params, loop_delay) if params is not None else (None, None)
+    beam_model = data.custom.get("rtds.beam_model")
+    tip = run_tip(params, beam_model, json.loads(data.custom.get("rtds.parameters") or "{}"))
+    predicted, theory_note = theory_at_loop_delay(params, loop_delay, tip) if params is not None else (None, None)
     fit: RootFit | None = window["root_fit"]
     identified = identified_roots(fit, predicted["roots"] if predicted else [])
     free = window["free_oscillation"]
@@ -82,6 +86,7 @@ def analyse(data: RunData, params: AnyParameters | None, start: float | None = N
         "theory_stable": predicted["stable"] if predicted else None,
         "theory_steady_amplitude": predicted["steady_amplitude"] if predicted else None,
         "theory_note": theory_note,
+        "theory_beam": "fe" if tip is not None else "single_mode",
         "tracking": {"J1_ms": tracking.delay * 1e3, "J2_percent": tracking.rms_error_percent,
                      "J3_percent": tracking.peak_error_percent},
         "peaks": [{"frequency": p.frequency, "amplitude": p.amplitude} for p in peaks],
@@ -89,6 +94,7 @@ def analyse(data: RunData, params: AnyParameters | None, start: float | None = N
         "windows": {"analysis": [float(t[0]), float(t[-1])], "spectrum": [float(ts[0]), float(ts[-1])]},
         "mode": mode,
         "_arrays": {"t": t, "u": u, "y": y, "frequencies": frequencies, "amplitudes": amplitudes},
+        "_tip": tip,
     }
 
 

@@ -7,6 +7,7 @@ Used by the offline analysis (run_analysis, sweep) and by the online analysis_no
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -14,10 +15,12 @@ import numpy.typing as npt
 
 from rtds_analysis.signals import FIT_POLE_SHIFT_MAX, FIT_RESIDUAL_MAX, RootFit, match_roots
 from rtds_core.characteristic import SingleModeLoop
+from rtds_core.closed_loop import FE_ELEMENT_COUNT, FE_MODAL_DAMPING_RATIO
 from rtds_core.linear_loop import LinearLoop, forced_response_m
 from rtds_core.parameters import AnyParameters, ExperimentParameters, LinearExperiment, equation_form
 from rtds_core.response import exact_steady_response, multiple_scales_response
 from rtds_core.stability import rightmost_roots
+from rtds_core.tip_substructure import TipSubstructure
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -49,12 +52,25 @@ def theory_amplitudes(params: AnyParameters, frequencies: npt.ArrayLike,
 THEORY_ROOT_COUNT = 6
 
 
-def theory(params: AnyParameters, delay: float) -> dict[str, Any]:
+def run_tip(params: AnyParameters | None, beam_model: str | None,
+            parameters: Mapping[str, Any]) -> TipSubstructure | None:
+    """The physical beam the theory of a run takes: beam_node's FE beam (the run's ``fe.element_count`` and
+    ``fe.modal_damping_ratio``, default rtds_core.closed_loop's) for an n-DOF model run with ``beam_model`` fe;
+    None (the single mode) otherwise. (An MSD run is compared with the single-mode theory whatever its beam: as a
+    1-DOF numerical.* preset it gets the FE theory.)"""
+    if not isinstance(params, LinearExperiment) or beam_model != "fe":
+        return None
+    return TipSubstructure.finite_element(params.beam, int(parameters.get("fe.element_count", FE_ELEMENT_COUNT)),
+                                          float(parameters.get("fe.modal_damping_ratio", FE_MODAL_DAMPING_RATIO)))
+
+
+def theory(params: AnyParameters, delay: float, tip: TipSubstructure | None = None) -> dict[str, Any]:
     """The THEORY_ROOT_COUNT rightmost roots (rightmost first, Im >= 0; 1/time unit, rad/time unit), the
     rightmost one, exact forced amplitude (displacement unit) and the forcing frequency at ``delay`` (time
-    units), from the single-mode model of rtds_core (an n-DOF model: rtds_core.linear_loop, its interface)."""
+    units), from the single-mode model of rtds_core (an n-DOF model: rtds_core.linear_loop, its interface, with the
+    physical beam ``tip``: default the single mode)."""
     if isinstance(params, LinearExperiment):
-        return _linear_theory(params, delay)
+        return _linear_theory(params, delay, tip)
     equation, time_unit, length = equation_form(params, delay)
     loop = SingleModeLoop(equation.zeta, equation.kappa, equation.mu_star, equation.v)
     roots = [complex(r) / time_unit for r in rightmost_roots(loop, equation.delay, count=THEORY_ROOT_COUNT).roots]
@@ -64,9 +80,9 @@ def theory(params: AnyParameters, delay: float) -> dict[str, Any]:
             "forcing_frequency": equation.omega / (2.0 * math.pi) / time_unit}
 
 
-def _linear_theory(params: LinearExperiment, delay_s: float) -> dict[str, Any]:
+def _linear_theory(params: LinearExperiment, delay_s: float, tip: TipSubstructure | None) -> dict[str, Any]:
     """``theory`` of an n-DOF model (SI)."""
-    loop = LinearLoop.from_experiment(params.model, params.beam)
+    loop = LinearLoop.from_experiment(params.model, params.beam, tip)
     unit = loop.time_unit_s
     roots = [complex(r) / unit for r in rightmost_roots(loop, delay_s / unit, count=THEORY_ROOT_COUNT).roots]
     response = forced_response_m(loop, params.forcing_frequency_hz, delay_s, params.forcing_amplitude_n)
@@ -75,12 +91,12 @@ def _linear_theory(params: LinearExperiment, delay_s: float) -> dict[str, Any]:
             "forcing_frequency": params.forcing_frequency_hz}
 
 
-def theory_at_loop_delay(params: AnyParameters,
-                         delay: float) -> tuple[dict[str, Any] | None, str | None]:
+def theory_at_loop_delay(params: AnyParameters, delay: float,
+                         tip: TipSubstructure | None = None) -> tuple[dict[str, Any] | None, str | None]:
     """``(theory(params, delay), None)``, or ``(None, why)`` for a loop delay the theory refuses (not finite, or
     not > 0: a tracking delay J1 of zero samples, say), so that an analysis reports it instead of ending."""
     try:
-        return theory(params, delay), None
+        return theory(params, delay, tip), None
     except ValueError as error:
         return None, f"no theory at the loop delay {delay:g}: {str(error).splitlines()[0]}"
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import itertools
 import json
 import math
 import os
@@ -197,6 +198,7 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
     if config.sample_period_s is not None:
         flat["sample_period_s"] = float(config.sample_period_s)
     flat.update({key: parameter_value(value) for key, value in (config.parameters or {}).items()})
+    flat.update(_assignments(config.extra))  # --ros-param NAME:=VALUE: what the nodes run with
 
     def new_run(run_out: Path, index: int) -> _Run:
         """The recording of one run; its bag (rtds_analysis.bag, MCAP): every loop and sensor message and
@@ -320,6 +322,18 @@ def run_graph(config: RunConfig) -> dict[str, Any]:
     lifecycle = [list(entry) for entry in manager.log] if manager is not None else []
     planned = None if config.attach else run_sample_count(config.duration, flat["sample_period_s"])
     return _write_summaries(config, done, processes, logs, nominal_delay, equation_units, lifecycle, context, planned)
+
+
+def _assignments(arguments: tuple[str, ...]) -> dict[str, Any]:
+    """The ``-p NAME:=VALUE`` of ROS arguments as values (YAML, as a node reads them)."""
+    import yaml
+
+    values: dict[str, Any] = {}
+    for flag, assignment in itertools.pairwise(arguments):
+        if flag == "-p" and ":=" in assignment:
+            name, text = assignment.split(":=", 1)
+            values[name] = yaml.safe_load(text)
+    return values
 
 
 def _subscribe_recording(recorder: Recorder, config: RunConfig, current: list[_Run],

@@ -15,7 +15,7 @@ from rclpy.node import Node
 
 from rtds_common.rclpy_private import parameter_overrides
 from rtds_common.runtime import ParameterSpec, declare_parameters
-from rtds_core.closed_loop import LoopComponents, build_loop
+from rtds_core.closed_loop import FE_ELEMENT_COUNT, FE_MODAL_DAMPING_RATIO, LoopComponents, build_loop
 from rtds_core.compensation import TransferDynamics
 from rtds_core.parameters import (
     AnyParameters,
@@ -62,8 +62,9 @@ EXPERIMENT_SPECS: tuple[ParameterSpec, ...] = (
 
 BEAM_MODEL_SPECS: tuple[ParameterSpec, ...] = (
     ParameterSpec("beam_model", "single_mode", "emulated beam: 'single_mode' (eq. 2.6) or 'fe' (finite elements)"),
-    ParameterSpec("fe.element_count", 10, "FE beam: number of Hermite-cubic elements", 1, 200),
-    ParameterSpec("fe.modal_damping_ratio", 0.0, "FE beam: damping ratio of the tip-constrained modes", 0.0, 1.0),
+    ParameterSpec("fe.element_count", FE_ELEMENT_COUNT, "FE beam: number of Hermite-cubic elements", 1, 200),
+    ParameterSpec("fe.modal_damping_ratio", FE_MODAL_DAMPING_RATIO,
+                  "FE beam: damping ratio of the tip-constrained modes", 0.0, 1.0),
 )
 
 
@@ -264,7 +265,8 @@ class ExperimentSetup:
         p = self.parameters
         return p.delay_s if isinstance(p, (ExperimentParameters, LinearExperiment)) else p.delay
 
-    def loop(self, beam: str = "single_mode", element_count: int = 10, damping_ratio: float = 0.0) -> LoopComponents:
+    def loop(self, beam: str = "single_mode", element_count: int = FE_ELEMENT_COUNT,
+             damping_ratio: float = FE_MODAL_DAMPING_RATIO) -> LoopComponents:
         if beam not in ("single_mode", "fe"):
             raise ParameterError(f"parameter beam_model must be 'single_mode' or 'fe', got {beam!r}")
         try:

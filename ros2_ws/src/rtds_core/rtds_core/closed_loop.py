@@ -63,6 +63,9 @@ from rtds_core.transfer_system import TransferSystem
 
 FloatArray = npt.NDArray[np.float64]
 BeamKind = Literal["single_mode", "fe"]
+#: the FE beam's defaults (beam_node's fe.element_count and fe.modal_damping_ratio): 10 elements, undamped
+FE_ELEMENT_COUNT = 10
+FE_MODAL_DAMPING_RATIO = 0.0
 
 
 @dataclass(frozen=True)
@@ -366,8 +369,8 @@ def loop_from_experiment(
     sample_period_s: float = 1e-3,
     beam: BeamKind = "single_mode",
     *,
-    fe_element_count: int = 10,
-    fe_modal_damping_ratio: float = 0.0,
+    fe_element_count: int = FE_ELEMENT_COUNT,
+    fe_modal_damping_ratio: float = FE_MODAL_DAMPING_RATIO,
 ) -> LoopComponents:
     """Steppers of the physical experiment (SI units).
 
@@ -395,8 +398,8 @@ def loop_from_equation(
     sample_period: float = 1e-3,
     beam: BeamKind = "single_mode",
     *,
-    fe_element_count: int = 10,
-    fe_modal_damping_ratio: float = 0.0,
+    fe_element_count: int = FE_ELEMENT_COUNT,
+    fe_modal_damping_ratio: float = FE_MODAL_DAMPING_RATIO,
 ) -> LoopComponents:
     """Steppers of eq. (2.6) in equation units (time unit 1 / omega_0, everything nondimensional).
 
@@ -427,8 +430,8 @@ def loop_from_linear_experiment(
     sample_period_s: float = 1e-3,
     beam: BeamKind = "single_mode",
     *,
-    fe_element_count: int = 10,
-    fe_modal_damping_ratio: float = 0.0,
+    fe_element_count: int = FE_ELEMENT_COUNT,
+    fe_modal_damping_ratio: float = FE_MODAL_DAMPING_RATIO,
 ) -> LoopComponents:
     """Steppers of the physical experiment with an n-DOF numerical substructure (SI units): the
     ``LinearModelStepper``, the delay line, and the beam as ``loop_from_experiment`` builds it."""
@@ -444,8 +447,8 @@ def build_loop(
     sample_period: float,
     beam: BeamKind = "single_mode",
     *,
-    fe_element_count: int = 10,
-    fe_modal_damping_ratio: float = 0.0,
+    fe_element_count: int = FE_ELEMENT_COUNT,
+    fe_modal_damping_ratio: float = FE_MODAL_DAMPING_RATIO,
 ) -> LoopComponents:
     """``loop_from_experiment``, ``loop_from_equation`` or ``loop_from_linear_experiment``, by the kind of
     parameter set."""
