@@ -30,7 +30,16 @@ HERE = Path(__file__).resolve().parent
 FASTDDS_PROFILE = HERE.parents[1] / "ros2_ws" / "install" / "rtds_bringup" / "share" / "rtds_bringup" / "config" / \
     "fastdds_profile.xml"
 os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
-DOMAIN_ID_RANGE = (150, 200)
+def _domain_id_range() -> tuple[int, int]:
+    """150..200, split between two pytest-xdist workers (150..174 and 175..200): two tests that share the machine
+    never share a ROS domain."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if worker in ("gw0", "gw1"):
+        return (150, 174) if worker == "gw0" else (175, 200)
+    return 150, 200
+
+
+DOMAIN_ID_RANGE = _domain_id_range()
 #: the real-time watchdog of the graph tests (and the demo) on this VM: its own cyclic floor (bench/cyclic_floor.c,
 #: BENCHMARKS 6d) shows every process stalled for up to 100 ms at times, and the default (10 sample periods)
 #: stopped a separate-hosts run here once without any fault; on a real-time host the default is the right one

@@ -22,6 +22,8 @@ from rtds_core.closed_loop import build_loop
 from rtds_core.parameters import load_parameters
 from rtds_core.steppers import Command, DelayLine
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 HERE = Path(__file__).resolve().parent
 EXE = {"transfer": INSTALL / "rtds_transfer" / "lib" / "rtds_transfer" / "transfer_node",
        "beam": INSTALL / "rtds_beam_emulator" / "lib" / "rtds_beam_emulator" / "beam_node",

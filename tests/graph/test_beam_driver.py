@@ -25,6 +25,8 @@ from harness import CONFIG, INSTALL, preset_parameters, run_graph_subprocess, ru
 from rtds_core.closed_loop import build_loop, run_closed_loop
 from rtds_core.steppers import Command
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 HERE = Path(__file__).resolve().parent
 PRESET = CONFIG / "paper_experiment.yaml"
 DELAY_S = 0.0125

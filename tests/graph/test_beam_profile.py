@@ -35,6 +35,8 @@ from rtds_common.trajectory_codec import decode_trajectory
 from rtds_core.closed_loop import build_loop
 from rtds_core.fe_beam import PrescribedTipBeamStepper
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 ANALYZE = INSTALL / "rtds_analysis" / "lib" / "rtds_analysis" / "rtds_analyze"
 DELAY = 0.9
 DURATION = 8.0

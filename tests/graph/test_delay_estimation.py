@@ -17,6 +17,8 @@ from rtds_core.compensation import TransferDynamics
 from rtds_core.parameters import EquationParameters, ExperimentParameters, load_parameters
 from rtds_core.stability import rightmost_roots
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 SAMPLE_PERIOD_S = 1e-3  # both presets
 
 

@@ -32,6 +32,8 @@ from rtds_core.parameters import ExperimentParameters
 from rtds_core.response import exact_steady_response
 from rtds_core.stability import rightmost_roots
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 
 @dataclasses.dataclass(frozen=True)
 class Case:

@@ -29,6 +29,8 @@ from rtds_core.parameters import EquationParameters
 from rtds_core.stability import cubic_hopf, rightmost_roots
 from rtds_core.steppers import SingleModeBeamStepper
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 DELAY = 0.9
 CUBIC = 10.0
 DURATION = 150.0

@@ -41,6 +41,8 @@ from rtds_core.parameters import EquationParameters
 from rtds_core.response import exact_steady_response, exact_steady_state
 from rtds_core.stability import rightmost_roots
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 FloatArray = npt.NDArray[np.float64]
 
 

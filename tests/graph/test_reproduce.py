@@ -18,6 +18,8 @@ from harness import INSTALL, run_isolated
 from rtds_core.characteristic import BETA_1_POW4, SingleModeLoop
 from rtds_core.stability import rightmost_roots
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 REPRODUCE = INSTALL / "rtds_bringup" / "lib" / "rtds_bringup" / "rtds_reproduce"
 
 

@@ -26,6 +26,8 @@ from rtds_analysis.bag import recorded_samples
 from rtds_core.safety import SafeRamp, SafetyLimits, reference_motion
 from rtds_core.steppers import Command
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 H = 1e-3
 
 

@@ -21,6 +21,8 @@ from rtds_core.parameters import TIP_VALUE_1, ExperimentParameters
 from rtds_core.response import exact_steady_response
 from rtds_core.stability import rightmost_roots
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 ANALYZE = INSTALL / "rtds_analysis" / "lib" / "rtds_analysis" / "rtds_analyze"
 SWEEP_TIMEOUT_S = 400.0
 

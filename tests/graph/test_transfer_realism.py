@@ -23,6 +23,8 @@ from rtds_core.compensation import ActuatorLimits
 from rtds_core.steppers import DelayLine
 from rtds_core.transfer_models import DelayProfile, SampleLoss
 
+pytestmark = pytest.mark.deadline_free  # every run is stepped: it may share the machine (scripts/test.sh)
+
 
 def run_with(tmp_path: Path, domain_id: int, parameters: list[str], duration: float = 8.0) -> GraphRun:
     out = tmp_path / "run"
