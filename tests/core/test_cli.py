@@ -15,8 +15,14 @@ from rtds_core.characteristic import SingleModeLoop
 from rtds_core.cli import main
 from rtds_core.linear_loop import LinearLoop, forced_response_m
 from rtds_core.linear_model import LinearModel
-from rtds_core.parameters import ExperimentParameters, load_parameters
-from rtds_core.stability import rightmost_roots
+from rtds_core.parameters import (
+    ExperimentParameters,
+    LinearExperiment,
+    experiment_from_mapping,
+    load_parameters,
+    read_ros_parameter_file,
+)
+from rtds_core.stability import argument_principle_count, rightmost_roots
 from rtds_core.tip_substructure import TipSubstructure
 
 REPO = Path(__file__).resolve().parents[2]
@@ -288,14 +294,70 @@ def test_bad_beam_options_are_one_line(tmp_path: Path, capsys: pytest.CaptureFix
     assert len(error) == 1 and error[0].startswith(f"rtds_theory: error: {message}"), error
 
 
-@pytest.mark.parametrize("command", ["chart", "report"])
-def test_an_n_dof_preset_is_refused_in_one_line_where_it_is_not_modelled(
-        command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_an_n_dof_preset_is_refused_in_one_line_by_the_report(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
     path, _ = _three_storey(tmp_path)
-    assert main([command, "--params", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert main(["report", "--params", str(path), "--out", str(tmp_path / "out")]) == 2
     error = capsys.readouterr().err
-    assert error == (f"rtds_theory: error: {command} supports msd.* presets and the equation options; for a "
-                     "numerical.* (n-DOF) preset use crossings, roots and response\n")
+    assert error == ("rtds_theory: error: report supports msd.* presets and the equation options; for a "
+                     "numerical.* (n-DOF) preset use crossings, roots, chart and response\n")
+
+
+@pytest.mark.parametrize(("parameter", "values", "label"), [
+    ("numerical.stiffness_matrix_n_per_m", (0.6, 1.4, 3), "scale of K (dimensionless)"),
+    ("beam.thickness_m", (0.004, 0.006, 3), "beam.thickness_m (m)"),
+])
+def test_an_n_dof_chart_is_the_argument_principles_count_at_every_point(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], saved_figures: dict[str, Any], figure_check: Any,
+        parameter: str, values: tuple[float, float, int], label: str) -> None:
+    """Stability over (delay, one parameter), point by point from the rightmost roots; checked here by the
+    winding number of the determinant form (another method) at every grid point, each row its own loop."""
+    path, _ = _three_storey(tmp_path)
+    assert main(["chart", "--params", str(path), "--parameter", parameter, "--parameter-range",
+                 ":".join(map(str, values)), "--delay-range", "0.004:0.03:6", "--rows", "--out",
+                 str(tmp_path / "out")]) == 0
+    payload = json.loads((tmp_path / "out" / "stability_chart.json").read_text())
+    assert payload["parameter"] == parameter and payload["grid"] == [6, values[2]]
+    preset = read_ros_parameter_file(path)
+    delays = np.linspace(0.004, 0.03, 6)
+    grid = []
+    for row, value in zip(payload["rows"], np.linspace(*values[:2], values[2]), strict=True):
+        changed = dict(preset)
+        changed[parameter] = [v * value for v in preset[parameter]] if isinstance(preset[parameter], list) \
+            else float(value)
+        params = experiment_from_mapping(changed)
+        assert isinstance(params, LinearExperiment)
+        loop = LinearLoop.from_experiment(params.model, params.beam)
+        stable = [argument_principle_count(loop, d / loop.time_unit_s) == 0 for d in delays]
+        grid.append(stable)
+        assert row["value"] == pytest.approx(value)
+        assert row["stable_fraction"] == pytest.approx(np.mean(stable)), (value, row)
+    assert 0.0 < np.mean(grid) < 1.0  # the chart has both regions
+    fig = saved_figures["stability_chart"]
+    assert figure_check.problems(fig) == []
+    assert fig.axes[0].get_ylabel() == label and "three_storey" in figure_check.titles(fig)
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    ([], "chart of a numerical.* preset needs --parameter NAME"),
+    (["--parameter", "beam.colour", "--parameter-range", "1:2:2"], "--parameter beam.colour: not a number or a matrix"),
+    (["--parameter", "numerical.interface_dof", "--parameter-range", "0:2:3"],
+     "--parameter numerical.interface_dof: the loop's stability does not depend on it continuously"),
+    (["--parameter", "numerical.mass_matrix_kg", "--parameter-range", "0:1:2"], "numerical.mass_matrix_kg"),
+])
+def test_bad_n_dof_chart_options_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                              options: list[str], message: str) -> None:
+    path, _ = _three_storey(tmp_path)
+    assert main(["chart", "--params", str(path), "--delay-range", "0.004:0.03:3", *options, "--out",
+                 str(tmp_path / "out")]) == 2
+    error = capsys.readouterr().err.splitlines()
+    assert len(error) == 1 and error[0].startswith("rtds_theory: error: ") and message in error[0], error
+
+
+def test_an_msd_chart_refuses_the_n_dof_parameter_axis(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["chart", "--params", str(PRESETS / "paper_experiment.yaml"), "--parameter", "beam.length_m",
+                 "--parameter-range", "0.9:1.1:3", "--out", str(tmp_path / "out")]) == 2
+    assert "--parameter is for numerical.* (n-DOF) presets" in capsys.readouterr().err
 
 
 def test_an_n_dof_response_gives_every_dof_the_forced_response_in_a_readable_figure(

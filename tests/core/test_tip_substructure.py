@@ -190,3 +190,18 @@ def test_the_prediction_that_cures_the_single_mode_loop_makes_the_fe_beams_secon
     print(f"simulated growth {simulated:.4f} /s; compensated FE theory {root:.4f}")
     assert 17.0 < root.imag / (2 * np.pi) < 19.5
     assert simulated == pytest.approx(root.real, rel=0.03)
+
+
+def test_where_the_collocation_cannot_resolve_every_unstable_root_the_count_is_the_argument_principles() -> None:
+    """The undamped 10-element FE beam has right-half-plane roots up to |s| ~ 6600 (equation units) at 17 ms,
+    beyond what the capped collocation resolves: it found 14 of them, the winding number counts 22; the report
+    says so (``resolved``) and gives the winding number. The single-mode loop is resolved."""
+    params = load_experiment(f"{CONFIG}/three_storey_frame.yaml")
+    assert isinstance(params, LinearExperiment)
+    loop = LinearLoop.from_experiment(params.model, params.beam, TipSubstructure.finite_element(params.beam, 10))
+    delay = params.delay_s / loop.time_unit_s
+    report = stability.rightmost_roots(loop, delay, 4)
+    assert not report.resolved
+    assert report.unstable_count == stability.argument_principle_count(loop, delay, points=100_000) == 22
+    single = LinearLoop.from_experiment(params.model, params.beam)
+    assert stability.rightmost_roots(single, params.delay_s / single.time_unit_s, 2).resolved

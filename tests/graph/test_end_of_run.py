@@ -42,7 +42,7 @@ rclpy.init(args=["node", "--ros-args", "--params-file", a["preset"], "-p", "mode
                  "-p", "realtime.sched_priority:=0"])
 node = Node()
 node.trigger_configure()
-node.wait_for_peers = lambda publishers, topics: True
+node.wait_for_peers = lambda *peers: True
 node.start_handshake = lambda publisher: {}
 node.publish_end = lambda publisher, aborted=False: events.append("end marker")
 node.epoch_ns = time.time_ns()  # transfer_node: the first command has come

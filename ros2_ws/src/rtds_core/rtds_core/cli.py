@@ -6,8 +6,9 @@ report). Parameters come from options in the equation's own time unit (``--zeta 
 physical experiment file the answers are in seconds and rad/s and carry ``frequency_hz``. A preset with an n-DOF
 numerical substructure (``numerical.*``, rtds_core.linear_model) is analysed by ``crossings``, ``roots`` and
 ``response`` (every DOF's steady amplitude; rtds_core.linear_loop) with the single-mode beam, ``--modes N``
-analytic modes or the FE beam (``--fe-elements N [--fe-damping Z]``, beam_node's ``fe``); ``chart`` and ``report``
-refuse it in one line.
+analytic modes or the FE beam (``--fe-elements N [--fe-damping Z]``, beam_node's ``fe``), and by ``chart`` over
+(delay, ``--parameter NAME``: a number of the preset, or a numerical.* matrix scaled); ``report`` refuses it in one
+line.
 Bad arguments print one line ``rtds_theory: error: ...`` and exit with status 2.
 
 ``roots`` and ``chart`` also take the transfer system's compensation (``--compensation-order N
@@ -38,6 +39,7 @@ from rtds_core.parameters import (
     ExperimentParameters,
     LinearExperiment,
     ParameterError,
+    experiment_from_mapping,
     load_experiment,
     read_ros_parameter_file,
 )
@@ -73,7 +75,7 @@ class Problem:
         """The eq. (2.6) parameters, or a UsageError for an n-DOF preset (``command`` does not support it)."""
         if self.equation is None:
             raise UsageError(f"{command} supports msd.* presets and the equation options; for a numerical.* (n-DOF) "
-                             "preset use crossings, roots and response")
+                             "preset use crossings, roots, chart and response")
         return self.equation
 
     def delay_out(self, delay: float) -> float:
@@ -226,7 +228,8 @@ def _sample_period(args: argparse.Namespace) -> float:
 
 
 def _analysed_loop(problem: Problem, args: argparse.Namespace, delay: float,
-                   base: SingleModeLoop | MultiModeLoop | None = None) -> Loop | CompensatedLoop | LinearLoop:
+                   base: SingleModeLoop | MultiModeLoop | LinearLoop | None = None,
+                   ) -> Loop | CompensatedLoop | LinearLoop:
     """The problem's loop (or ``base``) at ``delay`` (equation units), compensated if the options ask for it."""
     dynamics = _transfer_dynamics(args)
     loop = base if base is not None else problem.loop
@@ -236,7 +239,7 @@ def _analysed_loop(problem: Problem, args: argparse.Namespace, delay: float,
         raise UsageError("--servo-frequency is modelled for msd.* presets, not yet for a numerical.* (n-DOF) preset "
                          "(forward prediction and --actuator-lag are)")
     assert isinstance(loop, (SingleModeLoop, MultiModeLoop, LinearLoop))
-    unit = problem.time_unit_s if problem.time_unit_s is not None else 1.0
+    unit = loop.time_unit_s if isinstance(loop, LinearLoop) else (problem.time_unit_s or 1.0)
     return dynamics.theory(loop, delay, _sample_period(args), unit)
 
 
@@ -296,6 +299,7 @@ def _cmd_roots(args: argparse.Namespace) -> dict[str, Any]:
         "roots": roots,
         "unstable_count": report.unstable_count,
         "stable": report.unstable_count == 0,
+        "all_unstable_roots_resolved": report.resolved,
         "neutral_asymptote_real": problem.rate_out(report.neutral_asymptote) if math.isfinite(
             report.neutral_asymptote) else None,
         "compensation": _compensation_record(problem, loop),
@@ -318,11 +322,15 @@ def _cmd_chart(args: argparse.Namespace) -> dict[str, Any]:
     from rtds_core.plots import plot_stability_chart, plot_units, run_title
 
     problem = _problem(args)
-    equation = problem.single_mode("chart")
     d0, d1, nd = args.delay_range
-    m0, m1, nm = args.mu_star_range
     if d0 <= 0:
         raise UsageError("--delay-range must start above 0")
+    if isinstance(problem.loop, LinearLoop):
+        return _linear_chart(problem, args)
+    if args.parameter is not None:
+        raise UsageError("--parameter is for numerical.* (n-DOF) presets; an msd.* chart is over --mu-star-range")
+    equation = problem.single_mode("chart")
+    m0, m1, nm = args.mu_star_range
     delays_out = np.linspace(d0, d1, nd)
     delays = np.array([problem.delay_in(d) for d in delays_out])
     mus = np.linspace(m0, m1, nm)
@@ -363,22 +371,28 @@ MAX_COMPENSATED_CHART_POINTS = 4000
 
 def _compensated_chart(problem: Problem, args: argparse.Namespace, delays: np.ndarray, mus: np.ndarray,
                        v_ratio: float) -> np.ndarray:
-    """stable[i, j] of the compensated single-mode loop at mu_star[i], delay[j]: the rightmost roots at every
-    grid point (no closed form; ~10-100 ms a point), with a progress bar on stderr."""
-    from tqdm import tqdm
-
-    if delays.size * mus.size > MAX_COMPENSATED_CHART_POINTS:
-        raise UsageError(f"a compensated chart computes roots point by point: use at most "
-                         f"{MAX_COMPENSATED_CHART_POINTS} grid points (e.g. --delay-range A:B:60 "
-                         "--mu-star-range C:D:60)")
+    """stable[i, j] of the compensated single-mode loop at mu_star[i], delay[j] (``_pointwise_chart``)."""
     if getattr(args, "modes", 1) != 1:
         raise UsageError("a compensated chart supports the single-mode equation (--modes 1)")
-    stable = np.zeros((mus.size, delays.size), dtype=bool)
-    with tqdm(total=stable.size, desc="compensated chart", unit="point", file=sys.stderr) as bar:
-        equation = problem.single_mode("chart")
-        for i, mu in enumerate(mus):
-            base = SingleModeLoop(equation.zeta, equation.kappa, float(mu), float(mu) * v_ratio)
-            for j, delay in enumerate(delays):
+    equation = problem.single_mode("chart")
+    rows = [SingleModeLoop(equation.zeta, equation.kappa, float(mu), float(mu) * v_ratio) for mu in mus]
+    return _pointwise_chart(problem, args, [delays] * len(rows), rows, "compensated chart")
+
+
+def _pointwise_chart(problem: Problem, args: argparse.Namespace, delays: Sequence[np.ndarray],
+                     rows: Sequence[SingleModeLoop | LinearLoop], what: str) -> np.ndarray:
+    """stable[i, j] of the loop ``rows[i]`` (with the options' compensation) at ``delays[i][j]`` (its equation
+    units): the rightmost roots at every grid point (no closed form; ~10-100 ms a point), with a progress bar on
+    stderr."""
+    from tqdm import tqdm
+
+    if delays[0].size * len(rows) > MAX_COMPENSATED_CHART_POINTS:
+        raise UsageError(f"a {what} computes roots point by point: use at most {MAX_COMPENSATED_CHART_POINTS} grid "
+                         "points (e.g. --delay-range A:B:60 and 60 rows)")
+    stable = np.zeros((len(rows), delays[0].size), dtype=bool)
+    with tqdm(total=stable.size, desc=what, unit="point", file=sys.stderr) as bar:
+        for i, base in enumerate(rows):
+            for j, delay in enumerate(delays[i]):
                 try:
                     loop = _analysed_loop(problem, args, float(delay), base)
                     stable[i, j] = rightmost_roots(loop, float(delay), 1).unstable_count == 0
@@ -386,6 +400,70 @@ def _compensated_chart(problem: Problem, args: argparse.Namespace, delays: np.nd
                     stable[i, j] = False
                 bar.update(1)
     return stable
+
+
+def _linear_chart(problem: Problem, args: argparse.Namespace) -> dict[str, Any]:
+    """``chart`` of an n-DOF preset over (delay, ``--parameter``): a scalar of the preset set to each value of
+    ``--parameter-range``, or a numerical.* matrix scaled by it (dimensionless); stability point by point."""
+    from rtds_core.plots import plot_stability_chart, plot_units, run_title
+
+    name = args.parameter
+    if name is None or args.parameter_range is None:
+        raise UsageError("chart of a numerical.* preset needs --parameter NAME (a number of the preset, e.g. "
+                         "beam.thickness_m, or a numerical.* matrix, scaled) and --parameter-range START:STOP:COUNT")
+    flat = read_ros_parameter_file(args.params)
+    if name not in flat or isinstance(flat[name], bool) or not isinstance(flat[name], (int, float, list)):
+        raise UsageError(f"--parameter {name}: not a number or a matrix of {args.params}")
+    if name in ("numerical.interface_dof", "numerical.load_vector"):
+        raise UsageError(f"--parameter {name}: the loop's stability does not depend on it continuously")
+    scaled = isinstance(flat[name], list)
+    p0, p1, count = args.parameter_range
+    values = np.linspace(p0, p1, count)
+    rows = []
+    for value in values:
+        changed = dict(flat)
+        changed[name] = [float(v) * value for v in flat[name]] if scaled else float(value)
+        try:
+            params = experiment_from_mapping(changed, source=f"{args.params} with {name} = {value:g}")
+        except ParameterError as error:
+            raise UsageError(str(error)) from None
+        assert isinstance(params, LinearExperiment)
+        rows.append(LinearLoop.from_experiment(params.model, params.beam, _physical_tip(args, params.beam)))
+    d0, d1, nd = args.delay_range
+    delays_out = np.linspace(d0, d1, nd)
+    # each row in its own equation units (a beam parameter changes omega_0)
+    stable = _pointwise_chart(problem, args, [delays_out / loop.time_unit_s for loop in rows], rows, "n-DOF chart")
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    units = plot_units(True)
+    matrix = {"numerical.mass_matrix_kg": "M", "numerical.damping_matrix_n_s_per_m": "C",
+              "numerical.stiffness_matrix_n_per_m": "K"}.get(name, name)
+    label = f"scale of {matrix} (dimensionless)" if scaled else _parameter_label(name)
+    preset_value = 1.0 if scaled else float(flat[name])
+    compensated = f", order-{args.compensation_order} prediction" if args.compensation_order is not None else ""
+    title = run_title(f"Stability chart of the {rows[0].size}-DOF model{compensated}", _run_name(args),
+                      problem.delay_out(problem.delay), units, "theory")
+    png = plot_stability_chart(delays_out, values, stable, out / "stability_chart.png", title,
+                               delay_label=f"delay tau ({units.time})", marker=(problem.delay_out(problem.delay),
+                                                                               preset_value), value_label=label)
+    intervals = []
+    for i, value in enumerate(values):
+        edges = np.flatnonzero(np.diff(stable[i].astype(int)))
+        intervals.append({"value": float(value), "stable_fraction": float(stable[i].mean()),
+                          "switch_delays": [float(delays_out[e + 1]) for e in edges]})
+    result = {"png": str(png), "grid": [nd, count], "parameter": name, "parameter_scaled": scaled,
+              "stable_fraction": float(stable.mean()), "delay_unit": "s", "rows": intervals if args.rows else None}
+    (out / "stability_chart.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _parameter_label(name: str) -> str:
+    """An axis label for a preset parameter, its unit from its name's suffix (``beam.thickness_m``: m)."""
+    for suffix, unit in (("_n_s_per_m", "N s/m"), ("_n_per_m", "N/m"), ("_kg_per_m3", "kg/m^3"), ("_pa", "Pa"),
+                         ("_kg", "kg"), ("_hz", "Hz"), ("_s", "s"), ("_m", "m")):
+        if name.endswith(suffix):
+            return f"{name} ({unit})"
+    return f"{name} (dimensionless)"
 
 
 def _cmd_response(args: argparse.Namespace) -> dict[str, Any]:
@@ -528,6 +606,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_loop_options(p)
     p.add_argument("--delay-range", type=parse_range, default=(0.01, 3.0, 500), help="START:STOP:COUNT")
     p.add_argument("--mu-star-range", type=parse_range, default=(0.0, 0.99, 500), help="START:STOP:COUNT")
+    p.add_argument("--parameter", help="numerical.* preset: the chart's other axis, a number of the preset (e.g. "
+                   "beam.thickness_m) or a numerical.* matrix (then scaled by --parameter-range)")
+    p.add_argument("--parameter-range", type=parse_range, help="START:STOP:COUNT of --parameter")
     p.add_argument("--rows", action="store_true", help="include the switch delays of every mu* row in the JSON")
     _add_compensation_options(p)
     p.add_argument("--out", type=Path, default=Path("out/theory"), help="output folder")
@@ -576,6 +657,9 @@ def _print_human(command: str, result: dict[str, Any]) -> None:
             print(f"delay {c['delay']:.6g}  psi {c['angular_frequency']:.6g}{extra}  {c['direction']}")
     elif command == "roots":
         print(f"delay {result['delay']:.6g}: {result['unstable_count']} roots in the right half-plane")
+        if not result["all_unstable_roots_resolved"]:
+            print("  (counted by the argument principle: the collocation does not resolve every right-half-plane "
+                  "root of this loop, so the list may miss some of high frequency)")
         for r in result["roots"]:
             print(f"  {r['real']:+.10f} {r['imag']:+.10f}i")
     else:

@@ -102,8 +102,10 @@ def figure_stability_chart(
     title: str,
     delay_label: str = "delay tau (equation time units)",
     marker: tuple[float, float] | None = None,
+    value_label: str = "mu*, mass ratio (dimensionless)",
 ) -> Figure:
-    """Figure 3 style: the stable region of the (delay, mu*) plane filled; ``stable[i, j]`` for mu*[i], delay[j]."""
+    """Figure 3 style: the stable region of the (delay, mu*) plane filled; ``stable[i, j]`` for mu*[i], delay[j]
+    (``value_label`` names another parameter on the vertical axis)."""
     fig, ax = plt.subplots(figsize=(8, 4.2))
     ax.contourf(delays, mu_stars, stable.astype(float), levels=[0.5, 1.5], colors=["#7fb3d5"])
     ax.contour(delays, mu_stars, stable.astype(float), levels=[0.5], colors="k", linewidths=0.8)
@@ -111,7 +113,7 @@ def figure_stability_chart(
     if marker is not None:
         ax.plot(*marker, "r*", markersize=12, label="preset")
     ax.set_xlabel(delay_label)
-    ax.set_ylabel("mu*, mass ratio (dimensionless)")
+    ax.set_ylabel(value_label)
     ax.set_title(title)
     legend_outside(ax)
     return fig
@@ -125,9 +127,10 @@ def plot_stability_chart(
     title: str,
     delay_label: str = "delay tau (equation time units)",
     marker: tuple[float, float] | None = None,
+    value_label: str = "mu*, mass ratio (dimensionless)",
 ) -> Path:
     """figure_stability_chart saved as a PNG."""
-    return save_figure(figure_stability_chart(delays, mu_stars, stable, title, delay_label, marker), path)
+    return save_figure(figure_stability_chart(delays, mu_stars, stable, title, delay_label, marker, value_label), path)
 
 
 def figure_amplitude_response(

@@ -251,12 +251,22 @@ def _chebyshev_differentiation(n: int) -> tuple[FloatArray, FloatArray]:
     return x, d
 
 
-def collocation_degree(loop: AnyLoop, delay: float) -> int:
-    """Chebyshev degree N that resolves all roots with |s| <= R (about R tau / 2 oscillations) and more
-    (tau: the longest delay; at most 160)."""
+#: the largest collocation degree ``collocation_degree`` chooses
+MAX_COLLOCATION_DEGREE = 160
+
+
+def _needed_degree(loop: AnyLoop, delay: float) -> int:
+    """The Chebyshev degree that resolves all roots with |s| <= R (about R tau / 2 oscillations; tau the longest
+    delay), uncapped."""
     radius = right_half_plane_root_bound(loop)
     longest = float(loop.delays(delay)[-1]) if isinstance(loop, CompensatedLoop) else delay
-    return int(min(160, max(16, math.ceil(1.2 * radius * longest + 14))))
+    return int(max(16, math.ceil(1.2 * radius * longest + 14)))
+
+
+def collocation_degree(loop: AnyLoop, delay: float) -> int:
+    """Chebyshev degree N that resolves all roots with |s| <= R (about R tau / 2 oscillations) and more
+    (tau: the longest delay; at most MAX_COLLOCATION_DEGREE)."""
+    return min(MAX_COLLOCATION_DEGREE, _needed_degree(loop, delay))
 
 
 def _interpolation_row(nodes: FloatArray, x: float) -> FloatArray:
@@ -353,6 +363,10 @@ class RootReport:
     roots: ComplexArray  # rightmost first, Im >= 0
     unstable_count: int  # roots with Re > 0, counted with conjugates (algebraic count)
     neutral_asymptote: float  # ln|mu*_eff| / tau
+    #: whether the collocation resolved the whole disk |s| <= R that holds every right-half-plane root; when not
+    #: (a beam with many stiff modes: the degree is capped), ``unstable_count`` is the argument principle's and
+    #: ``roots`` may miss right-half-plane roots of high frequency
+    resolved: bool = True
 
 
 def neutral_spectrum_asymptote(loop: AnyLoop, delay: float) -> float:
@@ -397,7 +411,10 @@ def rightmost_roots(loop: AnyLoop, delay: float, count: int = 6, degree: int | N
         distinct = ~np.any(np.tril(gaps, k=-1), axis=1)
     roots = refined[distinct]
     unstable = int(np.sum(np.where(roots.imag > 0.0, 2, 1)[roots.real > 0.0]))
-    return RootReport(roots[:count], unstable, neutral_spectrum_asymptote(loop, delay))
+    resolved = degree is not None or _needed_degree(loop, delay) <= MAX_COLLOCATION_DEGREE
+    if not resolved:
+        unstable = argument_principle_count(loop, delay)
+    return RootReport(roots[:count], unstable, neutral_spectrum_asymptote(loop, delay), resolved)
 
 
 def argument_principle_count(
