@@ -153,7 +153,7 @@ def synthetic_sweep(folder: Path, frequencies: list[float]) -> None:
 
 
 FRAME_DELAY_S = 0.005  # three_storey_frame.yaml is stable at 5 ms
-STATE_EVERY = 10  # numerical_state every 10 samples (100 Hz, msd_node's default)
+STATE_EVERY = 10  # numerical_state every 10 samples (100 Hz)
 
 
 def frame_parameters() -> dict[str, Any]:

@@ -58,7 +58,7 @@ def test_the_three_storey_frame_in_the_graph_equals_the_reference(tmp_path: Path
 def test_every_dof_is_in_the_bag_and_compared_with_the_fe_theory(tmp_path: Path, ros_domain_id: int) -> None:
     """A stable 12 s run of the frame at 5 ms with beam_node's FE beam (10 elements, every tip-held mode damped
     at 5 %: less and its second mode grows, docs/theory.md section 12). numerical_state at msd_node's default
-    100 Hz: every 10th sample's DOFs, equal to the model stepped with the run's forces. rtds_analyze compares with
+    50 Hz: every 20th sample's DOFs, equal to the model stepped with the run's forces. rtds_analyze compares with
     the FE theory (the run's beam_model and its --ros-param damping, from the bag): its rightmost root, the
     identified decaying 3.3 Hz root within 2 %, and each DOF's steady amplitude within 3 % (the floors' 2.0, 3.3
     and 3.8 mm differ by more, so a DOF in the wrong place fails)."""
@@ -68,7 +68,7 @@ def test_every_dof_is_in_the_bag_and_compared_with_the_fe_theory(tmp_path: Path,
     bag = Path(run.summary["bag"])
     states = read_numerical_state(bag)
     assert states is not None and states.names == ("dof_0", "dof_1", "dof_2")
-    assert np.array_equal(states.stamps_ns, np.arange(0, 12001, 10) * 1_000_000)  # stepped: k h, k = 0, 10, ...
+    assert np.array_equal(states.stamps_ns, np.arange(0, 12001, 20) * 1_000_000)  # stepped: k h, k = 0, 20, ...
     params = load_experiment(CONFIG / f"{FRAME}.yaml")
     assert isinstance(params, LinearExperiment)
     stepper = LinearModelStepper(params.model, params.forcing_amplitude_n, params.forcing_frequency_hz, 0.001)
@@ -77,7 +77,7 @@ def test_every_dof_is_in_the_bag_and_compared_with_the_fe_theory(tmp_path: Path,
     expected = [np.concatenate([stepper.displacements_m, stepper.velocities_m_per_s])]
     for k in range(1, forces.size):
         stepper.advance(forces[k])
-        if k % 10 == 0:
+        if k % 20 == 0:
             expected.append(np.concatenate([stepper.displacements_m, stepper.velocities_m_per_s]))
     assert states.velocity is not None
     np.testing.assert_allclose(np.hstack([states.position, states.velocity]), np.array(expected), rtol=1e-12,

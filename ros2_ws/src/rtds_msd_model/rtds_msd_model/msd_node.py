@@ -47,7 +47,7 @@ SPECS = (
     ParameterSpec("duration_s", 10.0, "length of the run (s, or equation time units)", 0.0, 1e7),
     ParameterSpec("realtime.force_wait_fraction", 0.6,
                   "realtime: sample k is computed this fraction of a period after t_k, to let F_k arrive", 0.0, 0.95),
-    ParameterSpec("state_rate_hz", 100.0,
+    ParameterSpec("state_rate_hz", 50.0,
                   "numerical.* model: rate of every DOF's displacement and velocity on numerical_state (1/s; every "
                   "round(1/(rate h)) samples, at most every sample); 0 = off; the MSD publishes nothing", 0.0, 1e9),
     ParameterSpec("state_observers", 0, "processes that must see every numerical_state message (a recorder with a "
