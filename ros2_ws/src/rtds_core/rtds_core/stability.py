@@ -255,10 +255,10 @@ def _chebyshev_differentiation(n: int) -> tuple[FloatArray, FloatArray]:
 MAX_COLLOCATION_DEGREE = 160
 
 
-def _needed_degree(loop: AnyLoop, delay: float) -> int:
+def _needed_degree(loop: AnyLoop, delay: float, radius: float | None = None) -> int:
     """The Chebyshev degree that resolves all roots with |s| <= R (about R tau / 2 oscillations; tau the longest
-    delay), uncapped."""
-    radius = right_half_plane_root_bound(loop)
+    delay), uncapped; ``radius`` is R when the caller has it."""
+    radius = right_half_plane_root_bound(loop) if radius is None else radius
     longest = float(loop.delays(delay)[-1]) if isinstance(loop, CompensatedLoop) else delay
     return int(max(16, math.ceil(1.2 * radius * longest + 14)))
 
@@ -285,6 +285,16 @@ def _interpolation_row(nodes: FloatArray, x: float) -> FloatArray:
     return np.asarray(terms / terms.sum(), dtype=np.float64)
 
 
+@functools.lru_cache(maxsize=64)
+def _history_rows(degree: int, k: int) -> tuple[FloatArray, FloatArray]:
+    """(kron(D_N[1:, :1], I_k), kron(D_N[1:, 1:], I_k)) on the reference interval [-1, 1]: the history rows of
+    ``_collocation_eigenvalues`` (cached; scaled by 2 / tau_max there)."""
+    _, diff = _chebyshev_differentiation(degree)
+    eye = np.eye(k)
+    return (np.asarray(np.kron(diff[1:, :1], eye), dtype=np.float64),
+            np.asarray(np.kron(diff[1:, 1:], eye), dtype=np.float64))
+
+
 def _collocation_eigenvalues(a0: FloatArray, terms: list[tuple[float, FloatArray, FloatArray]],
                              degree: int) -> ComplexArray:
     """Eigenvalues of the Chebyshev collocation of the infinitesimal generator of
@@ -299,27 +309,40 @@ def _collocation_eigenvalues(a0: FloatArray, terms: list[tuple[float, FloatArray
     outside block row 0, so B^-1 A is A with block row 0 replaced by B00^-1 (A_0 - B01 A_rest): a standard
     eigenproblem."""
     dim = a0.shape[0]
-    used = np.flatnonzero(np.any([np.any(d_j != 0.0, axis=0) | np.any(a_j != 0.0, axis=0) for _, d_j, a_j in terms],
-                                 axis=0))
-    select = np.eye(dim)[used]  # S (k, dim)
+    read = np.zeros(dim, dtype=bool)
+    for _, d_j, a_j in terms:
+        read |= np.any(d_j != 0.0, axis=0) | np.any(a_j != 0.0, axis=0)
+    every = bool(read.all())  # a single-mode loop: every component is delayed, S = I
+    used = np.flatnonzero(read)
     k = used.size
     tau_max = max(tau for tau, _, _ in terms)
-    nodes, diff = _chebyshev_differentiation(degree)
+    nodes, _ = _chebyshev_differentiation(degree)
+    first, rest = _history_rows(degree, k)
     size = dim + k * degree
-    big = np.zeros((size, size))
+    big = np.empty((size, size))  # block row 0 is zeroed below; the history rows are written whole
     scale = 2.0 / tau_max  # theta = tau_max (x - 1) / 2: d/dtheta = (2 / tau_max) d/dx
-    big[dim:, :dim] = scale * np.kron(diff[1:, :1], select)
-    big[dim:, dim:] = scale * np.kron(diff[1:, 1:], np.eye(k))
+    if every:
+        np.multiply(first, scale, out=big[dim:, :dim])
+    else:
+        big[dim:, :dim] = 0.0
+        big[dim:, used] = scale * first  # w(0) = S X(0)
+    np.multiply(rest, scale, out=big[dim:, dim:])
+    big[:dim, :] = 0.0
     big[:dim, :dim] = a0
     lhs_row = np.zeros((dim, size))
     lhs_row[:, :dim] = np.eye(dim)
+    history_a = big[:dim, dim:].reshape(dim, degree, k)  # views: block j is the history node theta_{j+1}
+    history_d = lhs_row[:, dim:].reshape(dim, degree, k)
     for tau, d_j, a_j in terms:
         row = _interpolation_row(nodes, 1.0 - 2.0 * tau / tau_max)  # theta = -tau  <->  x = 1 - 2 tau / tau_max
-        a_s, d_s = a_j[:, used], d_j[:, used]
-        big[:dim, :dim] += row[0] * a_s @ select
-        big[:dim, dim:] += np.kron(row[None, 1:], a_s)
-        lhs_row[:, :dim] -= row[0] * d_s @ select
-        lhs_row[:, dim:] -= np.kron(row[None, 1:], d_s)
+        a_s, d_s = (a_j, d_j) if every else (a_j[:, used], d_j[:, used])
+        if row[0]:
+            big[:dim, used] += row[0] * a_s
+            lhs_row[:, used] -= row[0] * d_s
+        weights = row[1:]
+        nodes_read = np.flatnonzero(weights)  # one node when tau_j is a node (the delay itself: the last one)
+        history_a[:, nodes_read, :] += weights[nodes_read][None, :, None] * a_s[:, None, :]
+        history_d[:, nodes_read, :] -= weights[nodes_read][None, :, None] * d_s[:, None, :]
     big[:dim, :] = np.linalg.solve(lhs_row[:, :dim], big[:dim, :] - lhs_row[:, dim:] @ big[dim:, :])
     return np.asarray(np.linalg.eigvals(big), dtype=np.complex128)
 
@@ -390,9 +413,10 @@ def rightmost_roots(loop: AnyLoop, delay: float, count: int = 6, degree: int | N
         raise ValueError(f"delay must be a finite number > 0, got {delay!r}")
     if count < 1:
         raise ValueError(f"count must be >= 1, got {count}")
-    eig = generator_eigenvalues(loop, delay, degree)
-    eig = eig[np.isfinite(eig) & (eig.imag >= -1e-9)]
     radius = right_half_plane_root_bound(loop)
+    needed = _needed_degree(loop, delay, radius)
+    eig = generator_eigenvalues(loop, delay, degree or min(MAX_COLLOCATION_DEGREE, needed))
+    eig = eig[np.isfinite(eig) & (eig.imag >= -1e-9)]
     # Candidates: the rightmost collocation eigenvalues, and every one that may lie in the closed
     # right half-plane (all true RHP roots are in |s| <= R, resolved by the chosen degree).
     order = np.argsort(-eig.real)
@@ -411,7 +435,7 @@ def rightmost_roots(loop: AnyLoop, delay: float, count: int = 6, degree: int | N
         distinct = ~np.any(np.tril(gaps, k=-1), axis=1)
     roots = refined[distinct]
     unstable = int(np.sum(np.where(roots.imag > 0.0, 2, 1)[roots.real > 0.0]))
-    resolved = degree is not None or _needed_degree(loop, delay) <= MAX_COLLOCATION_DEGREE
+    resolved = degree is not None or needed <= MAX_COLLOCATION_DEGREE
     if not resolved:
         unstable = argument_principle_count(loop, delay)
     return RootReport(roots[:count], unstable, neutral_spectrum_asymptote(loop, delay), resolved)
