@@ -3,7 +3,7 @@
 * the n-mode tip against rtds_core.characteristic.MultiModeLoop (the same beam written as mu / G(s) in the MSD's
   units, another formulation and another state space): its dynamic stiffness, crossings and rightmost roots for a
   1-DOF model (the MSD);
-* the FE tip's dynamic stiffness against FiniteElementBeam's own condensation, frequency by frequency;
+* the FE tip's dynamic stiffness against a direct condensation, frequency by frequency (test_fe_beam.py's);
 * Z'(s) against a central difference; Z(s) / s^2 against the limit mass;
 * the loop's determinant form, receptance form and state space at tau = 0 (each from its own formula);
 * the rightmost roots against the argument principle, plain and with prediction and the first-order lag;
@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.linalg import eigvals
+from test_fe_beam import condensed_dynamic_stiffness
 
 from rtds_core import stability
 from rtds_core.characteristic import CompensatedLoop, MultiModeLoop
@@ -79,8 +80,8 @@ def test_the_fe_tip_is_the_fe_beams_condensation() -> None:
     damping = modal_damping_matrix(fe, 0.02)
     tip = TipSubstructure.finite_element(BEAM, 6, 0.02)
     omega = np.array([3.0, 40.0, 150.0, 900.0, 5000.0])
-    np.testing.assert_allclose(tip.dynamic_stiffness(1j * omega)[0], fe.tip_dynamic_stiffness_n_per_m(omega, damping),
-                               rtol=1e-10)
+    direct = [condensed_dynamic_stiffness(fe, float(w), damping) for w in omega]  # tests/core/test_fe_beam.py's
+    np.testing.assert_allclose(tip.dynamic_stiffness(1j * omega)[0], direct, rtol=1e-10)
     # the tip feels the mass of the Schur complement at high frequency (and the single mode's m L / 4 is not it)
     s = 1j * 1e9
     assert tip.dynamic_stiffness(s)[0] / s**2 == pytest.approx(tip.limit_mass, rel=1e-6)

@@ -366,7 +366,7 @@ def _cmd_chart(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
-MAX_COMPENSATED_CHART_POINTS = 4000
+MAX_POINTWISE_CHART_POINTS = 4000
 
 
 def _compensated_chart(problem: Problem, args: argparse.Namespace, delays: np.ndarray, mus: np.ndarray,
@@ -386,8 +386,8 @@ def _pointwise_chart(problem: Problem, args: argparse.Namespace, delays: Sequenc
     stderr."""
     from tqdm import tqdm
 
-    if delays[0].size * len(rows) > MAX_COMPENSATED_CHART_POINTS:
-        raise UsageError(f"a {what} computes roots point by point: use at most {MAX_COMPENSATED_CHART_POINTS} grid "
+    if delays[0].size * len(rows) > MAX_POINTWISE_CHART_POINTS:
+        raise UsageError(f"a {what} computes roots point by point: use at most {MAX_POINTWISE_CHART_POINTS} grid "
                          "points (e.g. --delay-range A:B:60 and 60 rows)")
     stable = np.zeros((len(rows), delays[0].size), dtype=bool)
     with tqdm(total=stable.size, desc=what, unit="point", file=sys.stderr) as bar:

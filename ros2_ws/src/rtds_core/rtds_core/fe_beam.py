@@ -199,18 +199,16 @@ class FiniteElementBeam:
         """Complex tip force per unit prescribed tip deflection in N/m, shape like the input.
 
         ``K - omega^2 M + i omega C`` condensed onto the tip deflection DOF (the other DOFs unloaded):
-        ``Z = D_pp - D_pf D_ff^{-1} D_fp``. ``damping_matrix`` C has shape (2n, 2n), default zero.
-        Infinite at the constrained natural frequencies (undamped).
+        ``Z = D_pp - D_pf D_ff^{-1} D_fp`` (rtds_core.tip_substructure, the one condensation).
+        ``damping_matrix`` C has shape (2n, 2n), default zero. Infinite at the constrained natural frequencies
+        (undamped).
         """
+        from rtds_core.tip_substructure import TipSubstructure
+
         omegas = np.asarray(angular_frequency_rad_per_s, dtype=np.float64)
         c = np.zeros((self.dof_count, self.dof_count)) if damping_matrix is None else damping_matrix
-        k, m, p, free = self.stiffness_matrix, self.mass_matrix, self.tip_displacement_index, self.free_indices
-        result = np.empty(omegas.shape, dtype=np.complex128)
-        for index, omega in np.ndenumerate(omegas):
-            d = k - omega**2 * m + 1j * omega * c
-            coupling = d[free, p]
-            result[index] = d[p, p] - coupling @ np.linalg.solve(d[np.ix_(free, free)], coupling)
-        return result
+        tip = TipSubstructure.of_model(self.mass_matrix, c, self.stiffness_matrix, self.tip_displacement_index)
+        return tip.dynamic_stiffness(1j * omegas)[0]
 
     # --- interpolation -------------------------------------------------------------------------
 

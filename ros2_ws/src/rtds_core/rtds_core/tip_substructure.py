@@ -84,10 +84,14 @@ class TipSubstructure:
                                element_count=element_count)
         damping = (modal_damping_matrix(fe, modal_damping_ratio) if modal_damping_ratio > 0.0
                    else np.zeros_like(fe.mass_matrix))
-        tip = fe.tip_displacement_index
-        order = np.r_[tip, np.delete(np.arange(fe.dof_count), tip)]
+        return cls.of_model(fe.mass_matrix, damping, fe.stiffness_matrix, fe.tip_displacement_index)
+
+    @classmethod
+    def of_model(cls, mass: FloatArray, damping: FloatArray, stiffness: FloatArray, tip: int) -> TipSubstructure:
+        """A model's matrices with its DOF ``tip`` the tip, moved to DOF 0."""
+        order = np.r_[tip, np.delete(np.arange(mass.shape[0]), tip)]
         pick = np.ix_(order, order)
-        return cls(np.array(fe.mass_matrix[pick]), np.array(damping[pick]), np.array(fe.stiffness_matrix[pick]))
+        return cls(np.array(mass[pick]), np.array(damping[pick]), np.array(stiffness[pick]))
 
     def scaled(self, time_unit: float, mass_unit: float) -> TipSubstructure:
         """The same substructure in units of ``time_unit`` (s) and ``mass_unit`` (kg): M / mu, C t / mu, K t^2 / mu."""
@@ -101,9 +105,7 @@ class TipSubstructure:
     @property
     def limit_mass(self) -> float:
         """m_eff = lim Z(s) / s^2 (module doc)."""
-        if self.size == 1:
-            return float(self.mass[0, 0])
-        return float(self.mass[0, 0] - self.mass[0, 1:] @ np.linalg.solve(self.mass[1:, 1:], self.mass[1:, 0]))
+        return self.coupling().mass
 
     def dynamic_matrix(self, s: npt.ArrayLike) -> ComplexArray:
         """D_b(s) = M_b s^2 + C_b s + K_b, shape s.shape + (N, N)."""
@@ -146,9 +148,8 @@ class TipSubstructure:
         """The tip force and the free DOFs' motion with x_f'' eliminated (``TipCoupling``)."""
         m, c, k = self.mass, self.damping, self.stiffness
         if self.size == 1:
-            empty = np.zeros((1, 0))
-            return TipCoupling(float(m[0, 0]), float(c[0, 0]), float(k[0, 0]), empty[0], empty[0], np.zeros((0, 0)),
-                               np.zeros((0, 0)), np.zeros((0, 3)))
+            return TipCoupling(float(m[0, 0]), float(c[0, 0]), float(k[0, 0]), np.zeros(0), np.zeros(0),
+                               np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 3)))
         m_ff = m[1:, 1:]
         drive = _solved(m_ff, np.column_stack([m[1:, 0], c[1:, 0], k[1:, 0]]))
         row = drive[:, 0]  # M_ff^-1 m_fp; M_b symmetric, so m_pf M_ff^-1 = row^T
